@@ -1,0 +1,50 @@
+# vil: every target creates .venv from pyproject.toml when it is missing, so a fresh clone needs
+# nothing but `make test` or `make reproduce-table`.
+SHELL := /bin/bash
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+export MUJOCO_GL ?= egl
+export PYOPENGL_PLATFORM ?= egl
+# Extra Hydra overrides for collect / reproduce-table, e.g. `make collect ARGS="data.num_episodes=10"`.
+ARGS ?=
+
+.DEFAULT_GOAL := help
+.PHONY: help install test test-all lint collect bench reproduce-table clean
+
+help:  ## list the targets
+	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  \033[36m%-16s\033[0m %s\n", $$1, $$2}'
+
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	# torch first, alone: the pair lies on this machine's disk and must not be re-resolved.
+	$(BIN)/python -m pip install -q torch==2.14.1 torchvision==0.29.1
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	@touch $(STAMP)
+
+install: $(STAMP)  ## create .venv and install vil with its dev tools
+
+test: $(STAMP)  ## run the test suite CI runs (everything not marked slow/gpu/hardware)
+	$(BIN)/python -m pytest -m "not slow and not gpu and not hardware" -q
+
+test-all: $(STAMP)  ## run every test, slow ones included
+	$(BIN)/python -m pytest -m "not gpu and not hardware" -q
+
+lint: $(STAMP)  ## ruff lint + format check
+	$(BIN)/ruff check vil tests experiments
+	$(BIN)/ruff format --check vil tests experiments
+
+collect: $(STAMP)  ## record scripted demos: make collect ARGS="task=insertion data.num_episodes=50"
+	$(BIN)/python -m vil.collect $(ARGS)
+
+bench: $(STAMP)  ## simulation / collection benchmarks -> experiments/bench/*.json
+	$(BIN)/python -m experiments.bench.sim_bench $(ARGS)
+
+reproduce-table: $(STAMP)  ## the main job (so far: scripted data for both tasks at the quick preset)
+	$(BIN)/python -m vil.collect -m task=transfer_cube,insertion preset=quick $(ARGS)
+
+clean:  ## remove caches and outputs (keeps .venv and data/)
+	rm -rf outputs multirun .pytest_cache .ruff_cache
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +
