@@ -1,0 +1,74 @@
+"""`python -m vil.collect task=transfer_cube [viewpoint=same] [preset=quick] [data.num_episodes=50]`
+
+Records scripted demonstrations into `data.dir` (resumable; see vil.data.collect).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import hydra
+from omegaconf import DictConfig
+
+from vil.config import ensure_render_backend, to_dict
+
+
+def run_collect(cfg: DictConfig) -> dict[str, Any]:
+    """Plain function behind the CLI: compose → validate → collect → manifest."""
+    ensure_render_backend()
+    from vil.data.collect import CollectSpec, collect
+    from vil.sim import get_task
+    from vil.sim.viewpoints import path_from_config
+
+    task = get_task(cfg.task.name)
+    vp_cfg = to_dict(cfg.viewpoint)
+    path_from_config(vp_cfg)  # validates the schema before any worker starts
+    data = cfg.data
+    exo = vp_cfg["name"]
+    cameras = [*cfg.task.egocentric, exo, *[c for c in data.extra_cameras if c != exo]]
+    spec = CollectSpec(
+        task=task.name,
+        cameras=list(cameras),
+        viewpoints={exo: vp_cfg},
+        num_episodes=int(data.num_episodes),
+        seed_offset=int(data.seed_offset),
+        height=int(data.height),
+        width=int(data.width),
+        episode_len=int(cfg.task.episode_len),
+        codec=str(data.codec),
+        shadows=bool(data.shadows),
+        weld_torquescale=float(data.weld_torquescale),
+        script=to_dict(data.script),
+    )
+    _check_cameras(spec)
+    manifest = collect(spec, Path(data.dir), workers=int(data.workers), config=to_dict(cfg))
+    print(
+        f"{task.name}: {manifest['num_episodes']} episodes in {data.dir}, scripted success "
+        f"{manifest['scripted_success_rate']:.1%} (MuJoCo {manifest['mujoco_version']})"
+    )
+    return manifest
+
+
+def _check_cameras(spec) -> None:
+    """Fail before spawning workers if a camera name is unknown or a viewpoint cannot see the table."""
+    from vil.sim import AlohaEnv
+    from vil.sim.viewpoints import path_from_config
+
+    env = AlohaEnv(spec.task, viewpoints={n: path_from_config(c) for n, c in spec.viewpoints.items()})
+    try:
+        valid = set(env.cameras)
+        for c in spec.cameras:
+            if c not in valid:
+                raise ValueError(f"unknown camera {c!r}; valid cameras: {sorted(valid)}")
+    finally:
+        env.close()
+
+
+@hydra.main(config_path="../conf", config_name="collect", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run_collect(cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,53 @@
+"""Viewpoints from config: the `conf/viewpoint/*.yaml` schema → `CameraPath`.
+
+Schema (one of `position` or the spherical triple must be given):
+    name: str                 camera name (dataset key, table label)
+    position: [x, y, z]       or azimuth / elevation / distance (deg, deg, m) around `target`
+    target: [x, y, z]         default the table centre (0, 0.6, 0)
+    fovy: float               vertical field of view (deg), default 78
+    roll: float               about the optical axis (deg), default 0
+    offset: {azimuth, elevation, roll, fovy, distance_scale}   applied after the above
+    motion: null | {kind: orbit|wobble|static, ...}          a camera that moves during an episode
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from .cameras import CameraPath, Viewpoint, make_path
+
+KEYS = {"name", "position", "target", "azimuth", "elevation", "distance", "fovy", "roll", "offset", "motion",
+        "description"}
+
+
+def viewpoint_from_config(cfg: Mapping[str, Any]) -> Viewpoint:
+    cfg = dict(cfg)
+    bad = set(cfg) - KEYS
+    if bad:
+        raise ValueError(f"viewpoint config has unknown keys {sorted(bad)}; valid keys: {sorted(KEYS)}")
+    name = cfg.get("name")
+    if not name:
+        raise ValueError("viewpoint config needs a 'name'")
+    target = tuple(float(v) for v in (cfg.get("target") or (0.0, 0.6, 0.0)))
+    fovy, roll = float(cfg.get("fovy", 78.0)), float(cfg.get("roll", 0.0))
+    if not 1.0 <= fovy <= 170.0:
+        raise ValueError(f"viewpoint {name!r}: fovy={fovy} is outside [1, 170] degrees")
+    if cfg.get("position") is not None:
+        vp = Viewpoint.from_position(name, cfg["position"], target, fovy, roll)
+    else:
+        missing = [k for k in ("azimuth", "elevation", "distance") if cfg.get(k) is None]
+        if missing:
+            raise ValueError(f"viewpoint {name!r} needs 'position' or all of azimuth/elevation/distance; missing {missing}")
+        if float(cfg["distance"]) <= 0:
+            raise ValueError(f"viewpoint {name!r}: distance must be > 0, got {cfg['distance']}")
+        vp = Viewpoint(name, target, float(cfg["azimuth"]), float(cfg["elevation"]), float(cfg["distance"]), fovy, roll)
+    if cfg.get("offset"):
+        vp = vp.offset(**{k: float(v) for k, v in dict(cfg["offset"]).items()})
+    return vp
+
+
+def path_from_config(cfg: Mapping[str, Any]) -> CameraPath:
+    vp = viewpoint_from_config(cfg)
+    motion = cfg.get("motion")
+    return make_path(vp, dict(motion) if motion else None)
