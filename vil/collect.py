@@ -38,6 +38,7 @@ def run_collect(cfg: DictConfig) -> dict[str, Any]:
         episode_len=int(cfg.task.episode_len),
         codec=str(data.codec),
         shadows=bool(data.shadows),
+        multisample=int(data.multisample),
         weld_torquescale=float(data.weld_torquescale),
         script=to_dict(data.script),
     )

@@ -12,6 +12,8 @@ bit-identical to gym-aloha's own environment.
 
 from __future__ import annotations
 
+import atexit
+import weakref
 from collections.abc import Iterable, Mapping, Sequence
 
 import mujoco
@@ -40,6 +42,17 @@ class ViewpointError(ValueError):
     """A camera that cannot see the table."""
 
 
+_LIVE_ENVS: weakref.WeakSet = weakref.WeakSet()
+_ATEXIT = []
+
+
+def _close_all() -> None:
+    # free GL contexts while EGL is still alive (otherwise their finalisers fail at shutdown);
+    # registered after the first GL context, so it runs before mujoco.egl's own eglTerminate
+    for env in list(_LIVE_ENVS):
+        env.close()
+
+
 class AlohaEnv:
     """One task's simulation.
 
@@ -50,6 +63,7 @@ class AlohaEnv:
             The authors' `left`, `right`, `top` always exist.
         height, width: default render size.
         shadows: render shadows (3x slower in software rendering).
+        multisample: MSAA samples of the offscreen buffer (gym-aloha's scene: 4; 0 halves render time).
         weld_torquescale: mocap weld torque scale of the ee model (see vil.sim.assets).
         gripper: finger calibration for the normalised gripper command.
     """
@@ -63,6 +77,7 @@ class AlohaEnv:
         height: int = 480,
         width: int = 640,
         shadows: bool = False,
+        multisample: int = 4,
         weld_torquescale: float = 20.0,
         gripper: GripperCalibration = PUPPET_GRIPPER,
     ):
@@ -82,6 +97,7 @@ class AlohaEnv:
             weld_torquescale=weld_torquescale if control == "ee" else None,
             shadows=shadows,
         )
+        self.model.vis.quality.offsamples = int(multisample)
         self.data = mujoco.MjData(self.model)
         self._geom_names = np.array([self.model.geom(i).name for i in range(self.model.ngeom)], dtype=object)
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
@@ -92,6 +108,7 @@ class AlohaEnv:
             self.set_viewpoint(name, path)
         self.t = 0
         self.object_pose: np.ndarray | None = None
+        _LIVE_ENVS.add(self)
 
     # ------------------------------------------------------------------ cameras
     @property
@@ -265,6 +282,8 @@ class AlohaEnv:
             vis = self.model.vis.global_
             vis.offheight, vis.offwidth = max(vis.offheight, height), max(vis.offwidth, width)
             r = self._renderers[key] = mujoco.Renderer(self.model, height, width)
+            if not _ATEXIT:
+                _ATEXIT.append(atexit.register(_close_all))
         return r
 
     def _check_cameras(self, cameras: Iterable[str]) -> list[str]:

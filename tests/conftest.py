@@ -1,0 +1,32 @@
+"""Shared fixtures: real configs composed with the smoke preset, temporary data/output folders."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+from hydra import compose, initialize_config_dir  # noqa: E402
+from hydra.core.global_hydra import GlobalHydra  # noqa: E402
+
+from vil.config import CONF_DIR  # noqa: E402
+
+
+@pytest.fixture
+def compose_cfg(tmp_path: Path):
+    """compose_cfg(config_name, *overrides) -> DictConfig, with paths under tmp_path."""
+
+    def _compose(config_name: str = "collect", *overrides: str):
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            return compose(
+                config_name=config_name,
+                overrides=[f"paths.root_dir={tmp_path}", "preset=smoke", *overrides],
+            )
+
+    yield _compose
+    GlobalHydra.instance().clear()
