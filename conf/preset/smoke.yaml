@@ -6,3 +6,4 @@ data:
   height: 48
   width: 64
   workers: 1
+  multisample: 0
