@@ -74,7 +74,10 @@ def test_projection_matches_segmentation(env, cam):
     seg = env.segment([cam], H, W)[cam]
     ids = env.segment([cam], H, W, level="geom")[cam]
     # arm bases: a point inside each base mesh
-    base_geoms = {mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, f"vx300s_{s}/1_base") for s in ("left", "right")}
+    base_geoms = {
+        mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, f"vx300s_{s}/1_base")
+        for s in ("left", "right")
+    }
     bases = np.array([ARM_BASE_LEFT, ARM_BASE_RIGHT]) + [0, 0, 0.03]
     uv, depth = project(bases, pos, rot, fovy, H, W)
     assert (depth > 0).all()

@@ -62,8 +62,8 @@ def test_rewards_match_gym_aloha(demos, task):
     """Replaying recorded joint actions through gym-aloha's own task (dm_control physics, reward code)
     from the same object pose gives the same reward stage at every step. No rendering is involved."""
     from dm_control import mujoco as dm_mujoco
-
     from gym_aloha.tasks import sim as ga
+
     from vil.sim.assets import assets_dir
     from vil.sim.tasks import get_task
 

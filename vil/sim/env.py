@@ -146,7 +146,11 @@ class AlohaEnv:
         i = self._cam_id(name)
         if i is None:
             raise ValueError(f"unknown camera {name!r}; valid cameras: {self.cameras}")
-        return self.data.cam_xpos[i].copy(), self.data.cam_xmat[i].reshape(3, 3).copy(), float(self.model.cam_fovy[i])
+        return (
+            self.data.cam_xpos[i].copy(),
+            self.data.cam_xmat[i].reshape(3, 3).copy(),
+            float(self.model.cam_fovy[i]),
+        )
 
     def camera_params(self, name: str) -> dict:
         """Everything needed to reproduce camera `name`: its path or its mount, and its pose now."""
@@ -204,7 +208,9 @@ class AlohaEnv:
             object_pose = self.task.sample_objects(np.random.default_rng(seed))
         object_pose = np.asarray(object_pose, float)
         if object_pose.shape != (self.task.env_state_dim,):
-            raise ValueError(f"object_pose must have shape ({self.task.env_state_dim},), got {object_pose.shape}")
+            raise ValueError(
+                f"object_pose must have shape ({self.task.env_state_dim},), got {object_pose.shape}"
+            )
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         d.qpos[:16] = START_ARM_POSE
@@ -235,7 +241,9 @@ class AlohaEnv:
             d.ctrl[:] = np.concatenate([a[:6], [gl, -gl], a[7:13], [gr, -gr]])
         else:
             if a.shape != (16,):
-                raise ValueError(f"ee action must have shape (16,) (xyz, quat, gripper per arm), got {a.shape}")
+                raise ValueError(
+                    f"ee action must have shape (16,) (xyz, quat, gripper per arm), got {a.shape}"
+                )
             d.mocap_pos[0], d.mocap_quat[0] = a[0:3], a[3:7]
             d.mocap_pos[1], d.mocap_quat[1] = a[8:11], a[11:15]
             gl, gr = g(a[7]), g(a[15])
@@ -306,7 +314,11 @@ class AlohaEnv:
         return out
 
     def segment(
-        self, cameras: Sequence[str], height: int | None = None, width: int | None = None, level: str = "class"
+        self,
+        cameras: Sequence[str],
+        height: int | None = None,
+        width: int | None = None,
+        level: str = "class",
     ) -> dict[str, np.ndarray]:
         """Segmentation of the current state per camera: `level="class"` gives (H, W) uint8 with
         `SEG_CLASSES` values; `level="geom"` gives (H, W) int32 geom ids (-1 = nothing)."""
@@ -351,7 +363,16 @@ class AlohaEnv:
 
     def close(self) -> None:
         for r in self._renderers.values():
-            r.close()
+            try:
+                r.close()
+            except Exception:
+                # the EGL display is already gone (another library's exit hook ran first): the OS
+                # frees the context with the process; disarm the finalisers so they stay quiet
+                ctx = getattr(r, "_gl_context", None)
+                if ctx is not None:
+                    ctx._context = None
+                r._gl_context = None
+                r._mjr_context = None
         self._renderers.clear()
 
     def __enter__(self) -> AlohaEnv:

@@ -49,7 +49,9 @@ class AlohaGymEnv(gym.Env):
         t = get_task(task)
         vp = load_viewpoint(viewpoint)
         self.exocentric = vp["name"]
-        self.sim = AlohaEnv(t, viewpoints={vp["name"]: path_from_config(vp)}, height=height, width=width, **env_kwargs)
+        self.sim = AlohaEnv(
+            t, viewpoints={vp["name"]: path_from_config(vp)}, height=height, width=width, **env_kwargs
+        )
         self.cameras = list(cameras) if cameras is not None else [*t.egocentric, self.exocentric]
         self.render_mode = render_mode
         self.max_steps = max_episode_steps or t.eval_len

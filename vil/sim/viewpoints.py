@@ -17,8 +17,19 @@ from typing import Any
 
 from .cameras import CameraPath, Viewpoint, make_path
 
-KEYS = {"name", "position", "target", "azimuth", "elevation", "distance", "fovy", "roll", "offset", "motion",
-        "description"}
+KEYS = {
+    "name",
+    "position",
+    "target",
+    "azimuth",
+    "elevation",
+    "distance",
+    "fovy",
+    "roll",
+    "offset",
+    "motion",
+    "description",
+}
 
 
 def viewpoint_from_config(cfg: Mapping[str, Any]) -> Viewpoint:
@@ -38,10 +49,14 @@ def viewpoint_from_config(cfg: Mapping[str, Any]) -> Viewpoint:
     else:
         missing = [k for k in ("azimuth", "elevation", "distance") if cfg.get(k) is None]
         if missing:
-            raise ValueError(f"viewpoint {name!r} needs 'position' or all of azimuth/elevation/distance; missing {missing}")
+            raise ValueError(
+                f"viewpoint {name!r} needs 'position' or all of azimuth/elevation/distance; missing {missing}"
+            )
         if float(cfg["distance"]) <= 0:
             raise ValueError(f"viewpoint {name!r}: distance must be > 0, got {cfg['distance']}")
-        vp = Viewpoint(name, target, float(cfg["azimuth"]), float(cfg["elevation"]), float(cfg["distance"]), fovy, roll)
+        vp = Viewpoint(
+            name, target, float(cfg["azimuth"]), float(cfg["elevation"]), float(cfg["distance"]), fovy, roll
+        )
     if cfg.get("offset"):
         vp = vp.offset(**{k: float(v) for k, v in dict(cfg["offset"]).items()})
     return vp
