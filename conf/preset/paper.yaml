@@ -6,3 +6,16 @@ data:
   height: 480
   width: 640
   shadows: true
+policy:   # REFERENCE.md §4 / paper appendix B: hidden 512, batch 32, lr 3e-5
+  hidden: 512
+  ff: 3200
+  n_vae_layers: 4
+  optimizer:
+    lr: 3.0e-5
+  lr_backbone: 5.0e-6
+trainer:
+  max_steps: 20000      # ~ the paper's 4000 authors'-epochs of 40 episodes at batch 32 = 5000 steps, x4 margin
+  batch_size: 32
+  steps_per_epoch: 500
+  ckpt_every: 1000
+  precision: bf16-mixed

@@ -5,3 +5,21 @@ data:
   num_episodes: 50
   height: 96
   width: 128
+freeze_backbones: true  # every backbone frozen (features cached): the CPU-affordable setting
+policy:
+  hidden: 256
+  ff: 1024
+  heads: 8
+  n_encoder_layers: 4
+  n_decoder_layers: 1
+  n_vae_layers: 1
+  optimizer:
+    lr: 2.0e-4
+  lr_backbone: 2.0e-4
+  warmup_steps: 100
+trainer:
+  max_steps: 2000
+  batch_size: 32
+  steps_per_epoch: 250
+  ckpt_every: 250
+  precision: bf16-mixed

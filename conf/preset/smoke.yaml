@@ -7,3 +7,20 @@ data:
   width: 64
   workers: 1
   multisample: 0
+policy:
+  chunk_size: 20
+  hidden: 32
+  ff: 64
+  heads: 2
+  n_encoder_layers: 1
+  n_decoder_layers: 1
+  n_vae_layers: 1
+  optimizer:
+    lr: 1.0e-3
+  lr_backbone: 1.0e-4
+trainer:
+  max_steps: 20
+  batch_size: 8
+  steps_per_epoch: 10
+  ckpt_every: 10
+  progress: false

@@ -1,0 +1,7 @@
+# ResNet18 on the wrist, ResNet50 on the exocentric view (Table I "ACT res18&50").
+defaults:
+  - /backbone@egocentric: resnet18
+  - /backbone@exocentric: resnet50
+  - _self_
+name: res18_res50
+shared: false

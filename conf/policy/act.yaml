@@ -1,0 +1,19 @@
+# ACT as the authors configure it (REFERENCE.md §4); presets scale it down.
+name: act
+chunk_size: 100
+hidden: 512
+ff: 3200
+heads: 8
+n_encoder_layers: 4
+n_decoder_layers: 1     # ACT's code: 7 layers of which only the first reached the head; 1 = what it trained
+n_vae_layers: 4
+latent_dim: 32
+dropout: 0.1
+kl_weight: 10.0
+optimizer:
+  _target_: torch.optim.AdamW
+  _partial_: true
+  lr: 1.0e-5
+  weight_decay: 1.0e-4
+lr_backbone: 5.0e-6
+warmup_steps: 0

@@ -1,0 +1,32 @@
+# Root config of `python -m vil.train experiment=vil task=transfer_cube seed=0`.
+# Defaults order: the world and its data (task, viewpoint = the training view, data), the method
+# (encoder → backbones, policy), how it runs (trainer, logger, paths), then the experiment overlay
+# (a Table I column) and last the preset (scale), so a preset's size wins over an experiment's.
+defaults:
+  - _self_
+  - task: transfer_cube
+  - viewpoint: same
+  - data: scripted
+  - encoder: shared_resnet18
+  - policy: act
+  - trainer: default
+  - logger: csv
+  - paths: default
+  - experiment: act
+  - preset: quick
+
+seed: 0
+threads: 2              # torch threads per job; sweep jobs x threads <= cores
+resume: true            # an existing run folder continues from its last checkpoint
+freeze_backbones: null  # null: each experiment's own choice; true: a preset freezes all (says so in outputs)
+run_dir: ${paths.output_dir}/train/${experiment_name}/${task.name}/seed${seed}
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: ${run_dir}
+  sweep:
+    dir: ${paths.output_dir}/train/multirun
+    subdir: ${hydra.job.override_dirname}
+  output_subdir: null

@@ -1,0 +1,1 @@
+"""Evaluation: rollouts from fixed seeds under any viewpoint, metrics."""

@@ -1,0 +1,122 @@
+"""Closed-loop rollouts of a trained policy from fixed evaluation seeds.
+
+Every method and viewpoint sees the same initial object poses (seeds 1000, 1001, ...). The
+exocentric slot of the policy is fed the evaluation viewpoint's camera; wrist cameras are unchanged.
+Chunk execution (the authors' sim protocol): query, execute the first `query_every` actions, re-query.
+Temporal ensembling (ACT's option): query every step and average the overlapping predictions for the
+current step with weights exp(-m·i), i = 0 the oldest. Frames are rendered only at query steps.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+import torch
+
+from vil.evaluate.metrics import aggregate
+from vil.sim import AlohaEnv, CameraPath
+
+__all__ = ["Rollout", "evaluate_policy"]
+
+
+class PolicyRunner:
+    """Wraps policy + normaliser: raw observations in, raw action chunks out."""
+
+    def __init__(self, policy, normalizer, slots: list[str]):
+        self.policy, self.norm, self.slots = policy, normalizer, slots
+
+    @torch.no_grad()
+    def chunk(self, qpos: np.ndarray, frames: Mapping[str, np.ndarray]) -> np.ndarray:
+        obs = {s: torch.from_numpy(frames[s]).permute(2, 0, 1)[None].float().div_(255) for s in self.slots}
+        q = self.norm.norm_qpos(torch.as_tensor(qpos, dtype=torch.float32)[None])
+        a = self.policy.predict(obs, q, "image")
+        return self.norm.unnorm_action(a)[0].numpy()
+
+
+def run_episode(
+    env: AlohaEnv,
+    runner: PolicyRunner,
+    seed: int,
+    slot_to_camera: Mapping[str, str],
+    max_steps: int,
+    query_every: int,
+    temporal_ensemble: bool = False,
+    ensemble_m: float = 0.01,
+    on_frame: Callable[[int, dict[str, np.ndarray]], None] | None = None,
+) -> dict[str, Any]:
+    obs = env.reset(seed=seed)
+    max_r, chunk, t_q, queries = 0, None, 0, 0
+    K = None
+    history: list[tuple[int, np.ndarray]] = []
+    for t in range(max_steps):
+        if temporal_ensemble or t % query_every == 0:
+            cams = env.render(list(dict.fromkeys(slot_to_camera.values())))
+            frames = {s: cams[c] for s, c in slot_to_camera.items()}
+            if on_frame is not None:
+                on_frame(t, frames)
+            chunk = runner.chunk(obs["qpos"], frames)
+            K = len(chunk)
+            t_q, queries = t, queries + 1
+            if temporal_ensemble:
+                history.append((t, chunk))
+                history = [(tq, c) for tq, c in history if t - tq < K]
+        if temporal_ensemble:
+            preds = np.stack([c[t - tq] for tq, c in history])  # oldest first
+            w = np.exp(-ensemble_m * np.arange(len(preds)))
+            action = (w[:, None] * preds).sum(0) / w.sum()
+        else:
+            action = chunk[min(t - t_q, K - 1)]
+        max_r = max(max_r, env.step(action))
+        obs = env.observe()
+        if max_r >= env.task.max_reward:
+            break  # the outcome is decided: success is the episode's max reward reaching 4
+    return {"seed": seed, "success": max_r >= env.task.max_reward, "max_reward": int(max_r), "steps": t + 1,
+            "queries": queries}
+
+
+def evaluate_policy(
+    policy,
+    normalizer,
+    run_cfg: dict[str, Any],
+    viewpoint_name: str,
+    viewpoint: CameraPath,
+    n_trials: int = 20,
+    seed: int = 1000,
+    query_every: int = 35,
+    temporal_ensemble: bool = False,
+    max_steps: int | None = None,
+    progress: bool = True,
+    on_frame: Callable[[int, int, dict[str, np.ndarray]], None] | None = None,
+) -> dict[str, Any]:
+    """Roll out `n_trials` episodes (seeds seed, seed+1, ...) under one viewpoint; metrics dict."""
+    data = run_cfg["data"]
+    task = run_cfg["task"]
+    slots = list(policy.encoder.cameras)
+    exo = policy.encoder.exocentric
+    slot_to_camera = {s: (viewpoint_name if s == exo else s) for s in slots}
+    env = AlohaEnv(task["name"], viewpoints={viewpoint_name: viewpoint}, height=data["height"], width=data["width"],
+                   shadows=data.get("shadows", False), multisample=data.get("multisample", 4))
+    runner = PolicyRunner(policy, normalizer, slots)
+    T = int(max_steps or task.get("eval_len", env.task.eval_len))
+    episodes = []
+    t0 = time.perf_counter()
+    from tqdm import tqdm
+
+    for i in tqdm(range(n_trials), desc=f"eval {viewpoint_name}", disable=not progress, leave=False):
+        cb = (lambda t, f, i=i: on_frame(i, t, f)) if on_frame else None
+        episodes.append(run_episode(env, runner, seed + i, slot_to_camera, T, query_every, temporal_ensemble, on_frame=cb))
+    wall = time.perf_counter() - t0
+    env.close()
+    return {
+        "viewpoint": viewpoint_name,
+        "viewpoint_path": viewpoint.describe(),
+        "slot_to_camera": slot_to_camera,
+        "protocol": {"seeds": [seed, seed + n_trials - 1], "max_steps": T, "query_every": query_every,
+                     "temporal_ensemble": temporal_ensemble},
+        "episodes": episodes,
+        **aggregate(episodes),
+        "wall_seconds": wall,
+    }

@@ -1,0 +1,116 @@
+"""Camera → backbone mapping and image tokens for the policies.
+
+An encoder config names a backbone for the egocentric (wrist) cameras and one for the exocentric
+camera (or none: `ego_only`). Each camera gets its own backbone instance, matched by position, unless
+`shared: true` (ACT's original code ran every camera through one ResNet18). After the per-backbone
+adapters (→ 512 ch) a shared 1x1 conv projects to the policy's hidden size and every camera gets the
+same DETR-style 2D sine position embedding; camera token sets are concatenated.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from .backbones import ADAPTER_CHANNELS, Backbone, build_backbone
+
+__all__ = ["ImageEncoder", "sine_position_embedding", "build_encoder"]
+
+
+def sine_position_embedding(h: int, w: int, dim: int, temperature: float = 10000.0) -> Tensor:
+    """DETR's normalised 2D sine embedding: (h*w, dim), first half y, second half x."""
+    npf = dim // 2
+    y = torch.arange(1, h + 1, dtype=torch.float32)[:, None].expand(h, w)
+    x = torch.arange(1, w + 1, dtype=torch.float32)[None, :].expand(h, w)
+    eps, scale = 1e-6, 2 * math.pi
+    y = y / (h + eps) * scale
+    x = x / (w + eps) * scale
+    dim_t = temperature ** (2 * (torch.arange(npf) // 2) / npf)
+    px, py = x[..., None] / dim_t, y[..., None] / dim_t
+    px = torch.stack((px[..., 0::2].sin(), px[..., 1::2].cos()), dim=-1).flatten(2)
+    py = torch.stack((py[..., 0::2].sin(), py[..., 1::2].cos()), dim=-1).flatten(2)
+    return torch.cat((py, px), dim=-1).reshape(h * w, dim)
+
+
+class ImageEncoder(nn.Module):
+    """images {cam: (B, 3, H, W)} or trunk features {cam: (B, C, h, w)} → tokens (B, N, hidden), pos (N, hidden)."""
+
+    def __init__(
+        self,
+        cameras: Sequence[str],
+        exocentric: str | None,
+        backbones: Mapping[str, Backbone],
+        hidden: int,
+        shared: bool = False,
+    ):
+        super().__init__()
+        self.cameras = list(cameras)
+        self.exocentric = exocentric
+        self.shared = shared
+        self.backbones = nn.ModuleDict(backbones)
+        self.proj = nn.Conv2d(ADAPTER_CHANNELS, hidden, 1)
+        self.hidden = hidden
+        self._pos_cache: dict[tuple[int, int], Tensor] = {}
+
+    def backbone_for(self, cam: str) -> Backbone:
+        return self.backbones["shared" if self.shared else cam]
+
+    def _pos(self, h: int, w: int, device) -> Tensor:
+        key = (h, w)
+        if key not in self._pos_cache:
+            self._pos_cache[key] = sine_position_embedding(h, w, self.hidden)
+        return self._pos_cache[key].to(device)
+
+    def _features(self, inputs: Mapping[str, Tensor], kind: str | Mapping[str, str], cam: str) -> Tensor:
+        """kind "image": pixels through the whole backbone; "trunk": cached trunk features."""
+        bb = self.backbone_for(cam)
+        k = kind if isinstance(kind, str) else kind[cam]
+        return self.proj(bb(inputs[cam]) if k == "image" else bb.from_trunk(inputs[cam]))
+
+    def forward(self, inputs: Mapping[str, Tensor], kind: str | Mapping[str, str] = "image") -> tuple[Tensor, Tensor]:
+        tokens, pos = [], []
+        for cam in self.cameras:
+            f = self._features(inputs, kind, cam)  # (B, hidden, h, w)
+            B, C, h, w = f.shape
+            tokens.append(f.flatten(2).transpose(1, 2))
+            pos.append(self._pos(h, w, f.device))
+        return torch.cat(tokens, 1), torch.cat(pos, 0)
+
+    def pooled(self, inputs: Mapping[str, Tensor], kind: str | Mapping[str, str] = "image") -> Tensor:
+        """(B, n_cameras * hidden): per-camera spatially averaged tokens (FiLM conditioning)."""
+        return torch.cat([self._features(inputs, kind, c).mean(dim=(2, 3)) for c in self.cameras], 1)
+
+    def trunk_is_frozen(self, cam: str) -> bool:
+        return self.backbone_for(cam).freeze
+
+
+def _bb(cfg: Mapping[str, Any]) -> Backbone:
+    return build_backbone(cfg["name"], cfg.get("weights"), bool(cfg.get("freeze", True)), int(cfg.get("init_seed", 0)))
+
+
+def build_encoder(cfg: Mapping[str, Any], egocentric: Sequence[str], exocentric: str | None, hidden: int) -> ImageEncoder:
+    """cfg: {name, egocentric: backbone cfg, exocentric: backbone cfg | null, shared: bool}."""
+    ego_cfg, exo_cfg = cfg.get("egocentric"), cfg.get("exocentric")
+    if not egocentric and not (exo_cfg and exocentric):
+        raise ValueError(f"encoder {cfg.get('name')!r} would see no camera")
+    if ego_cfg is None:
+        raise ValueError(f"encoder {cfg.get('name')!r} has no egocentric backbone; the tasks all have wrist cameras")
+    use_exo = exo_cfg is not None
+    if use_exo and not exocentric:
+        raise ValueError(f"encoder {cfg.get('name')!r} needs an exocentric camera but the dataset has none")
+    cameras = [*egocentric, *([exocentric] if use_exo else [])]
+    shared = bool(cfg.get("shared", False))
+    if shared:
+        if use_exo and exo_cfg["name"] != ego_cfg["name"]:
+            raise ValueError(f"encoder {cfg.get('name')!r}: shared=true needs one backbone for every camera, "
+                             f"got {ego_cfg['name']} and {exo_cfg['name']}")
+        backbones = {"shared": _bb(ego_cfg)}
+    else:
+        backbones = {c: _bb(ego_cfg) for c in egocentric}
+        if use_exo:
+            backbones[exocentric] = _bb(exo_cfg)
+    return ImageEncoder(cameras, exocentric if use_exo else None, backbones, hidden, shared)

@@ -1,0 +1,62 @@
+"""Lightning module around a policy: parameter groups, optimiser/scheduler from config, logging."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import lightning as L
+import torch
+from torch import nn
+
+__all__ = ["LitPolicy", "param_groups"]
+
+
+def param_groups(policy: nn.Module, lr: float, lr_backbone: float) -> list[dict[str, Any]]:
+    """Backbones (trainable trunks and their adapters) at `lr_backbone`, everything else at `lr`."""
+    bb, rest = [], []
+    for name, p in policy.named_parameters():
+        if not p.requires_grad:
+            continue
+        (bb if ".backbones." in f".{name}" else rest).append(p)
+    groups = [{"params": rest, "lr": lr, "name": "policy"}]
+    if bb:
+        groups.append({"params": bb, "lr": lr_backbone, "name": "backbone"})
+    return groups
+
+
+class LitPolicy(L.LightningModule):
+    def __init__(
+        self,
+        policy: nn.Module,
+        normalizer: nn.Module,
+        optimizer: Callable[..., torch.optim.Optimizer],
+        lr_backbone: float,
+        kinds: Mapping[str, str],
+        warmup_steps: int = 0,
+    ):
+        super().__init__()
+        self.policy, self.normalizer = policy, normalizer
+        self.optimizer_factory, self.lr_backbone = optimizer, lr_backbone
+        self.kinds, self.warmup_steps = dict(kinds), warmup_steps
+
+    def training_step(self, batch, batch_idx):
+        out = self.policy(batch, self.kinds)
+        self.log_dict({f"train/{k}": v.detach() for k, v in out.items()}, prog_bar=True, batch_size=len(batch["qpos"]))
+        return out["loss"]
+
+    def validation_step(self, batch, batch_idx):
+        # L1 of the z = 0 prediction: what the evaluator executes
+        pred = self.policy.predict(batch["obs"], batch["qpos"], self.kinds)
+        valid = (~batch["is_pad"]).unsqueeze(-1).float()
+        l1 = ((pred - batch["actions"]).abs() * valid).sum() / (valid.sum() * pred.shape[-1])
+        self.log("val/l1", l1, prog_bar=True, batch_size=len(batch["qpos"]))
+
+    def configure_optimizers(self):
+        lr = self.optimizer_factory.keywords.get("lr", 1e-4) if hasattr(self.optimizer_factory, "keywords") else 1e-4
+        opt = self.optimizer_factory(param_groups(self.policy, lr, self.lr_backbone))
+        if self.warmup_steps <= 0:
+            return opt
+        w = self.warmup_steps
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / w))
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}

@@ -1,0 +1,201 @@
+"""`python -m vil.train experiment=vil task=transfer_cube seed=0 [preset=quick]`
+
+Trains a policy on a recorded dataset and writes a self-contained run folder:
+    config.yaml (resolved), policy.pt (config + state dict incl. normaliser and feature statistics),
+    normalizer.json, checkpoints/{last,best}.ckpt, logs/metrics.csv, metrics.json
+Rerunning the same command resumes an interrupted run from its last checkpoint (`resume=true`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from vil.config import to_dict
+
+__all__ = ["train", "build_policy", "load_policy"]
+
+
+def _encoder_cfg(cfg: DictConfig) -> dict[str, Any]:
+    enc = to_dict(cfg.encoder)
+    if cfg.get("freeze_backbones") is not None:
+        for side in ("egocentric", "exocentric"):
+            if enc.get(side):
+                enc[side]["freeze"] = bool(cfg.freeze_backbones)
+    return enc
+
+
+def build_policy(cfg: dict[str, Any], state_dim: int, action_dim: int):
+    """Policy + normaliser from a resolved run config (what `load_policy` also uses)."""
+    from vil.data.normalizer import Normalizer
+    from vil.models.act import ACT
+    from vil.models.encoder import build_encoder
+
+    p = cfg["policy"]
+    if p["name"] != "act":
+        raise ValueError(f"unknown policy {p['name']!r}; valid policies: ['act']")
+    encoder = build_encoder(cfg["encoder_resolved"], cfg["task"]["egocentric"], cfg["viewpoint"]["name"], p["hidden"])
+    policy = ACT(
+        encoder, state_dim, action_dim, chunk_size=p["chunk_size"], hidden=p["hidden"], ff=p["ff"], heads=p["heads"],
+        n_encoder_layers=p["n_encoder_layers"], n_decoder_layers=p["n_decoder_layers"], n_vae_layers=p["n_vae_layers"],
+        latent_dim=p["latent_dim"], dropout=p["dropout"], kl_weight=p["kl_weight"],
+    )
+    return policy, Normalizer(state_dim, action_dim)
+
+
+def _describe_weights(enc: dict) -> str:
+    parts = []
+    for side in ("egocentric", "exocentric"):
+        b = enc.get(side)
+        if b:
+            w = b.get("weights") or f"random-init(seed {b.get('init_seed', 0)})"
+            parts.append(f"{side}={b['name']}:{w}:{'frozen' if b.get('freeze', True) else 'trained'}")
+    return ", ".join(parts)
+
+
+def train(cfg: DictConfig) -> dict[str, Any]:
+    """Plain function behind the CLI; returns the run's metrics."""
+    import lightning as L
+    import torch
+    from hydra.utils import instantiate
+    from lightning.pytorch.callbacks import ModelCheckpoint
+
+    from vil.data.datamodule import EpisodeDataModule, load_dataset_info
+    from vil.models.lit import LitPolicy
+    from vil.sim import get_task
+
+    get_task(cfg.task.name)
+    torch.set_num_threads(int(cfg.threads))
+    L.seed_everything(int(cfg.seed), workers=True, verbose=False)
+    run_dir = Path(cfg.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    info = load_dataset_info(cfg.data.dir)
+    resolved = to_dict(cfg)
+    resolved["encoder_resolved"] = _encoder_cfg(cfg)
+    resolved["weights"] = _describe_weights(resolved["encoder_resolved"])
+    resolved["dataset"] = {"dir": str(info.root), "state_dim": info.state_dim, "action_dim": info.action_dim,
+                           "action_spec": info.action_spec, "cameras": info.cameras}
+
+    policy, normalizer = build_policy(resolved, info.state_dim, info.action_dim)
+    enc = policy.encoder
+    slots = {c: c for c in enc.cameras}
+    val_slots = dict(slots)
+    if cfg.data.get("val_exocentric") and enc.exocentric:
+        val_slots[enc.exocentric] = str(cfg.data.val_exocentric)  # opt-in: the authors' leaky protocol
+    backbones = {c: enc.backbone_for(c) for c in enc.cameras}
+    tr = cfg.trainer
+    dm = EpisodeDataModule(
+        info, slots, int(cfg.policy.chunk_size), normalizer, backbones, batch_size=int(tr.batch_size),
+        steps_per_epoch=int(tr.steps_per_epoch), epoch_mode=str(tr.epoch_mode), train_split=float(cfg.data.train_split),
+        split_seed=int(cfg.data.split_seed), val_slots=val_slots, val_frames_per_episode=int(cfg.data.val_frames_per_episode),
+        cache_features=bool(cfg.data.cache_features), seed=int(cfg.seed), progress=bool(tr.progress),
+    )
+    t_setup = time.perf_counter()
+    dm.setup("fit")
+    setup_s = time.perf_counter() - t_setup
+    max_steps = int(tr.max_steps)
+    if tr.epoch_mode == "episodes" and tr.get("epochs"):
+        max_steps = int(tr.epochs) * dm.steps_per_epoch
+    resolved["trainer"]["max_steps_resolved"] = max_steps
+    resolved["feature_kinds"] = dm.kinds()
+    resolved["split"] = {"train": dm.train_eps, "val": dm.val_eps, "val_cameras": val_slots}
+    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(resolved)))
+
+    optimizer = instantiate(cfg.policy.optimizer)
+    lit = LitPolicy(policy, normalizer, optimizer, float(cfg.policy.lr_backbone), dm.kinds(),
+                    warmup_steps=int(cfg.policy.warmup_steps))
+    ckpt_dir = run_dir / "checkpoints"
+    callbacks = [
+        ModelCheckpoint(dirpath=ckpt_dir, filename="last", every_n_train_steps=int(tr.ckpt_every), save_last=False,
+                        save_top_k=1, monitor="step", mode="max", enable_version_counter=False),
+        ModelCheckpoint(dirpath=ckpt_dir, filename="best", monitor="val/l1", mode="min", save_top_k=1,
+                        enable_version_counter=False),
+    ]
+    logger = _logger(cfg)
+    trainer = L.Trainer(
+        max_steps=max_steps, accelerator=str(tr.accelerator), devices=1, precision=str(tr.precision),
+        logger=logger, callbacks=callbacks, val_check_interval=int(dm.steps_per_epoch) if tr.epoch_mode == "steps" else None,
+        check_val_every_n_epoch=None if tr.epoch_mode == "steps" else 1,
+        enable_progress_bar=bool(tr.progress), enable_model_summary=False, log_every_n_steps=10,
+        num_sanity_val_steps=0, default_root_dir=str(run_dir),
+    )
+    last = ckpt_dir / "last.ckpt"
+    ckpt_path = str(last) if cfg.resume and last.exists() else None
+    t0 = time.perf_counter()
+    trainer.fit(lit, datamodule=dm, ckpt_path=ckpt_path)
+    fit_s = time.perf_counter() - t0
+    trainer.save_checkpoint(last)  # final state, also when max_steps is not a multiple of ckpt_every
+    torch.save({"config": resolved, "state_dict": policy.state_dict(), "normalizer": normalizer.state_dict(),
+                "global_step": trainer.global_step}, run_dir / "policy.pt")
+    normalizer.to_json(run_dir / "normalizer.json")
+    metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+    out = {
+        "status": "done", "global_step": trainer.global_step, "resumed_from": ckpt_path, "fit_seconds": fit_s,
+        "setup_seconds": setup_s, "samples_per_second": (trainer.global_step - _start_step(ckpt_path)) * int(tr.batch_size) / max(fit_s, 1e-9),
+        "weights": resolved["weights"], "n_parameters": sum(p.numel() for p in policy.parameters()),
+        "n_trainable": sum(p.numel() for p in policy.parameters() if p.requires_grad), **metrics,
+    }
+    tmp = run_dir / "metrics.json.partial"
+    tmp.write_text(json.dumps(out, indent=2))
+    os.replace(tmp, run_dir / "metrics.json")
+    return out
+
+
+def _start_step(ckpt_path: str | None) -> int:
+    if not ckpt_path:
+        return 0
+    import torch
+
+    return int(torch.load(ckpt_path, map_location="cpu", weights_only=False).get("global_step", 0))
+
+
+def _logger(cfg: DictConfig):
+    from hydra.utils import instantiate
+
+    lcfg = to_dict(cfg.logger)
+    if "WandbLogger" in lcfg["_target_"] and lcfg.get("offline") is None:
+        import wandb
+
+        lcfg["offline"] = not bool(os.environ.get("WANDB_API_KEY") or wandb.api.api_key)
+    return instantiate(lcfg)
+
+
+def load_policy(run_dir: str | Path, checkpoint: str = "final"):
+    """(policy in eval mode, normaliser, run config) from a run folder alone.
+
+    checkpoint: "final" (policy.pt), "last" or "best" (Lightning checkpoints of the same run)."""
+    import torch
+
+    run_dir = Path(run_dir)
+    f = run_dir / "policy.pt"
+    if not f.is_file():
+        raise FileNotFoundError(f"{run_dir}: no policy.pt (is this a finished vil.train run folder?)")
+    blob = torch.load(f, map_location="cpu", weights_only=False)
+    cfg = blob["config"]
+    policy, norm = build_policy(cfg, cfg["dataset"]["state_dim"], cfg["dataset"]["action_dim"])
+    if checkpoint == "final":
+        policy.load_state_dict(blob["state_dict"])
+        norm.load_state_dict(blob["normalizer"])
+    elif checkpoint in ("last", "best"):
+        ck = torch.load(run_dir / "checkpoints" / f"{checkpoint}.ckpt", map_location="cpu", weights_only=False)
+        sd = ck["state_dict"]
+        policy.load_state_dict({k[len("policy."):]: v for k, v in sd.items() if k.startswith("policy.")})
+        norm.load_state_dict({k[len("normalizer."):]: v for k, v in sd.items() if k.startswith("normalizer.")})
+    else:
+        raise ValueError(f"unknown checkpoint {checkpoint!r}; valid: ['best', 'final', 'last']")
+    return policy.eval(), norm.eval(), cfg
+
+
+@hydra.main(config_path="../conf", config_name="train", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    train(cfg)
+
+
+if __name__ == "__main__":
+    main()
