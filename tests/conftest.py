@@ -30,3 +30,34 @@ def compose_cfg(tmp_path: Path):
 
     yield _compose
     GlobalHydra.instance().clear()
+
+
+@pytest.fixture(scope="session")
+def smoke_data_root(tmp_path_factory) -> Path:
+    """Two scripted cube episodes at the smoke size (48x64), recorded once per test session."""
+    from vil.collect import run_collect
+
+    root = tmp_path_factory.mktemp("vilroot")
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(config_name="collect", overrides=[f"paths.root_dir={root}", "preset=smoke"])
+    GlobalHydra.instance().clear()
+    run_collect(cfg)
+    return root
+
+
+@pytest.fixture
+def train_cfg(smoke_data_root, tmp_path):
+    """train_cfg(*overrides) -> DictConfig of vil.train on the smoke dataset, outputs under tmp_path."""
+
+    def _compose(*overrides: str):
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            return compose(
+                config_name="train",
+                overrides=[f"paths.root_dir={smoke_data_root}", f"paths.output_dir={tmp_path}/out", "preset=smoke",
+                           *overrides],
+            )
+
+    yield _compose
+    GlobalHydra.instance().clear()

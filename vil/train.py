@@ -159,6 +159,10 @@ def _logger(cfg: DictConfig):
     from hydra.utils import instantiate
 
     lcfg = to_dict(cfg.logger)
+    if "CSVLogger" in lcfg["_target_"] and not lcfg.get("version"):
+        # one folder per attempt, so resuming an interrupted run never overwrites its earlier logs
+        logs = Path(lcfg["save_dir"]) / lcfg.get("name", "logs")
+        lcfg["version"] = f"attempt{len(list(logs.glob('attempt*'))) if logs.exists() else 0}"
     if "WandbLogger" in lcfg["_target_"] and lcfg.get("offline") is None:
         import wandb
 

@@ -1,0 +1,73 @@
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from vil.config import CONF_DIR, group_options
+from vil.models.backbones import BACKBONES, build_backbone
+
+
+def _cfg(name):
+    return OmegaConf.to_container(OmegaConf.load(CONF_DIR / "backbone" / f"{name}.yaml"))
+
+
+def test_every_backbone_has_a_config_and_vice_versa():
+    assert set(group_options("backbone")) == set(BACKBONES)
+
+
+@pytest.mark.parametrize("name", group_options("backbone"))
+def test_backbone_contract(name):
+    c = _cfg(name)
+    bb = build_backbone(c["name"], c["weights"], c["freeze"], c["init_seed"])
+    x = torch.rand(2, 3, 48, 64)
+    y = bb(x)
+    assert y.shape[:2] == (2, 512) and y.ndim == 4
+    assert bb.trunk_forward(x).shape[1] == bb.trunk_channels
+    assert all(not p.requires_grad for p in bb.trunk.parameters())  # frozen by default
+    adapter = list(bb.adapter.parameters())
+    assert all(p.requires_grad for p in adapter)
+    assert (len(adapter) == 0) == (name == "resnet18")  # ResNet18 already gives 512 channels
+    y.sum().backward() if adapter else None
+    expected_hw = {"vit_s": (7, 7)}.get(name, (2, 2))
+    assert tuple(y.shape[-2:]) == expected_hw
+
+
+@pytest.mark.parametrize("name", ["resnet18", "swin_t"])
+def test_trainable_backbone_gets_gradients(name):
+    bb = build_backbone(name, freeze=False)
+    bb(torch.rand(1, 3, 48, 64)).sum().backward()
+    grads = [p.grad for p in bb.trunk.parameters() if p.requires_grad]
+    assert grads and all(g is not None for g in grads[-3:])
+
+
+def test_init_seed_is_independent_of_the_global_seed():
+    torch.manual_seed(1)
+    a = build_backbone("resnet18", init_seed=7)
+    torch.manual_seed(2)
+    b = build_backbone("resnet18", init_seed=7)
+    c = build_backbone("resnet18", init_seed=8)
+    pa, pb, pc = (next(m.trunk.parameters()) for m in (a, b, c))
+    assert torch.equal(pa, pb) and not torch.equal(pa, pc)
+    # building a backbone leaves the training RNG stream untouched
+    torch.manual_seed(3)
+    ref = torch.rand(3)
+    torch.manual_seed(3)
+    build_backbone("resnet18", init_seed=9)
+    assert torch.equal(torch.rand(3), ref)
+
+
+def test_weights_from_a_local_file(tmp_path):
+    import torchvision
+
+    net = torchvision.models.resnet18(weights=None)
+    torch.nn.init.constant_(net.conv1.weight, 0.123)
+    f = tmp_path / "r18.pth"
+    torch.save(net.state_dict(), f)
+    bb = build_backbone("resnet18", weights=str(f))
+    assert torch.allclose(bb.trunk[0].weight, torch.full_like(bb.trunk[0].weight, 0.123))
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        build_backbone("resnet18", weights=str(tmp_path / "missing.pth"))
+
+
+def test_unknown_backbone_names_valid_ones():
+    with pytest.raises(ValueError, match="valid backbones: \\['resnet18', 'resnet50', 'swin_t', 'vit_s'\\]"):
+        build_backbone("efficientnet")

@@ -1,0 +1,118 @@
+"""Training on the smoke dataset: overfitting, cache equivalence, resume, reload, evaluation."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from vil.data.datamodule import EpisodeDataModule, load_dataset_info
+from vil.eval import run_eval
+from vil.train import build_policy, load_policy, train
+
+
+def test_overfits_two_episodes(train_cfg):
+    """Normalised L1 (z = 0) on the two training episodes falls below 10 % of a mean-chunk predictor's."""
+    cfg = train_cfg("experiment=vil", "data.train_split=1.0", "trainer.max_steps=600", "policy.hidden=64",
+                    "policy.ff=128", "policy.dropout=0.0", "policy.kl_weight=1.0", "policy.optimizer.lr=1e-3",
+                    "trainer.steps_per_epoch=600", "trainer.ckpt_every=600")
+    train(cfg)
+    policy, norm, run = load_policy(cfg.run_dir)
+    info = load_dataset_info(cfg.data.dir)
+    dm = EpisodeDataModule(info, {c: c for c in policy.encoder.cameras}, run["policy"]["chunk_size"], norm,
+                           {c: policy.encoder.backbone_for(c) for c in policy.encoder.cameras}, train_split=1.0,
+                           val_frames_per_episode=50)
+    dm.setup()
+    norm.load_state_dict(torch.load(Path(cfg.run_dir) / "policy.pt", weights_only=False)["normalizer"])
+    errs, base = [], []
+    store = dm.train_store
+    mean_chunk = None
+    batches = list(dm.val_dataloader())
+    allact = torch.cat([b["actions"] for b in batches])
+    allpad = torch.cat([b["is_pad"] for b in batches])
+    w = (~allpad).unsqueeze(-1).float()
+    mean_chunk = (allact * w).sum(0) / w.sum(0).clamp_min(1)
+    for b in batches:
+        pred = policy.predict(b["obs"], b["qpos"], dm.kinds())
+        v = (~b["is_pad"]).unsqueeze(-1).float()
+        errs.append(((pred - b["actions"]).abs() * v).sum().item() / (v.sum().item() * pred.shape[-1]))
+        base.append(((mean_chunk[None] - b["actions"]).abs() * v).sum().item() / (v.sum().item() * pred.shape[-1]))
+    ratio = np.mean(errs) / np.mean(base)
+    assert store.n_frames == 800
+    assert ratio < 0.10, f"L1 {np.mean(errs):.3f} vs mean-chunk {np.mean(base):.3f} (ratio {ratio:.2%})"
+
+
+def test_cached_features_give_the_same_loss_as_live(train_cfg):
+    cfg = train_cfg("experiment=vil")
+    info = load_dataset_info(cfg.data.dir)
+    from vil.config import to_dict
+    from vil.train import _encoder_cfg
+
+    resolved = to_dict(cfg)
+    resolved["encoder_resolved"] = _encoder_cfg(cfg)
+    policy, norm = build_policy(resolved, info.state_dim, info.action_dim)
+    policy.eval()
+    enc = policy.encoder
+    slots = {c: c for c in enc.cameras}
+    bbs = {c: enc.backbone_for(c) for c in enc.cameras}
+    cached = EpisodeDataModule(info, slots, 20, norm, bbs, cache_features=True)
+    cached.setup()
+    live = EpisodeDataModule(info, slots, 20, norm, bbs, cache_features=False)
+    live.setup()
+    assert set(cached.kinds().values()) == {"trunk"} and set(live.kinds().values()) == {"image"}
+    assert list((Path(cfg.data.dir) / "features").glob("*.npy"))
+    bc, bl = next(iter(cached.val_dataloader())), next(iter(live.val_dataloader()))
+    torch.manual_seed(0)
+    lc = policy(bc, cached.kinds())["loss"]
+    torch.manual_seed(0)
+    ll = policy(bl, live.kinds())["loss"]
+    assert lc.item() == pytest.approx(ll.item(), rel=2e-3)  # fp16 cache
+    assert torch.allclose(policy.predict(bc["obs"], bc["qpos"], cached.kinds()),
+                          policy.predict(bl["obs"], bl["qpos"], live.kinds()), atol=5e-3)
+
+
+def test_resume_continues_at_the_same_step(train_cfg):
+    first = train(train_cfg("experiment=vil", "trainer.max_steps=10", "trainer.ckpt_every=5"))
+    assert first["global_step"] == 10 and first["resumed_from"] is None
+    cfg = train_cfg("experiment=vil", "trainer.max_steps=20", "trainer.ckpt_every=5")
+    second = train(cfg)
+    assert second["resumed_from"].endswith("last.ckpt") and second["global_step"] == 20
+    ck = Path(cfg.run_dir) / "checkpoints"
+    assert (ck / "last.ckpt").exists() and (ck / "best.ckpt").exists()
+    assert torch.load(ck / "last.ckpt", weights_only=False)["global_step"] == 20
+
+
+def test_reload_from_the_run_folder_reproduces_the_chunk(train_cfg):
+    cfg = train_cfg("experiment=act", "trainer.max_steps=6")
+    m = train(cfg)
+    assert "trained" in m["weights"] and "random-init" in m["weights"]
+    a, norm_a, _ = load_policy(cfg.run_dir)
+    b, norm_b, run = load_policy(cfg.run_dir, "last")
+    obs = {c: torch.rand(1, 3, 48, 64) for c in a.encoder.cameras}
+    q = torch.randn(1, 14)
+    assert torch.equal(a.predict(obs, q), b.predict(obs, q))
+    assert torch.equal(norm_a.action_std, norm_b.action_std)
+    saved = (Path(cfg.run_dir) / "config.yaml").read_text()
+    assert "random-init" in saved and "shared_resnet18" in saved
+
+
+def test_eval_writes_metrics(train_cfg, tmp_path):
+    cfg = train_cfg("experiment=vil", "trainer.max_steps=4")
+    train(cfg)
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from vil.config import CONF_DIR
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        ecfg = compose(config_name="eval", overrides=[f"run_dir={cfg.run_dir}", "n_trials=2", "max_steps=40",
+                                                      "viewpoints=[same,symmetric]", "progress=false"])
+    res = run_eval(ecfg)
+    m = json.loads((Path(cfg.run_dir) / "eval" / "symmetric" / "metrics.json").read_text())
+    assert m["slot_to_camera"]["left"] == "right" and m["slot_to_camera"]["wrist"] == "wrist"
+    assert [e["seed"] for e in m["episodes"]] == [1000, 1001]
+    assert m["protocol"]["query_every"] == 35 and m["episodes"][0]["queries"] == 2  # steps 0 and 35
+    assert 0 <= m["wilson95"][0] <= m["success_rate"] <= m["wilson95"][1] <= 1
+    assert res["same"]["episodes"][0]["steps"] == 40
