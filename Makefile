@@ -41,6 +41,7 @@ collect: $(STAMP)  ## record scripted demos: make collect ARGS="task=insertion d
 
 bench: $(STAMP)  ## simulation / collection benchmarks -> experiments/bench/*.json
 	$(BIN)/python -m experiments.bench.sim_bench $(ARGS)
+	$(BIN)/python -m experiments.bench.train_bench
 
 reproduce-table: $(STAMP)  ## the main job (so far: scripted data for both tasks at the quick preset)
 	$(BIN)/python -m vil.collect -m task=transfer_cube,insertion preset=quick $(ARGS)

@@ -55,8 +55,12 @@ def train_cfg(smoke_data_root, tmp_path):
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
             return compose(
                 config_name="train",
-                overrides=[f"paths.root_dir={smoke_data_root}", f"paths.output_dir={tmp_path}/out", "preset=smoke",
-                           *overrides],
+                overrides=[
+                    f"paths.root_dir={smoke_data_root}",
+                    f"paths.output_dir={tmp_path}/out",
+                    "preset=smoke",
+                    *overrides,
+                ],
             )
 
     yield _compose

@@ -28,20 +28,39 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     results = {}
     for option in cfg.viewpoints:
         vp = load_viewpoint(str(option))
-        res = evaluate_policy(policy, norm, run_cfg, vp["name"], path_from_config(vp), n_trials=int(cfg.n_trials),
-                              seed=int(cfg.seed), query_every=int(cfg.query_every),
-                              temporal_ensemble=bool(cfg.temporal_ensemble), max_steps=cfg.max_steps,
-                              progress=bool(cfg.progress))
-        res.update({"viewpoint_option": str(option), "checkpoint": str(cfg.checkpoint), "run_dir": str(run_dir),
-                    "weights": run_cfg.get("weights"), "experiment": run_cfg.get("experiment_name"),
-                    "task": run_cfg["task"]["name"], "train_seed": run_cfg.get("seed")})
+        res = evaluate_policy(
+            policy,
+            norm,
+            run_cfg,
+            vp["name"],
+            path_from_config(vp),
+            n_trials=int(cfg.n_trials),
+            seed=int(cfg.seed),
+            query_every=int(cfg.query_every),
+            temporal_ensemble=bool(cfg.temporal_ensemble),
+            max_steps=cfg.max_steps,
+            progress=bool(cfg.progress),
+        )
+        res.update(
+            {
+                "viewpoint_option": str(option),
+                "checkpoint": str(cfg.checkpoint),
+                "run_dir": str(run_dir),
+                "weights": run_cfg.get("weights"),
+                "experiment": run_cfg.get("experiment_name"),
+                "task": run_cfg["task"]["name"],
+                "train_seed": run_cfg.get("seed"),
+            }
+        )
         out = run_dir / "eval" / str(option)
         out.mkdir(parents=True, exist_ok=True)
         tmp = out / "metrics.json.partial"
         tmp.write_text(json.dumps(res, indent=2))
         os.replace(tmp, out / "metrics.json")
-        print(f"{run_cfg.get('experiment_name')} {run_cfg['task']['name']} {option}: "
-              f"{res['successes']}/{res['n']} success, stages {res['stage_rates']}")
+        print(
+            f"{run_cfg.get('experiment_name')} {run_cfg['task']['name']} {option}: "
+            f"{res['successes']}/{res['n']} success, stages {res['stage_rates']}"
+        )
         results[str(option)] = res
     return results
 

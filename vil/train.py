@@ -40,11 +40,23 @@ def build_policy(cfg: dict[str, Any], state_dim: int, action_dim: int):
     p = cfg["policy"]
     if p["name"] != "act":
         raise ValueError(f"unknown policy {p['name']!r}; valid policies: ['act']")
-    encoder = build_encoder(cfg["encoder_resolved"], cfg["task"]["egocentric"], cfg["viewpoint"]["name"], p["hidden"])
+    encoder = build_encoder(
+        cfg["encoder_resolved"], cfg["task"]["egocentric"], cfg["viewpoint"]["name"], p["hidden"]
+    )
     policy = ACT(
-        encoder, state_dim, action_dim, chunk_size=p["chunk_size"], hidden=p["hidden"], ff=p["ff"], heads=p["heads"],
-        n_encoder_layers=p["n_encoder_layers"], n_decoder_layers=p["n_decoder_layers"], n_vae_layers=p["n_vae_layers"],
-        latent_dim=p["latent_dim"], dropout=p["dropout"], kl_weight=p["kl_weight"],
+        encoder,
+        state_dim,
+        action_dim,
+        chunk_size=p["chunk_size"],
+        hidden=p["hidden"],
+        ff=p["ff"],
+        heads=p["heads"],
+        n_encoder_layers=p["n_encoder_layers"],
+        n_decoder_layers=p["n_decoder_layers"],
+        n_vae_layers=p["n_vae_layers"],
+        latent_dim=p["latent_dim"],
+        dropout=p["dropout"],
+        kl_weight=p["kl_weight"],
     )
     return policy, Normalizer(state_dim, action_dim)
 
@@ -79,8 +91,13 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     resolved = to_dict(cfg)
     resolved["encoder_resolved"] = _encoder_cfg(cfg)
     resolved["weights"] = _describe_weights(resolved["encoder_resolved"])
-    resolved["dataset"] = {"dir": str(info.root), "state_dim": info.state_dim, "action_dim": info.action_dim,
-                           "action_spec": info.action_spec, "cameras": info.cameras}
+    resolved["dataset"] = {
+        "dir": str(info.root),
+        "state_dim": info.state_dim,
+        "action_dim": info.action_dim,
+        "action_spec": info.action_spec,
+        "cameras": info.cameras,
+    }
 
     policy, normalizer = build_policy(resolved, info.state_dim, info.action_dim)
     enc = policy.encoder
@@ -91,10 +108,21 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     backbones = {c: enc.backbone_for(c) for c in enc.cameras}
     tr = cfg.trainer
     dm = EpisodeDataModule(
-        info, slots, int(cfg.policy.chunk_size), normalizer, backbones, batch_size=int(tr.batch_size),
-        steps_per_epoch=int(tr.steps_per_epoch), epoch_mode=str(tr.epoch_mode), train_split=float(cfg.data.train_split),
-        split_seed=int(cfg.data.split_seed), val_slots=val_slots, val_frames_per_episode=int(cfg.data.val_frames_per_episode),
-        cache_features=bool(cfg.data.cache_features), seed=int(cfg.seed), progress=bool(tr.progress),
+        info,
+        slots,
+        int(cfg.policy.chunk_size),
+        normalizer,
+        backbones,
+        batch_size=int(tr.batch_size),
+        steps_per_epoch=int(tr.steps_per_epoch),
+        epoch_mode=str(tr.epoch_mode),
+        train_split=float(cfg.data.train_split),
+        split_seed=int(cfg.data.split_seed),
+        val_slots=val_slots,
+        val_frames_per_episode=int(cfg.data.val_frames_per_episode),
+        cache_features=bool(cfg.data.cache_features),
+        seed=int(cfg.seed),
+        progress=bool(tr.progress),
     )
     t_setup = time.perf_counter()
     dm.setup("fit")
@@ -108,22 +136,50 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(resolved)))
 
     optimizer = instantiate(cfg.policy.optimizer)
-    lit = LitPolicy(policy, normalizer, optimizer, float(cfg.policy.lr_backbone), dm.kinds(),
-                    warmup_steps=int(cfg.policy.warmup_steps))
+    lit = LitPolicy(
+        policy,
+        normalizer,
+        optimizer,
+        float(cfg.policy.lr_backbone),
+        dm.kinds(),
+        warmup_steps=int(cfg.policy.warmup_steps),
+    )
     ckpt_dir = run_dir / "checkpoints"
     callbacks = [
-        ModelCheckpoint(dirpath=ckpt_dir, filename="last", every_n_train_steps=int(tr.ckpt_every), save_last=False,
-                        save_top_k=1, monitor="step", mode="max", enable_version_counter=False),
-        ModelCheckpoint(dirpath=ckpt_dir, filename="best", monitor="val/l1", mode="min", save_top_k=1,
-                        enable_version_counter=False),
+        ModelCheckpoint(
+            dirpath=ckpt_dir,
+            filename="last",
+            every_n_train_steps=int(tr.ckpt_every),
+            save_last=False,
+            save_top_k=1,
+            monitor="step",
+            mode="max",
+            enable_version_counter=False,
+        ),
+        ModelCheckpoint(
+            dirpath=ckpt_dir,
+            filename="best",
+            monitor="val/l1",
+            mode="min",
+            save_top_k=1,
+            enable_version_counter=False,
+        ),
     ]
     logger = _logger(cfg)
     trainer = L.Trainer(
-        max_steps=max_steps, accelerator=str(tr.accelerator), devices=1, precision=str(tr.precision),
-        logger=logger, callbacks=callbacks, val_check_interval=int(dm.steps_per_epoch) if tr.epoch_mode == "steps" else None,
+        max_steps=max_steps,
+        accelerator=str(tr.accelerator),
+        devices=1,
+        precision=str(tr.precision),
+        logger=logger,
+        callbacks=callbacks,
+        val_check_interval=int(dm.steps_per_epoch) if tr.epoch_mode == "steps" else None,
         check_val_every_n_epoch=None if tr.epoch_mode == "steps" else 1,
-        enable_progress_bar=bool(tr.progress), enable_model_summary=False, log_every_n_steps=10,
-        num_sanity_val_steps=0, default_root_dir=str(run_dir),
+        enable_progress_bar=bool(tr.progress),
+        enable_model_summary=False,
+        log_every_n_steps=10,
+        num_sanity_val_steps=0,
+        default_root_dir=str(run_dir),
     )
     last = ckpt_dir / "last.ckpt"
     ckpt_path = str(last) if cfg.resume and last.exists() else None
@@ -131,15 +187,30 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     trainer.fit(lit, datamodule=dm, ckpt_path=ckpt_path)
     fit_s = time.perf_counter() - t0
     trainer.save_checkpoint(last)  # final state, also when max_steps is not a multiple of ckpt_every
-    torch.save({"config": resolved, "state_dict": policy.state_dict(), "normalizer": normalizer.state_dict(),
-                "global_step": trainer.global_step}, run_dir / "policy.pt")
+    torch.save(
+        {
+            "config": resolved,
+            "state_dict": policy.state_dict(),
+            "normalizer": normalizer.state_dict(),
+            "global_step": trainer.global_step,
+        },
+        run_dir / "policy.pt",
+    )
     normalizer.to_json(run_dir / "normalizer.json")
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
     out = {
-        "status": "done", "global_step": trainer.global_step, "resumed_from": ckpt_path, "fit_seconds": fit_s,
-        "setup_seconds": setup_s, "samples_per_second": (trainer.global_step - _start_step(ckpt_path)) * int(tr.batch_size) / max(fit_s, 1e-9),
-        "weights": resolved["weights"], "n_parameters": sum(p.numel() for p in policy.parameters()),
-        "n_trainable": sum(p.numel() for p in policy.parameters() if p.requires_grad), **metrics,
+        "status": "done",
+        "global_step": trainer.global_step,
+        "resumed_from": ckpt_path,
+        "fit_seconds": fit_s,
+        "setup_seconds": setup_s,
+        "samples_per_second": (trainer.global_step - _start_step(ckpt_path))
+        * int(tr.batch_size)
+        / max(fit_s, 1e-9),
+        "weights": resolved["weights"],
+        "n_parameters": sum(p.numel() for p in policy.parameters()),
+        "n_trainable": sum(p.numel() for p in policy.parameters() if p.requires_grad),
+        **metrics,
     }
     tmp = run_dir / "metrics.json.partial"
     tmp.write_text(json.dumps(out, indent=2))
@@ -173,7 +244,8 @@ def _logger(cfg: DictConfig):
 def load_policy(run_dir: str | Path, checkpoint: str = "final"):
     """(policy in eval mode, normaliser, run config) from a run folder alone.
 
-    checkpoint: "final" (policy.pt), "last" or "best" (Lightning checkpoints of the same run)."""
+    checkpoint: "final" (policy.pt), or the name of a Lightning checkpoint of the same run
+    ("last", "best", or any other file in checkpoints/)."""
     import torch
 
     run_dir = Path(run_dir)
@@ -186,13 +258,18 @@ def load_policy(run_dir: str | Path, checkpoint: str = "final"):
     if checkpoint == "final":
         policy.load_state_dict(blob["state_dict"])
         norm.load_state_dict(blob["normalizer"])
-    elif checkpoint in ("last", "best"):
-        ck = torch.load(run_dir / "checkpoints" / f"{checkpoint}.ckpt", map_location="cpu", weights_only=False)
-        sd = ck["state_dict"]
-        policy.load_state_dict({k[len("policy."):]: v for k, v in sd.items() if k.startswith("policy.")})
-        norm.load_state_dict({k[len("normalizer."):]: v for k, v in sd.items() if k.startswith("normalizer.")})
     else:
-        raise ValueError(f"unknown checkpoint {checkpoint!r}; valid: ['best', 'final', 'last']")
+        f = run_dir / "checkpoints" / (checkpoint if checkpoint.endswith(".ckpt") else f"{checkpoint}.ckpt")
+        if not f.is_file():
+            valid = ["final", *sorted(p.stem for p in (run_dir / "checkpoints").glob("*.ckpt"))]
+            raise ValueError(f"unknown checkpoint {checkpoint!r} in {run_dir}; valid: {valid}")
+        ck = torch.load(f, map_location="cpu", weights_only=False)
+        sd = ck["state_dict"]
+        policy.load_state_dict({k[len("policy.") :]: v for k, v in sd.items() if k.startswith("policy.")})
+        norm.load_state_dict(
+            {k[len("normalizer.") :]: v for k, v in sd.items() if k.startswith("normalizer.")}
+        )
+        cfg = {**cfg, "checkpoint_step": int(ck.get("global_step", -1))}
     return policy.eval(), norm.eval(), cfg
 
 

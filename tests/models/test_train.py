@@ -14,15 +14,30 @@ from vil.train import build_policy, load_policy, train
 
 def test_overfits_two_episodes(train_cfg):
     """Normalised L1 (z = 0) on the two training episodes falls below 10 % of a mean-chunk predictor's."""
-    cfg = train_cfg("experiment=vil", "data.train_split=1.0", "trainer.max_steps=600", "policy.hidden=64",
-                    "policy.ff=128", "policy.dropout=0.0", "policy.kl_weight=1.0", "policy.optimizer.lr=1e-3",
-                    "trainer.steps_per_epoch=600", "trainer.ckpt_every=600")
+    cfg = train_cfg(
+        "experiment=vil",
+        "data.train_split=1.0",
+        "trainer.max_steps=600",
+        "policy.hidden=64",
+        "policy.ff=128",
+        "policy.dropout=0.0",
+        "policy.kl_weight=1.0",
+        "policy.optimizer.lr=1e-3",
+        "trainer.steps_per_epoch=600",
+        "trainer.ckpt_every=600",
+    )
     train(cfg)
     policy, norm, run = load_policy(cfg.run_dir)
     info = load_dataset_info(cfg.data.dir)
-    dm = EpisodeDataModule(info, {c: c for c in policy.encoder.cameras}, run["policy"]["chunk_size"], norm,
-                           {c: policy.encoder.backbone_for(c) for c in policy.encoder.cameras}, train_split=1.0,
-                           val_frames_per_episode=50)
+    dm = EpisodeDataModule(
+        info,
+        {c: c for c in policy.encoder.cameras},
+        run["policy"]["chunk_size"],
+        norm,
+        {c: policy.encoder.backbone_for(c) for c in policy.encoder.cameras},
+        train_split=1.0,
+        val_frames_per_episode=50,
+    )
     dm.setup()
     norm.load_state_dict(torch.load(Path(cfg.run_dir) / "policy.pt", weights_only=False)["normalizer"])
     errs, base = [], []
@@ -37,7 +52,9 @@ def test_overfits_two_episodes(train_cfg):
         pred = policy.predict(b["obs"], b["qpos"], dm.kinds())
         v = (~b["is_pad"]).unsqueeze(-1).float()
         errs.append(((pred - b["actions"]).abs() * v).sum().item() / (v.sum().item() * pred.shape[-1]))
-        base.append(((mean_chunk[None] - b["actions"]).abs() * v).sum().item() / (v.sum().item() * pred.shape[-1]))
+        base.append(
+            ((mean_chunk[None] - b["actions"]).abs() * v).sum().item() / (v.sum().item() * pred.shape[-1])
+        )
     ratio = np.mean(errs) / np.mean(base)
     assert store.n_frames == 800
     assert ratio < 0.10, f"L1 {np.mean(errs):.3f} vs mean-chunk {np.mean(base):.3f} (ratio {ratio:.2%})"
@@ -68,8 +85,11 @@ def test_cached_features_give_the_same_loss_as_live(train_cfg):
     torch.manual_seed(0)
     ll = policy(bl, live.kinds())["loss"]
     assert lc.item() == pytest.approx(ll.item(), rel=2e-3)  # fp16 cache
-    assert torch.allclose(policy.predict(bc["obs"], bc["qpos"], cached.kinds()),
-                          policy.predict(bl["obs"], bl["qpos"], live.kinds()), atol=5e-3)
+    assert torch.allclose(
+        policy.predict(bc["obs"], bc["qpos"], cached.kinds()),
+        policy.predict(bl["obs"], bl["qpos"], live.kinds()),
+        atol=5e-3,
+    )
 
 
 def test_resume_continues_at_the_same_step(train_cfg):
@@ -107,8 +127,16 @@ def test_eval_writes_metrics(train_cfg, tmp_path):
 
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        ecfg = compose(config_name="eval", overrides=[f"run_dir={cfg.run_dir}", "n_trials=2", "max_steps=40",
-                                                      "viewpoints=[same,symmetric]", "progress=false"])
+        ecfg = compose(
+            config_name="eval",
+            overrides=[
+                f"run_dir={cfg.run_dir}",
+                "n_trials=2",
+                "max_steps=40",
+                "viewpoints=[same,symmetric]",
+                "progress=false",
+            ],
+        )
     res = run_eval(ecfg)
     m = json.loads((Path(cfg.run_dir) / "eval" / "symmetric" / "metrics.json").read_text())
     assert m["slot_to_camera"]["left"] == "right" and m["slot_to_camera"]["wrist"] == "wrist"

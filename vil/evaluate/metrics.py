@@ -27,7 +27,9 @@ def aggregate(episodes: Sequence[dict[str, Any]], max_reward: int = 4) -> dict[s
         "successes": k,
         "success_rate": k / n if n else 0.0,
         "wilson95": [lo, hi],
-        "stage_rates": {str(s): (sum(e["max_reward"] >= s for e in episodes) / n if n else 0.0)
-                        for s in range(1, max_reward + 1)},
+        "stage_rates": {
+            str(s): (sum(e["max_reward"] >= s for e in episodes) / n if n else 0.0)
+            for s in range(1, max_reward + 1)
+        },
         "mean_max_reward": sum(e["max_reward"] for e in episodes) / n if n else 0.0,
     }

@@ -19,7 +19,7 @@ import torch
 from vil.evaluate.metrics import aggregate
 from vil.sim import AlohaEnv, CameraPath
 
-__all__ = ["Rollout", "evaluate_policy"]
+__all__ = ["PolicyRunner", "run_episode", "evaluate_policy"]
 
 
 class PolicyRunner:
@@ -73,8 +73,13 @@ def run_episode(
         obs = env.observe()
         if max_r >= env.task.max_reward:
             break  # the outcome is decided: success is the episode's max reward reaching 4
-    return {"seed": seed, "success": max_r >= env.task.max_reward, "max_reward": int(max_r), "steps": t + 1,
-            "queries": queries}
+    return {
+        "seed": seed,
+        "success": max_r >= env.task.max_reward,
+        "max_reward": int(max_r),
+        "steps": t + 1,
+        "queries": queries,
+    }
 
 
 def evaluate_policy(
@@ -97,8 +102,14 @@ def evaluate_policy(
     slots = list(policy.encoder.cameras)
     exo = policy.encoder.exocentric
     slot_to_camera = {s: (viewpoint_name if s == exo else s) for s in slots}
-    env = AlohaEnv(task["name"], viewpoints={viewpoint_name: viewpoint}, height=data["height"], width=data["width"],
-                   shadows=data.get("shadows", False), multisample=data.get("multisample", 4))
+    env = AlohaEnv(
+        task["name"],
+        viewpoints={viewpoint_name: viewpoint},
+        height=data["height"],
+        width=data["width"],
+        shadows=data.get("shadows", False),
+        multisample=data.get("multisample", 4),
+    )
     runner = PolicyRunner(policy, normalizer, slots)
     T = int(max_steps or task.get("eval_len", env.task.eval_len))
     episodes = []
@@ -107,15 +118,21 @@ def evaluate_policy(
 
     for i in tqdm(range(n_trials), desc=f"eval {viewpoint_name}", disable=not progress, leave=False):
         cb = (lambda t, f, i=i: on_frame(i, t, f)) if on_frame else None
-        episodes.append(run_episode(env, runner, seed + i, slot_to_camera, T, query_every, temporal_ensemble, on_frame=cb))
+        episodes.append(
+            run_episode(env, runner, seed + i, slot_to_camera, T, query_every, temporal_ensemble, on_frame=cb)
+        )
     wall = time.perf_counter() - t0
     env.close()
     return {
         "viewpoint": viewpoint_name,
         "viewpoint_path": viewpoint.describe(),
         "slot_to_camera": slot_to_camera,
-        "protocol": {"seeds": [seed, seed + n_trials - 1], "max_steps": T, "query_every": query_every,
-                     "temporal_ensemble": temporal_ensemble},
+        "protocol": {
+            "seeds": [seed, seed + n_trials - 1],
+            "max_steps": T,
+            "query_every": query_every,
+            "temporal_ensemble": temporal_ensemble,
+        },
         "episodes": episodes,
         **aggregate(episodes),
         "wall_seconds": wall,

@@ -97,8 +97,12 @@ class ACT(nn.Module):
         self.latent_proj = nn.Linear(latent_dim, hidden)
         self.qpos_proj = nn.Linear(state_dim, hidden)
         self.extra_pos = nn.Parameter(torch.zeros(2, hidden))  # learned pos of [latent, qpos]
-        self.enc_layers = nn.ModuleList(EncoderLayer(hidden, heads, ff, dropout) for _ in range(n_encoder_layers))
-        self.dec_layers = nn.ModuleList(DecoderLayer(hidden, heads, ff, dropout) for _ in range(n_decoder_layers))
+        self.enc_layers = nn.ModuleList(
+            EncoderLayer(hidden, heads, ff, dropout) for _ in range(n_encoder_layers)
+        )
+        self.dec_layers = nn.ModuleList(
+            DecoderLayer(hidden, heads, ff, dropout) for _ in range(n_decoder_layers)
+        )
         self.query = nn.Parameter(torch.zeros(chunk_size, hidden))
         self.action_head = nn.Linear(hidden, action_dim)
         nn.init.normal_(self.query, std=0.02)
@@ -137,7 +141,9 @@ class ACT(nn.Module):
         z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()
         pred = self.decode(batch["obs"], qpos, z, kind)
         valid = (~is_pad).unsqueeze(-1).float()
-        l1 = (F.l1_loss(pred.float(), actions, reduction="none") * valid).sum() / (valid.sum() * self.action_dim)
+        l1 = (F.l1_loss(pred.float(), actions, reduction="none") * valid).sum() / (
+            valid.sum() * self.action_dim
+        )
         kl = (-0.5 * (1 + logvar - mu.pow(2) - logvar.exp())).sum(1).mean()
         return {"loss": l1 + self.kl_weight * kl, "l1": l1, "kl": kl}
 

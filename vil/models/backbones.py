@@ -38,8 +38,12 @@ class FrozenBatchNorm2d(nn.Module):
 
     def __init__(self, n: int):
         super().__init__()
-        for name, init in (("weight", torch.ones), ("bias", torch.zeros), ("running_mean", torch.zeros),
-                           ("running_var", torch.ones)):
+        for name, init in (
+            ("weight", torch.ones),
+            ("bias", torch.zeros),
+            ("running_mean", torch.zeros),
+            ("running_var", torch.ones),
+        ):
             self.register_buffer(name, init(n))
 
     def forward(self, x: Tensor) -> Tensor:
@@ -141,7 +145,9 @@ class Backbone(nn.Module):
             state = state["state_dict"]
         missing, unexpected = module.load_state_dict(state, strict=False)
         if len(missing) > 0.5 * len(module.state_dict()):
-            raise ValueError(f"backbone {self.name!r}: {p} matches few trunk parameters (missing {missing[:5]}...)")
+            raise ValueError(
+                f"backbone {self.name!r}: {p} matches few trunk parameters (missing {missing[:5]}...)"
+            )
 
 
 class ResNet(Backbone):
@@ -156,8 +162,11 @@ class ResNet(Backbone):
             try:
                 net = fn(weights=enum)
             except Exception as e:
-                raise _missing_weights(self.name, str(e), f"{torch.hub.get_dir()}/checkpoints/{Path(enum.url).name} "
-                                       f"(from {enum.url})") from e
+                raise _missing_weights(
+                    self.name,
+                    str(e),
+                    f"{torch.hub.get_dir()}/checkpoints/{Path(enum.url).name} (from {enum.url})",
+                ) from e
         else:
             net = fn(weights=None)
             if weights:
@@ -188,8 +197,11 @@ class SwinT(Backbone):
             try:
                 net = torchvision.models.swin_t(weights=enum)
             except Exception as e:
-                raise _missing_weights(self.name, str(e), f"{torch.hub.get_dir()}/checkpoints/{Path(enum.url).name} "
-                                       f"(from {enum.url})") from e
+                raise _missing_weights(
+                    self.name,
+                    str(e),
+                    f"{torch.hub.get_dir()}/checkpoints/{Path(enum.url).name} (from {enum.url})",
+                ) from e
         else:
             net = torchvision.models.swin_t(weights=None)
             if weights:
@@ -219,8 +231,12 @@ class ViTS(Backbone):
             try:
                 return timm.create_model(self.timm_name, pretrained=True, **kw)
             except Exception as e:
-                raise _missing_weights(self.name, str(e), f"the Hugging Face hub file of timm/{self.timm_name} "
-                                       "(model.safetensors); pass it as backbone.weights=<file>") from e
+                raise _missing_weights(
+                    self.name,
+                    str(e),
+                    f"the Hugging Face hub file of timm/{self.timm_name} "
+                    "(model.safetensors); pass it as backbone.weights=<file>",
+                ) from e
         net = timm.create_model(self.timm_name.split(".")[0], pretrained=False, **kw)
         if weights:
             self._load_file(net, weights)
@@ -233,14 +249,17 @@ class ViTS(Backbone):
         return tok.transpose(1, 2).reshape(B, C, s, s)
 
     def build_adapter(self):
-        return nn.Sequential(nn.Conv2d(384, ADAPTER_CHANNELS, 3, stride=2, padding=1), nn.ReLU(),
-                             nn.AdaptiveAvgPool2d(7))
+        return nn.Sequential(
+            nn.Conv2d(384, ADAPTER_CHANNELS, 3, stride=2, padding=1), nn.ReLU(), nn.AdaptiveAvgPool2d(7)
+        )
 
 
 BACKBONES: dict[str, type[Backbone]] = {c.name: c for c in (ResNet18, ResNet50, SwinT, ViTS)}
 
 
-def build_backbone(name: str, weights: str | None = None, freeze: bool = True, init_seed: int = 0) -> Backbone:
+def build_backbone(
+    name: str, weights: str | None = None, freeze: bool = True, init_seed: int = 0
+) -> Backbone:
     if name not in BACKBONES:
         raise ValueError(f"unknown backbone {name!r}; valid backbones: {sorted(BACKBONES)}")
     if weights in ("none", "null", "random", ""):

@@ -71,7 +71,9 @@ class ImageEncoder(nn.Module):
         k = kind if isinstance(kind, str) else kind[cam]
         return self.proj(bb(inputs[cam]) if k == "image" else bb.from_trunk(inputs[cam]))
 
-    def forward(self, inputs: Mapping[str, Tensor], kind: str | Mapping[str, str] = "image") -> tuple[Tensor, Tensor]:
+    def forward(
+        self, inputs: Mapping[str, Tensor], kind: str | Mapping[str, str] = "image"
+    ) -> tuple[Tensor, Tensor]:
         tokens, pos = [], []
         for cam in self.cameras:
             f = self._features(inputs, kind, cam)  # (B, hidden, h, w)
@@ -89,16 +91,22 @@ class ImageEncoder(nn.Module):
 
 
 def _bb(cfg: Mapping[str, Any]) -> Backbone:
-    return build_backbone(cfg["name"], cfg.get("weights"), bool(cfg.get("freeze", True)), int(cfg.get("init_seed", 0)))
+    return build_backbone(
+        cfg["name"], cfg.get("weights"), bool(cfg.get("freeze", True)), int(cfg.get("init_seed", 0))
+    )
 
 
-def build_encoder(cfg: Mapping[str, Any], egocentric: Sequence[str], exocentric: str | None, hidden: int) -> ImageEncoder:
+def build_encoder(
+    cfg: Mapping[str, Any], egocentric: Sequence[str], exocentric: str | None, hidden: int
+) -> ImageEncoder:
     """cfg: {name, egocentric: backbone cfg, exocentric: backbone cfg | null, shared: bool}."""
     ego_cfg, exo_cfg = cfg.get("egocentric"), cfg.get("exocentric")
     if not egocentric and not (exo_cfg and exocentric):
         raise ValueError(f"encoder {cfg.get('name')!r} would see no camera")
     if ego_cfg is None:
-        raise ValueError(f"encoder {cfg.get('name')!r} has no egocentric backbone; the tasks all have wrist cameras")
+        raise ValueError(
+            f"encoder {cfg.get('name')!r} has no egocentric backbone; the tasks all have wrist cameras"
+        )
     use_exo = exo_cfg is not None
     if use_exo and not exocentric:
         raise ValueError(f"encoder {cfg.get('name')!r} needs an exocentric camera but the dataset has none")
@@ -106,8 +114,10 @@ def build_encoder(cfg: Mapping[str, Any], egocentric: Sequence[str], exocentric:
     shared = bool(cfg.get("shared", False))
     if shared:
         if use_exo and exo_cfg["name"] != ego_cfg["name"]:
-            raise ValueError(f"encoder {cfg.get('name')!r}: shared=true needs one backbone for every camera, "
-                             f"got {ego_cfg['name']} and {exo_cfg['name']}")
+            raise ValueError(
+                f"encoder {cfg.get('name')!r}: shared=true needs one backbone for every camera, "
+                f"got {ego_cfg['name']} and {exo_cfg['name']}"
+            )
         backbones = {"shared": _bb(ego_cfg)}
     else:
         backbones = {c: _bb(ego_cfg) for c in egocentric}

@@ -42,7 +42,9 @@ class LitPolicy(L.LightningModule):
 
     def training_step(self, batch, batch_idx):
         out = self.policy(batch, self.kinds)
-        self.log_dict({f"train/{k}": v.detach() for k, v in out.items()}, prog_bar=True, batch_size=len(batch["qpos"]))
+        self.log_dict(
+            {f"train/{k}": v.detach() for k, v in out.items()}, prog_bar=True, batch_size=len(batch["qpos"])
+        )
         return out["loss"]
 
     def validation_step(self, batch, batch_idx):
@@ -53,7 +55,11 @@ class LitPolicy(L.LightningModule):
         self.log("val/l1", l1, prog_bar=True, batch_size=len(batch["qpos"]))
 
     def configure_optimizers(self):
-        lr = self.optimizer_factory.keywords.get("lr", 1e-4) if hasattr(self.optimizer_factory, "keywords") else 1e-4
+        lr = (
+            self.optimizer_factory.keywords.get("lr", 1e-4)
+            if hasattr(self.optimizer_factory, "keywords")
+            else 1e-4
+        )
         opt = self.optimizer_factory(param_groups(self.policy, lr, self.lr_backbone))
         if self.warmup_steps <= 0:
             return opt

@@ -1,0 +1,150 @@
+"""Policy benchmarks → experiments/bench/train.json
+
+    python -m experiments.bench.train_bench      (part of `make bench`; ~5 minutes on 2 cores)
+
+Figures: parameter counts per experiment (total / trainable at the quick preset); training samples/s
+for `act` and `vil` at the quick and the paper model sizes, with cached trunk features and with live
+backbones (ratio); chunk inference latency at batch 1 for `vil` at 480x640 and 96x128. Synthetic
+inputs of the real shapes: a training step costs the same whatever the pixels are.
+All backbones random-init (no weights can be downloaded here).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+from pathlib import Path
+
+import torch
+
+OUT = Path(__file__).resolve().parent / "train.json"
+EXPERIMENTS = ["act", "act_res18_res50", "act_res_vit", "act_all_swin", "vil", "act_ego_only"]
+
+
+def _cfg(experiment: str, preset: str, *extra: str):
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from vil.config import CONF_DIR, to_dict
+    from vil.train import _encoder_cfg
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=[f"experiment={experiment}", f"preset={preset}", *extra])
+    r = to_dict(cfg)
+    r["encoder_resolved"] = _encoder_cfg(cfg)
+    return r
+
+
+def _policy(r):
+    from vil.train import build_policy
+
+    return build_policy(r, 14, 14)[0]
+
+
+def _batch(policy, B: int, K: int, hw: tuple[int, int], kind: str):
+    obs = {}
+    for c in policy.encoder.cameras:
+        bb = policy.encoder.backbone_for(c)
+        if kind == "image":
+            obs[c] = torch.rand(B, 3, *hw)
+        else:
+            with torch.no_grad():
+                f = bb.trunk_forward(torch.rand(1, 3, *hw))
+            obs[c] = torch.randn(B, *f.shape[1:]).half().float()
+    return {
+        "qpos": torch.randn(B, 14),
+        "actions": torch.randn(B, K, 14),
+        "is_pad": torch.zeros(B, K, dtype=torch.bool),
+        "obs": obs,
+    }
+
+
+def samples_per_s(policy, batch, kind: str, steps: int, bf16: bool) -> float:
+    from vil.models.lit import param_groups
+
+    opt = torch.optim.AdamW(param_groups(policy, 1e-4, 1e-5))
+    policy.train()
+    ts = []
+    for i in range(steps + 1):
+        t = time.perf_counter()
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            loss = policy(batch, kind)["loss"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if i:  # first step warms up
+            ts.append(time.perf_counter() - t)
+    return len(batch["qpos"]) / statistics.median(ts)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--out", type=Path, default=OUT)
+    args = ap.parse_args()
+    torch.set_num_threads(2)
+    res: dict = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "threads": 2, "weights": "random-init"}
+    params = {}
+    for e in EXPERIMENTS:
+        p = _policy(_cfg(e, "quick"))
+        params[e] = {
+            "total": sum(x.numel() for x in p.parameters()),
+            "trainable_quick": sum(x.numel() for x in p.parameters() if x.requires_grad),
+        }
+    res["parameters"] = params
+    train = {}
+    settings = {"quick": ((96, 128), True), "paper": ((480, 640), True)}
+    for e in ("act", "vil"):
+        for preset, (hw, bf16) in settings.items():
+            r = _cfg(e, preset, "freeze_backbones=true")
+            p = _policy(r)
+            B, K = int(r["trainer"]["batch_size"]), int(r["policy"]["chunk_size"])
+            row = {"batch": B, "image": list(hw), "hidden": r["policy"]["hidden"], "bf16": bf16}
+            for kind, key in (("trunk", "cached"), ("image", "live")):
+                b = B if (kind == "trunk" or preset == "quick") else 8
+                batch = _batch(p, b, K, hw, kind)
+                row[f"{key}_samples_per_s"] = samples_per_s(
+                    p, batch, kind, args.steps if kind == "trunk" else 2, bf16
+                )
+                row[f"{key}_batch"] = b
+            row["cached_over_live"] = row["cached_samples_per_s"] / row["live_samples_per_s"]
+            train[f"{e}/{preset}"] = row
+            print(
+                e, preset, {k: round(v, 2) if isinstance(v, float) else v for k, v in row.items()}, flush=True
+            )
+    res["training"] = train
+    lat = {}
+    for hw in ((96, 128), (480, 640)):
+        p = _policy(_cfg("vil", "quick")).eval()
+        obs = {c: torch.rand(1, 3, *hw) for c in p.encoder.cameras}
+        q = torch.randn(1, 14)
+        p.predict(obs, q)
+        ts = []
+        for _ in range(5):
+            t = time.perf_counter()
+            p.predict(obs, q)
+            ts.append(time.perf_counter() - t)
+        lat[f"vil_quick_model/{hw[0]}x{hw[1]}"] = 1e3 * statistics.median(ts)
+        p = _policy(_cfg("vil", "paper")).eval()
+        p.predict(obs, q)
+        ts = []
+        for _ in range(3):
+            t = time.perf_counter()
+            p.predict(obs, q)
+            ts.append(time.perf_counter() - t)
+        lat[f"vil_paper_model/{hw[0]}x{hw[1]}"] = 1e3 * statistics.median(ts)
+    res["chunk_latency_ms_batch1"] = lat
+    print(lat)
+    old = json.loads(args.out.read_text()) if args.out.exists() else {}
+    old.update(res)
+    tmp = args.out.with_suffix(".json.partial")
+    tmp.write_text(json.dumps(old, indent=2))
+    os.replace(tmp, args.out)
+
+
+if __name__ == "__main__":
+    main()
