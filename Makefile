@@ -11,7 +11,7 @@ export PYOPENGL_PLATFORM ?= egl
 ARGS ?=
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-all lint collect bench reproduce-table clean
+.PHONY: help install test test-all lint collect train eval bench reproduce-table clean
 
 help:  ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  \033[36m%-16s\033[0m %s\n", $$1, $$2}'
@@ -39,7 +39,13 @@ lint: $(STAMP)  ## ruff lint + format check
 collect: $(STAMP)  ## record scripted demos: make collect ARGS="task=insertion data.num_episodes=50"
 	$(BIN)/python -m vil.collect $(ARGS)
 
-bench: $(STAMP)  ## simulation / collection benchmarks -> experiments/bench/*.json
+train: $(STAMP)  ## train a policy: make train ARGS="experiment=vil task=transfer_cube seed=0"
+	$(BIN)/python -m vil.train $(ARGS)
+
+eval: $(STAMP)  ## evaluate a run: make eval ARGS="run_dir=outputs/train/vil/transfer_cube/seed0 viewpoints=[same,symmetric,novel]"
+	$(BIN)/python -m vil.eval $(ARGS)
+
+bench: $(STAMP)  ## simulation, collection and policy benchmarks -> experiments/bench/*.json
 	$(BIN)/python -m experiments.bench.sim_bench $(ARGS)
 	$(BIN)/python -m experiments.bench.train_bench
 

@@ -10,7 +10,7 @@ checkpoint: final        # final | last | best (best = lowest validation L1 on t
 viewpoints: [same]
 n_trials: 20             # the paper: 20 trials per view and seed
 seed: 1000               # evaluation seeds seed, seed+1, ...: the same initial states for every method and view
-query_every: 35          # execute 35 actions of each chunk, then re-query (the authors' sim protocol)
+query_every: null        # null: the policy's own (ACT: 35 of each 100-chunk, the authors' sim protocol; DP: 48)
 temporal_ensemble: false # ACT's alternative: query every step, exp(-0.01 i) weights
 max_steps: null          # null: the task's eval_len (cube 400, insertion 400; the authors used 700)
 threads: 2

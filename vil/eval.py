@@ -36,7 +36,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
             path_from_config(vp),
             n_trials=int(cfg.n_trials),
             seed=int(cfg.seed),
-            query_every=int(cfg.query_every),
+            query_every=cfg.query_every,
             temporal_ensemble=bool(cfg.temporal_ensemble),
             max_steps=cfg.max_steps,
             progress=bool(cfg.progress),

@@ -38,11 +38,25 @@ def build_policy(cfg: dict[str, Any], state_dim: int, action_dim: int):
     from vil.models.encoder import build_encoder
 
     p = cfg["policy"]
-    if p["name"] != "act":
-        raise ValueError(f"unknown policy {p['name']!r}; valid policies: ['act']")
+    if p["name"] not in ("act", "diffusion"):
+        raise ValueError(f"unknown policy {p['name']!r}; valid policies: ['act', 'diffusion']")
     encoder = build_encoder(
         cfg["encoder_resolved"], cfg["task"]["egocentric"], cfg["viewpoint"]["name"], p["hidden"]
     )
+    if p["name"] == "diffusion":
+        from vil.models.diffusion import DiffusionPolicy
+
+        policy = DiffusionPolicy(
+            encoder,
+            state_dim,
+            action_dim,
+            horizon=p["horizon"],
+            action_stride=p["action_stride"],
+            down_dims=tuple(p["down_dims"]),
+            train_steps=p["train_steps"],
+            inference_steps=p["inference_steps"],
+        )
+        return policy, Normalizer(state_dim, action_dim, mode="minmax")
     policy = ACT(
         encoder,
         state_dim,
@@ -110,7 +124,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     dm = EpisodeDataModule(
         info,
         slots,
-        int(cfg.policy.chunk_size),
+        int(policy.chunk_size),
         normalizer,
         backbones,
         batch_size=int(tr.batch_size),
@@ -143,6 +157,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         float(cfg.policy.lr_backbone),
         dm.kinds(),
         warmup_steps=int(cfg.policy.warmup_steps),
+        ema_power=cfg.policy.get("ema_power"),
     )
     ckpt_dir = run_dir / "checkpoints"
     callbacks = [
@@ -190,7 +205,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     torch.save(
         {
             "config": resolved,
-            "state_dict": policy.state_dict(),
+            "state_dict": lit.eval_state_dict(),
             "normalizer": normalizer.state_dict(),
             "global_step": trainer.global_step,
         },
@@ -235,10 +250,20 @@ def _logger(cfg: DictConfig):
         logs = Path(lcfg["save_dir"]) / lcfg.get("name", "logs")
         lcfg["version"] = f"attempt{len(list(logs.glob('attempt*'))) if logs.exists() else 0}"
     if "WandbLogger" in lcfg["_target_"] and lcfg.get("offline") is None:
-        import wandb
-
-        lcfg["offline"] = not bool(os.environ.get("WANDB_API_KEY") or wandb.api.api_key)
+        lcfg["offline"] = not _wandb_key_configured()
     return instantiate(lcfg)
+
+
+def _wandb_key_configured() -> bool:
+    """A key in the environment or in ~/.netrc (what `wandb login` writes), without prompting."""
+    if os.environ.get("WANDB_API_KEY"):
+        return True
+    import netrc
+
+    try:
+        return netrc.netrc().authenticators("api.wandb.ai") is not None
+    except (FileNotFoundError, netrc.NetrcParseError):
+        return False
 
 
 def load_policy(run_dir: str | Path, checkpoint: str = "final"):

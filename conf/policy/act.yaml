@@ -17,3 +17,5 @@ optimizer:
   weight_decay: 1.0e-4
 lr_backbone: 5.0e-6
 warmup_steps: 0
+query_every: 35         # evaluation: execute 35 of each chunk, then re-query (the authors' sim protocol)
+ema_power: null         # null: no weight averaging (ACT)

@@ -9,6 +9,8 @@ data:
   multisample: 0
 policy:
   chunk_size: 20
+  horizon: 8            # diffusion policy (ignored by ACT)
+  down_dims: [16, 32]
   hidden: 32
   ff: 64
   heads: 2

@@ -144,3 +144,12 @@ def test_eval_writes_metrics(train_cfg, tmp_path):
     assert m["protocol"]["query_every"] == 35 and m["episodes"][0]["queries"] == 2  # steps 0 and 35
     assert 0 <= m["wilson95"][0] <= m["success_rate"] <= m["wilson95"][1] <= 1
     assert res["same"]["episodes"][0]["steps"] == 40
+
+
+def test_wandb_logger_runs_offline_without_a_key(train_cfg, monkeypatch):
+    monkeypatch.delenv("WANDB_API_KEY", raising=False)
+    monkeypatch.setenv("WANDB_DIR", str(Path(train_cfg().run_dir)))
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    cfg = train_cfg("experiment=vil", "trainer.max_steps=2", "logger=wandb")
+    train(cfg)
+    assert list(Path(cfg.run_dir).rglob("offline-run-*")), "no offline wandb run folder"

@@ -19,21 +19,43 @@ import torch
 from vil.evaluate.metrics import aggregate
 from vil.sim import AlohaEnv, CameraPath
 
-__all__ = ["PolicyRunner", "run_episode", "evaluate_policy"]
+__all__ = ["GripperFilter", "PolicyRunner", "run_episode", "evaluate_policy"]
 
 
 class PolicyRunner:
     """Wraps policy + normaliser: raw observations in, raw action chunks out."""
 
-    def __init__(self, policy, normalizer, slots: list[str]):
+    def __init__(self, policy, normalizer, slots: list[str], seed: int = 0):
         self.policy, self.norm, self.slots = policy, normalizer, slots
+        self.generator = torch.Generator().manual_seed(seed)  # diffusion sampling noise, reproducible
 
     @torch.no_grad()
     def chunk(self, qpos: np.ndarray, frames: Mapping[str, np.ndarray]) -> np.ndarray:
         obs = {s: torch.from_numpy(frames[s]).permute(2, 0, 1)[None].float().div_(255) for s in self.slots}
         q = self.norm.norm_qpos(torch.as_tensor(qpos, dtype=torch.float32)[None])
-        a = self.policy.predict(obs, q, "image")
+        a = self.policy.control_chunk(obs, q, "image", generator=self.generator)
         return self.norm.unnorm_action(a)[0].numpy()
+
+
+class GripperFilter:
+    """Binarise gripper commands with hysteresis: open above `open_above`, close below `close_below`,
+    otherwise keep the previous command (the authors' fix for Diffusion Policy's noisy grippers)."""
+
+    def __init__(self, indices: list[int], close_below: float = 0.5, open_above: float = 0.7):
+        self.idx, self.lo, self.hi = list(indices), close_below, open_above
+        self.state: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self.state = None
+
+    def __call__(self, action: np.ndarray) -> np.ndarray:
+        a = action.copy()
+        g = a[self.idx]
+        if self.state is None:
+            self.state = (g > (self.lo + self.hi) / 2).astype(float)
+        self.state = np.where(g > self.hi, 1.0, np.where(g < self.lo, 0.0, self.state))
+        a[self.idx] = self.state
+        return a
 
 
 def run_episode(
@@ -46,8 +68,11 @@ def run_episode(
     temporal_ensemble: bool = False,
     ensemble_m: float = 0.01,
     on_frame: Callable[[int, dict[str, np.ndarray]], None] | None = None,
+    gripper_filter: GripperFilter | None = None,
 ) -> dict[str, Any]:
     obs = env.reset(seed=seed)
+    if gripper_filter is not None:
+        gripper_filter.reset()
     max_r, chunk, t_q, queries = 0, None, 0, 0
     K = None
     history: list[tuple[int, np.ndarray]] = []
@@ -69,6 +94,8 @@ def run_episode(
             action = (w[:, None] * preds).sum(0) / w.sum()
         else:
             action = chunk[min(t - t_q, K - 1)]
+        if gripper_filter is not None:
+            action = gripper_filter(action)
         max_r = max(max_r, env.step(action))
         obs = env.observe()
         if max_r >= env.task.max_reward:
@@ -90,7 +117,7 @@ def evaluate_policy(
     viewpoint: CameraPath,
     n_trials: int = 20,
     seed: int = 1000,
-    query_every: int = 35,
+    query_every: int | None = None,
     temporal_ensemble: bool = False,
     max_steps: int | None = None,
     progress: bool = True,
@@ -110,7 +137,13 @@ def evaluate_policy(
         shadows=data.get("shadows", False),
         multisample=data.get("multisample", 4),
     )
-    runner = PolicyRunner(policy, normalizer, slots)
+    runner = PolicyRunner(policy, normalizer, slots, seed)
+    pcfg = run_cfg["policy"]
+    query_every = int(query_every or pcfg.get("query_every") or 35)
+    gf = None
+    if pcfg.get("gripper_filter"):
+        lo, hi = pcfg["gripper_filter"]
+        gf = GripperFilter(run_cfg["dataset"]["action_spec"].get("gripper_indices", [6, 13]), lo, hi)
     T = int(max_steps or task.get("eval_len", env.task.eval_len))
     episodes = []
     t0 = time.perf_counter()
@@ -119,7 +152,9 @@ def evaluate_policy(
     for i in tqdm(range(n_trials), desc=f"eval {viewpoint_name}", disable=not progress, leave=False):
         cb = (lambda t, f, i=i: on_frame(i, t, f)) if on_frame else None
         episodes.append(
-            run_episode(env, runner, seed + i, slot_to_camera, T, query_every, temporal_ensemble, on_frame=cb)
+            run_episode(
+                env, runner, seed + i, slot_to_camera, T, query_every, temporal_ensemble, on_frame=cb, gripper_filter=gf
+            )
         )
     wall = time.perf_counter() - t0
     env.close()
@@ -132,6 +167,7 @@ def evaluate_policy(
             "max_steps": T,
             "query_every": query_every,
             "temporal_ensemble": temporal_ensemble,
+            "gripper_filter": pcfg.get("gripper_filter"),
         },
         "episodes": episodes,
         **aggregate(episodes),

@@ -152,3 +152,7 @@ class ACT(nn.Module):
         """Normalised action chunk (B, K, A) with z = 0."""
         z = torch.zeros(qpos.shape[0], self.latent_dim, device=qpos.device)
         return self.decode(obs, qpos, z, kind).float()
+
+    def control_chunk(self, obs: dict[str, Tensor], qpos: Tensor, kind: str = "image", generator=None) -> Tensor:
+        """One action per control step (B, K, A), normalised: ACT predicts at the control rate."""
+        return self.predict(obs, qpos, kind)

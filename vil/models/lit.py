@@ -34,11 +34,50 @@ class LitPolicy(L.LightningModule):
         lr_backbone: float,
         kinds: Mapping[str, str],
         warmup_steps: int = 0,
+        ema_power: float | None = None,
     ):
         super().__init__()
         self.policy, self.normalizer = policy, normalizer
         self.optimizer_factory, self.lr_backbone = optimizer, lr_backbone
         self.kinds, self.warmup_steps = dict(kinds), warmup_steps
+        self.ema = None
+        if ema_power is not None:
+            # diffusers' EMA with Diffusion Policy's warm-up: decay = 1 - (1 + step)^-power
+            from diffusers.training_utils import EMAModel
+
+            self.ema = EMAModel(
+                [p for p in policy.parameters() if p.requires_grad],
+                power=float(ema_power),
+                use_ema_warmup=True,
+                inv_gamma=1.0,
+                max_value=0.9999,
+            )
+
+    def _trainable(self) -> list:
+        return [p for p in self.policy.parameters() if p.requires_grad]
+
+    def on_train_batch_end(self, outputs, batch, batch_idx):
+        if self.ema is not None:
+            self.ema.step(self._trainable())
+
+    def on_save_checkpoint(self, checkpoint):
+        if self.ema is not None:
+            checkpoint["ema"] = self.ema.state_dict()
+
+    def on_load_checkpoint(self, checkpoint):
+        if self.ema is not None and "ema" in checkpoint:
+            self.ema.load_state_dict(checkpoint["ema"])
+
+    def eval_state_dict(self) -> dict:
+        """The policy's weights for evaluation: the EMA average where one is kept."""
+        if self.ema is None:
+            return self.policy.state_dict()
+        params = self._trainable()
+        self.ema.store(params)
+        self.ema.copy_to(params)
+        sd = {k: v.clone() for k, v in self.policy.state_dict().items()}
+        self.ema.restore(params)
+        return sd
 
     def training_step(self, batch, batch_idx):
         out = self.policy(batch, self.kinds)
@@ -48,8 +87,9 @@ class LitPolicy(L.LightningModule):
         return out["loss"]
 
     def validation_step(self, batch, batch_idx):
-        # L1 of the z = 0 prediction: what the evaluator executes
-        pred = self.policy.predict(batch["obs"], batch["qpos"], self.kinds)
+        # L1 of the executed prediction (ACT: z = 0; diffusion: a seeded DDIM sample)
+        g = torch.Generator().manual_seed(batch_idx)
+        pred = self.policy.control_chunk(batch["obs"], batch["qpos"], self.kinds, generator=g)
         valid = (~batch["is_pad"]).unsqueeze(-1).float()
         l1 = ((pred - batch["actions"]).abs() * valid).sum() / (valid.sum() * pred.shape[-1])
         self.log("val/l1", l1, prog_bar=True, batch_size=len(batch["qpos"]))

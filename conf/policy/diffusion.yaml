@@ -1,0 +1,18 @@
+# Diffusion Policy (UMI's diffusion_policy settings as the authors ran it, REFERENCE.md §5).
+name: diffusion
+hidden: 256             # the encoder's projection width: FiLM condition = cameras x hidden + qpos
+horizon: 16             # predicted actions per chunk ...
+action_stride: 3        # ... taken every 3 control steps: a chunk spans 48 steps
+down_dims: [256, 512, 1024]
+train_steps: 100        # DDPM noise levels
+inference_steps: 16     # DDIM steps at evaluation
+ema_power: 0.75         # EMA of the weights (evaluated), Diffusion Policy's warm-up
+optimizer:
+  _target_: torch.optim.AdamW
+  _partial_: true
+  lr: 1.0e-4
+  weight_decay: 1.0e-6
+lr_backbone: 1.0e-5
+warmup_steps: 500
+query_every: 48         # re-query once a chunk is executed
+gripper_filter: [0.5, 0.7]  # close below 0.5, open above 0.7 (the authors' fix for noisy grippers)
