@@ -153,7 +153,15 @@ def evaluate_policy(
         cb = (lambda t, f, i=i: on_frame(i, t, f)) if on_frame else None
         episodes.append(
             run_episode(
-                env, runner, seed + i, slot_to_camera, T, query_every, temporal_ensemble, on_frame=cb, gripper_filter=gf
+                env,
+                runner,
+                seed + i,
+                slot_to_camera,
+                T,
+                query_every,
+                temporal_ensemble,
+                on_frame=cb,
+                gripper_filter=gf,
             )
         )
     wall = time.perf_counter() - t0

@@ -153,6 +153,8 @@ class ACT(nn.Module):
         z = torch.zeros(qpos.shape[0], self.latent_dim, device=qpos.device)
         return self.decode(obs, qpos, z, kind).float()
 
-    def control_chunk(self, obs: dict[str, Tensor], qpos: Tensor, kind: str = "image", generator=None) -> Tensor:
+    def control_chunk(
+        self, obs: dict[str, Tensor], qpos: Tensor, kind: str = "image", generator=None
+    ) -> Tensor:
         """One action per control step (B, K, A), normalised: ACT predicts at the control rate."""
         return self.predict(obs, qpos, kind)

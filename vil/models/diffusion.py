@@ -57,24 +57,51 @@ class ResBlock(nn.Module):
 
 
 class ConditionalUnet1D(nn.Module):
-    def __init__(self, action_dim: int, cond_dim: int, dims=(256, 512, 1024), step_dim: int = 128, k: int = 5,
-                 groups: int = 8):
+    def __init__(
+        self,
+        action_dim: int,
+        cond_dim: int,
+        dims=(256, 512, 1024),
+        step_dim: int = 128,
+        k: int = 5,
+        groups: int = 8,
+    ):
         super().__init__()
-        self.step = nn.Sequential(SinusoidalEmbedding(step_dim), nn.Linear(step_dim, 4 * step_dim), nn.Mish(),
-                                  nn.Linear(4 * step_dim, step_dim))
+        self.step = nn.Sequential(
+            SinusoidalEmbedding(step_dim),
+            nn.Linear(step_dim, 4 * step_dim),
+            nn.Mish(),
+            nn.Linear(4 * step_dim, step_dim),
+        )
         c = step_dim + cond_dim
         chans = [action_dim, *dims]
         self.down = nn.ModuleList()
         for i, (a, b) in enumerate(zip(chans[:-1], chans[1:], strict=True)):
             last = i == len(dims) - 1
-            self.down.append(nn.ModuleList([ResBlock(a, b, c, k, groups), ResBlock(b, b, c, k, groups),
-                                            nn.Conv1d(b, b, 3, 2, 1) if not last else nn.Identity()]))
-        self.mid = nn.ModuleList([ResBlock(dims[-1], dims[-1], c, k, groups), ResBlock(dims[-1], dims[-1], c, k, groups)])
+            self.down.append(
+                nn.ModuleList(
+                    [
+                        ResBlock(a, b, c, k, groups),
+                        ResBlock(b, b, c, k, groups),
+                        nn.Conv1d(b, b, 3, 2, 1) if not last else nn.Identity(),
+                    ]
+                )
+            )
+        self.mid = nn.ModuleList(
+            [ResBlock(dims[-1], dims[-1], c, k, groups), ResBlock(dims[-1], dims[-1], c, k, groups)]
+        )
         self.up = nn.ModuleList()
         rev = list(reversed(dims))
         for a, b in zip(rev[:-1], rev[1:], strict=True):
-            self.up.append(nn.ModuleList([ResBlock(2 * a, b, c, k, groups), ResBlock(b, b, c, k, groups),
-                                          nn.ConvTranspose1d(b, b, 4, 2, 1)]))
+            self.up.append(
+                nn.ModuleList(
+                    [
+                        ResBlock(2 * a, b, c, k, groups),
+                        ResBlock(b, b, c, k, groups),
+                        nn.ConvTranspose1d(b, b, 4, 2, 1),
+                    ]
+                )
+            )
         self.out = nn.Sequential(ConvBlock(dims[0], dims[0], k, groups), nn.Conv1d(dims[0], action_dim, 1))
 
     def forward(self, x: Tensor, t: Tensor, cond: Tensor) -> Tensor:
@@ -111,15 +138,21 @@ class DiffusionPolicy(nn.Module):
         from diffusers import DDIMScheduler, DDPMScheduler
 
         if horizon % (2 ** (len(down_dims) - 1)):
-            raise ValueError(f"horizon {horizon} must be divisible by 2^{len(down_dims) - 1} (the U-Net's downsamplings)")
+            raise ValueError(
+                f"horizon {horizon} must be divisible by 2^{len(down_dims) - 1} (the U-Net's downsamplings)"
+            )
         self.encoder = encoder
         self.state_dim, self.action_dim = state_dim, action_dim
         self.horizon, self.stride = horizon, action_stride
         self.chunk_size = horizon * action_stride  # control steps a chunk spans (what the data module serves)
         cond = encoder.hidden * len(encoder.cameras) + state_dim
         self.unet = ConditionalUnet1D(action_dim, cond, tuple(down_dims))
-        kw = dict(num_train_timesteps=train_steps, beta_schedule=beta_schedule, clip_sample=True,
-                  prediction_type="epsilon")
+        kw = dict(
+            num_train_timesteps=train_steps,
+            beta_schedule=beta_schedule,
+            clip_sample=True,
+            prediction_type="epsilon",
+        )
         self.train_sched = DDPMScheduler(**kw)
         self.infer_sched = DDIMScheduler(**kw)
         self.inference_steps = inference_steps
@@ -151,7 +184,11 @@ class DiffusionPolicy(nn.Module):
         return x.float()
 
     @torch.no_grad()
-    def control_chunk(self, obs, qpos: Tensor, kind="image", generator: torch.Generator | None = None) -> Tensor:
+    def control_chunk(
+        self, obs, qpos: Tensor, kind="image", generator: torch.Generator | None = None
+    ) -> Tensor:
         """(B, horizon * stride, A): the strided prediction linearly interpolated to every control step."""
         x = self.predict(obs, qpos, kind, generator)
-        return F.interpolate(x.transpose(1, 2), scale_factor=self.stride, mode="linear", align_corners=False).transpose(1, 2)
+        return F.interpolate(
+            x.transpose(1, 2), scale_factor=self.stride, mode="linear", align_corners=False
+        ).transpose(1, 2)

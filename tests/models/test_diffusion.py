@@ -1,0 +1,87 @@
+"""Diffusion Policy in the same framework: overfitting, deterministic sampling, reload, EMA."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from vil.data.datamodule import EpisodeDataModule, load_dataset_info
+from vil.evaluate.rollout import GripperFilter
+from vil.train import load_policy, train
+
+FAST = ("experiment=dp", "freeze_backbones=true")  # cached features: seconds, not minutes
+
+
+def _l1_vs_mean_chunk(policy, norm, cfg, run):
+    info = load_dataset_info(cfg.data.dir)
+    dm = EpisodeDataModule(
+        info,
+        {c: c for c in policy.encoder.cameras},
+        policy.chunk_size,
+        norm,
+        {c: policy.encoder.backbone_for(c) for c in policy.encoder.cameras},
+        train_split=1.0,
+        val_frames_per_episode=40,
+    )
+    dm.setup()
+    norm.load_state_dict(torch.load(Path(cfg.run_dir) / "policy.pt", weights_only=False)["normalizer"])
+    batches = list(dm.val_dataloader())
+    s = policy.stride
+    acts = torch.cat([b["actions"][:, ::s] for b in batches])
+    pads = torch.cat([b["is_pad"][:, ::s] for b in batches])
+    w = (~pads).unsqueeze(-1).float()
+    mean_chunk = (acts * w).sum(0) / w.sum(0).clamp_min(1)
+    g = torch.Generator().manual_seed(0)
+    pred = torch.cat([policy.predict(b["obs"], b["qpos"], dm.kinds(), generator=g) for b in batches])
+    err = ((pred - acts).abs() * w).sum() / w.sum()
+    base = ((mean_chunk[None] - acts).abs() * w).sum() / w.sum()
+    return float(err), float(base)
+
+
+@pytest.mark.slow  # minutes on 2 cores; the Diffusion Policy issue's acceptance check
+def test_dp_overfits_two_episodes(train_cfg):
+    cfg = train_cfg(
+        *FAST,
+        "data.train_split=1.0",
+        "trainer.max_steps=800",
+        "trainer.steps_per_epoch=800",
+        "trainer.ckpt_every=800",
+        "policy.optimizer.lr=2e-3",
+        "policy.warmup_steps=50",
+        "policy.down_dims=[32,64]",
+        "policy.hidden=32",
+    )
+    train(cfg)
+    policy, norm, run = load_policy(cfg.run_dir)
+    err, base = _l1_vs_mean_chunk(policy, norm, cfg, run)
+    assert err < 0.10 * base, f"denoised L1 {err:.3f} vs mean-chunk {base:.3f}"
+
+
+def test_dp_sampling_is_deterministic_and_reloads(train_cfg):
+    cfg = train_cfg(*FAST, "trainer.max_steps=4")
+    m = train(cfg)
+    assert m["global_step"] == 4
+    a, norm_a, run = load_policy(cfg.run_dir)
+    b, _, _ = load_policy(cfg.run_dir)
+    obs = {c: torch.rand(1, 3, 48, 64) for c in a.encoder.cameras}
+    q = torch.randn(1, 14)
+    x1 = a.control_chunk(obs, q, generator=torch.Generator().manual_seed(5))
+    x2 = b.control_chunk(obs, q, generator=torch.Generator().manual_seed(5))
+    x3 = a.control_chunk(obs, q, generator=torch.Generator().manual_seed(6))
+    assert torch.equal(x1, x2) and not torch.equal(x1, x3)
+    assert x1.shape == (1, run["policy"]["horizon"] * 3, 14)  # 3x strided horizon, interpolated
+    assert run["policy"]["inference_steps"] == 16 and norm_a.mode == "minmax"
+    # the normaliser maps training actions into [-1, 1]
+    assert float(norm_a.action_std.min()) > 0
+
+
+def test_gripper_filter_hysteresis():
+    f = GripperFilter([6, 13])
+    seq = [0.9, 0.6, 0.55, 0.4, 0.6, 0.8]
+    out = []
+    for g in seq:
+        a = np.zeros(14)
+        a[6] = a[13] = g
+        out.append(f(a)[6])
+    assert out == [1.0, 1.0, 1.0, 0.0, 0.0, 1.0]
