@@ -1,6 +1,7 @@
 # Root config of `python -m vil.eval run_dir=<run> viewpoints=[same,symmetric,novel]`.
 # The run folder brings everything else (task, image size, policy); viewpoints are option names of
-# conf/viewpoint/. Results: <run_dir>/eval/<viewpoint option>/metrics.json.
+# conf/viewpoint/. Results: <run_dir>/eval/<viewpoint option>/metrics.json (checkpoint=final), else
+# <run_dir>/eval/<checkpoint>/<viewpoint option>/metrics.json.
 defaults:
   - _self_
   - paths: default

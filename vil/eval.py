@@ -52,7 +52,8 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
                 "train_seed": run_cfg.get("seed"),
             }
         )
-        out = run_dir / "eval" / str(option)
+        ck = str(cfg.checkpoint)
+        out = run_dir / "eval" / str(option) if ck == "final" else run_dir / "eval" / ck / str(option)
         out.mkdir(parents=True, exist_ok=True)
         tmp = out / "metrics.json.partial"
         tmp.write_text(json.dumps(res, indent=2))

@@ -136,6 +136,23 @@ class Backbone(nn.Module):
         with torch.no_grad():
             return tuple(self.forward(torch.zeros(1, 3, height, width)).shape[-2:])
 
+    def _torchvision(self, arch: str, weights: str | None) -> nn.Module:
+        """A torchvision model: ImageNet weights through its weight enum, a local file, or random init."""
+        import torchvision
+
+        fn = getattr(torchvision.models, arch)
+        if weights == "imagenet":
+            enum = torchvision.models.get_model_weights(arch).IMAGENET1K_V1
+            try:
+                return fn(weights=enum)
+            except Exception as e:
+                where = f"{torch.hub.get_dir()}/checkpoints/{Path(enum.url).name} (from {enum.url})"
+                raise _missing_weights(self.name, str(e), where) from e
+        net = fn(weights=None)
+        if weights:
+            self._load_file(net, weights)
+        return net
+
     def _load_file(self, module: nn.Module, path: str) -> None:
         p = Path(path)
         if not p.is_file():
@@ -154,23 +171,7 @@ class ResNet(Backbone):
     arch = "resnet18"
 
     def build_trunk(self, weights):
-        import torchvision
-
-        fn = getattr(torchvision.models, self.arch)
-        enum = torchvision.models.get_model_weights(self.arch).IMAGENET1K_V1
-        if weights == "imagenet":
-            try:
-                net = fn(weights=enum)
-            except Exception as e:
-                raise _missing_weights(
-                    self.name,
-                    str(e),
-                    f"{torch.hub.get_dir()}/checkpoints/{Path(enum.url).name} (from {enum.url})",
-                ) from e
-        else:
-            net = fn(weights=None)
-            if weights:
-                self._load_file(net, weights)
+        net = self._torchvision(self.arch, weights)
         FrozenBatchNorm2d.convert(net)
         return nn.Sequential(*(list(net.children())[:-2]))  # up to layer4
 
@@ -190,23 +191,7 @@ class SwinT(Backbone):
     name, trunk_channels = "swin_t", 768
 
     def build_trunk(self, weights):
-        import torchvision
-
-        enum = torchvision.models.Swin_T_Weights.IMAGENET1K_V1
-        if weights == "imagenet":
-            try:
-                net = torchvision.models.swin_t(weights=enum)
-            except Exception as e:
-                raise _missing_weights(
-                    self.name,
-                    str(e),
-                    f"{torch.hub.get_dir()}/checkpoints/{Path(enum.url).name} (from {enum.url})",
-                ) from e
-        else:
-            net = torchvision.models.swin_t(weights=None)
-            if weights:
-                self._load_file(net, weights)
-        return net.features  # NHWC, before the final norm
+        return self._torchvision("swin_t", weights).features  # NHWC, before the final norm
 
     def trunk_features(self, x):
         return self.trunk(x).permute(0, 3, 1, 2)
