@@ -158,6 +158,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         dm.kinds(),
         warmup_steps=int(cfg.policy.warmup_steps),
         ema_power=cfg.policy.get("ema_power"),
+        lr_schedule=str(cfg.policy.get("lr_schedule", "constant")),
+        total_steps=max_steps,
     )
     ckpt_dir = run_dir / "checkpoints"
     callbacks = [

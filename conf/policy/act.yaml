@@ -16,6 +16,7 @@ optimizer:
   lr: 1.0e-5
   weight_decay: 1.0e-4
 lr_backbone: 5.0e-6
+lr_schedule: constant  # constant | cosine (decay to 0 at the last step, after warm-up)
 warmup_steps: 0
 query_every: 35         # evaluation: execute 35 of each chunk, then re-query (the authors' sim protocol)
 ema_power: null         # null: no weight averaging (ACT)

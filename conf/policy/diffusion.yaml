@@ -13,6 +13,7 @@ optimizer:
   lr: 1.0e-4
   weight_decay: 1.0e-6
 lr_backbone: 1.0e-5
+lr_schedule: constant  # constant | cosine (decay to 0 at the last step, after warm-up)
 warmup_steps: 500
 query_every: 48         # re-query once a chunk is executed
 gripper_filter: [0.5, 0.7]  # close below 0.5, open above 0.7 (the authors' fix for noisy grippers)

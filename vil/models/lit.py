@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -35,11 +36,18 @@ class LitPolicy(L.LightningModule):
         kinds: Mapping[str, str],
         warmup_steps: int = 0,
         ema_power: float | None = None,
+        lr_schedule: str = "constant",
+        total_steps: int | None = None,
     ):
         super().__init__()
         self.policy, self.normalizer = policy, normalizer
         self.optimizer_factory, self.lr_backbone = optimizer, lr_backbone
         self.kinds, self.warmup_steps = dict(kinds), warmup_steps
+        if lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"unknown lr_schedule {lr_schedule!r}; valid: ['constant', 'cosine']")
+        if lr_schedule == "cosine" and not total_steps:
+            raise ValueError("lr_schedule=cosine needs the run's total number of steps")
+        self.lr_schedule, self.total_steps = lr_schedule, total_steps
         self.ema = None
         if ema_power is not None:
             # diffusers' EMA with Diffusion Policy's warm-up: decay = 1 - (1 + step)^-power
@@ -94,6 +102,16 @@ class LitPolicy(L.LightningModule):
         l1 = ((pred - batch["actions"]).abs() * valid).sum() / (valid.sum() * pred.shape[-1])
         self.log("val/l1", l1, prog_bar=True, batch_size=len(batch["qpos"]))
 
+    def lr_factor(self, step: int) -> float:
+        """Linear warm-up, then constant or cosine decay to zero at `total_steps`."""
+        w = self.warmup_steps
+        if step < w:
+            return (step + 1) / w
+        if self.lr_schedule == "constant":
+            return 1.0
+        frac = min(1.0, (step - w) / max(1, self.total_steps - w))
+        return 0.5 * (1.0 + math.cos(math.pi * frac))
+
     def configure_optimizers(self):
         lr = (
             self.optimizer_factory.keywords.get("lr", 1e-4)
@@ -101,8 +119,7 @@ class LitPolicy(L.LightningModule):
             else 1e-4
         )
         opt = self.optimizer_factory(param_groups(self.policy, lr, self.lr_backbone))
-        if self.warmup_steps <= 0:
+        if self.warmup_steps <= 0 and self.lr_schedule == "constant":
             return opt
-        w = self.warmup_steps
-        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / w))
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, self.lr_factor)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
