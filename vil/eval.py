@@ -50,6 +50,9 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
                 "experiment": run_cfg.get("experiment_name"),
                 "task": run_cfg["task"]["name"],
                 "train_seed": run_cfg.get("seed"),
+                "checkpoint_step": run_cfg.get(
+                    "checkpoint_step", run_cfg["trainer"].get("max_steps_resolved")
+                ),
             }
         )
         ck = str(cfg.checkpoint)
