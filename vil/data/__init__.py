@@ -1,0 +1,1 @@
+"""Episode files, collection, the training data module and normaliser."""

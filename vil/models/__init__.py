@@ -1,0 +1,1 @@
+"""Policies and their parts: backbones, encoders, ACT, Diffusion Policy, the Lightning module."""
