@@ -81,6 +81,19 @@ def samples_per_s(policy, batch, kind: str, steps: int, bf16: bool) -> float:
     return len(batch["qpos"]) / statistics.median(ts)
 
 
+def chunk_latency_ms(policy, hw: tuple[int, int], repeats: int) -> float:
+    """Median wall time of one action chunk at batch 1 (live backbones), after one warm-up call."""
+    obs = {c: torch.rand(1, 3, *hw) for c in policy.encoder.cameras}
+    q = torch.randn(1, 14)
+    policy.predict(obs, q)
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        policy.predict(obs, q)
+        ts.append(time.perf_counter() - t)
+    return 1e3 * statistics.median(ts)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=5)
@@ -119,24 +132,9 @@ def main() -> None:
     res["training"] = train
     lat = {}
     for hw in ((96, 128), (480, 640)):
-        p = _policy(_cfg("vil", "quick")).eval()
-        obs = {c: torch.rand(1, 3, *hw) for c in p.encoder.cameras}
-        q = torch.randn(1, 14)
-        p.predict(obs, q)
-        ts = []
-        for _ in range(5):
-            t = time.perf_counter()
-            p.predict(obs, q)
-            ts.append(time.perf_counter() - t)
-        lat[f"vil_quick_model/{hw[0]}x{hw[1]}"] = 1e3 * statistics.median(ts)
-        p = _policy(_cfg("vil", "paper")).eval()
-        p.predict(obs, q)
-        ts = []
-        for _ in range(3):
-            t = time.perf_counter()
-            p.predict(obs, q)
-            ts.append(time.perf_counter() - t)
-        lat[f"vil_paper_model/{hw[0]}x{hw[1]}"] = 1e3 * statistics.median(ts)
+        for preset, repeats in (("quick", 5), ("paper", 3)):
+            p = _policy(_cfg("vil", preset)).eval()
+            lat[f"vil_{preset}_model/{hw[0]}x{hw[1]}"] = chunk_latency_ms(p, hw, repeats)
     res["chunk_latency_ms_batch1"] = lat
     print(lat)
     old = json.loads(args.out.read_text()) if args.out.exists() else {}
