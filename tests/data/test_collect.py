@@ -46,7 +46,12 @@ def _cli(tmp_path, *args, **kw):
     env = dict(os.environ, MUJOCO_GL="egl")
     return subprocess.Popen(
         [sys.executable, "-m", "vil.collect", f"paths.root_dir={tmp_path}", "preset=smoke", *args],
-        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True, **kw,
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+        **kw,
     )
 
 
@@ -101,8 +106,9 @@ def test_parallel_workers_give_identical_episodes(compose_cfg):
     run_collect(one)
     run_collect(two)
     for i in range(2):
-        with EpisodeReader(Path(one.data.dir) / f"episode_{i}.hdf5") as a, EpisodeReader(
-            Path(two.data.dir) / f"episode_{i}.hdf5"
-        ) as b:
+        with (
+            EpisodeReader(Path(one.data.dir) / f"episode_{i}.hdf5") as a,
+            EpisodeReader(Path(two.data.dir) / f"episode_{i}.hdf5") as b,
+        ):
             np.testing.assert_array_equal(a.action, b.action)
             np.testing.assert_array_equal(a.images("left")[200], b.images("left")[200])

@@ -71,8 +71,13 @@ def _init_worker(spec: CollectSpec, out_dir: str) -> None:
     from vil.sim.viewpoints import path_from_config
 
     vps = {name: path_from_config(cfg) for name, cfg in spec.viewpoints.items()}
-    kw = dict(viewpoints=vps, height=spec.height, width=spec.width, shadows=spec.shadows,
-              multisample=spec.multisample)
+    kw = dict(
+        viewpoints=vps,
+        height=spec.height,
+        width=spec.width,
+        shadows=spec.shadows,
+        multisample=spec.multisample,
+    )
     _W["joint"] = AlohaEnv(spec.task, **kw)
     _W["ee"] = AlohaEnv(spec.task, control="ee", weld_torquescale=spec.weld_torquescale)
     _W["spec"], _W["out"] = spec, Path(out_dir)
@@ -116,16 +121,24 @@ def _record(i: int) -> dict[str, Any]:
         attrs=attrs,
         codec=spec.codec,
     )
-    return {"index": i, "seed": seed, "success": demo.success, "max_reward": demo.max_reward,
-            "seconds": time.perf_counter() - t0}
+    return {
+        "index": i,
+        "seed": seed,
+        "success": demo.success,
+        "max_reward": demo.max_reward,
+        "seconds": time.perf_counter() - t0,
+    }
 
 
 # The declared meaning of action / qpos vectors (readers must not assume 14).
 ACTION_SPEC = {
     "kind": "joint_absolute",
     "dim": 14,
-    "names": [f"{arm}_{j}" for arm in ("left", "right") for j in
-              ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate", "gripper")],
+    "names": [
+        f"{arm}_{j}"
+        for arm in ("left", "right")
+        for j in ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate", "gripper")
+    ],
     "gripper_indices": [6, 13],
     "gripper": "normalised, 0 = closed, 1 = open",
 }
@@ -147,7 +160,9 @@ def collect(
     ident_path = out / "dataset.json"
     if ident_path.exists():
         old = json.loads(ident_path.read_text())
-        diff = {k: (old.get(k), v) for k, v in spec.identity().items() if old.get(k) != json.loads(json.dumps(v))}
+        diff = {
+            k: (old.get(k), v) for k, v in spec.identity().items() if old.get(k) != json.loads(json.dumps(v))
+        }
         if diff:
             lines = "; ".join(f"{k}: folder has {a!r}, asked {b!r}" for k, (a, b) in diff.items())
             raise ValueError(f"{out} holds a different dataset ({lines}); choose another data.name or folder")
@@ -167,8 +182,13 @@ def collect(
 def _run(spec: CollectSpec, out: Path, todo: Sequence[int], workers: int, progress: bool) -> list[dict]:
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    cols = [TextColumn(f"{spec.task} [{spec.height}x{spec.width}]"), BarColumn(), MofNCompleteColumn(),
-            TextColumn("success {task.fields[ok]}/{task.completed}"), TimeRemainingColumn()]
+    cols = [
+        TextColumn(f"{spec.task} [{spec.height}x{spec.width}]"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("success {task.fields[ok]}/{task.completed}"),
+        TimeRemainingColumn(),
+    ]
     results = []
     with Progress(*cols, disable=not progress) as bar:
         job = bar.add_task("collect", total=len(todo), ok=0)
@@ -201,8 +221,15 @@ def write_manifest(
     for i in range(spec.num_episodes):
         with EpisodeReader(episode_path(out, i)) as r:
             a = r.attrs
-            episodes.append({"index": i, "seed": int(a["seed"]), "success": bool(a["success"]),
-                             "max_reward": int(a["max_reward"]), "file": episode_path(out, i).name})
+            episodes.append(
+                {
+                    "index": i,
+                    "seed": int(a["seed"]),
+                    "success": bool(a["success"]),
+                    "max_reward": int(a["max_reward"]),
+                    "file": episode_path(out, i).name,
+                }
+            )
     rate = float(np.mean([e["success"] for e in episodes])) if episodes else 0.0
     secs = [r["seconds"] for r in results]
     manifest = {
@@ -215,8 +242,11 @@ def write_manifest(
         "config": config,
         "action_spec": ACTION_SPEC,
         "episodes": episodes,
-        "last_run": {"recorded": new, "wall_seconds": wall,
-                     "median_episode_seconds": float(np.median(secs)) if secs else None},
+        "last_run": {
+            "recorded": new,
+            "wall_seconds": wall,
+            "median_episode_seconds": float(np.median(secs)) if secs else None,
+        },
     }
     atomic_write_json(out / "manifest.json", manifest)
     return manifest

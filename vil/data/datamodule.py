@@ -51,7 +51,9 @@ def load_dataset_info(root: str | Path) -> DatasetInfo:
     root = Path(root)
     mpath = root / "manifest.json"
     if not mpath.is_file():
-        raise FileNotFoundError(f"{root}: no manifest.json; record the dataset first (python -m vil.collect ...)")
+        raise FileNotFoundError(
+            f"{root}: no manifest.json; record the dataset first (python -m vil.collect ...)"
+        )
     m = json.loads(mpath.read_text())
     eps = [root / e["file"] for e in m["episodes"]]
     with EpisodeReader(eps[0]) as r:
@@ -96,7 +98,9 @@ def cache_key(info: DatasetInfo, cam: str, bb: Backbone, hw: tuple[int, int]) ->
 
 
 @torch.no_grad()
-def feature_cache(info: DatasetInfo, cam: str, bb: Backbone, batch: int = 64, progress: bool = True) -> np.ndarray:
+def feature_cache(
+    info: DatasetInfo, cam: str, bb: Backbone, batch: int = 64, progress: bool = True
+) -> np.ndarray:
     """Trunk features of every frame of `cam` (all episodes, in order) as a read-only fp16 memmap."""
     with EpisodeReader(info.episodes[0]) as r:
         hw = tuple(r.images(cam).shape[:2])
@@ -163,7 +167,9 @@ class EpisodeStore:
             padded[i, : len(a)] = a
         self.actions = torch.from_numpy(padded)  # (E, T + K, A)
         self.frames = {s: torch.from_numpy(np.concatenate(v)) for s, v in frames.items()}
-        self.kinds = {s: ("trunk" if features is not None and cam in features else "image") for s, cam in slots.items()}
+        self.kinds = {
+            s: ("trunk" if features is not None and cam in features else "image") for s, cam in slots.items()
+        }
         self.raw_qpos, self.raw_actions = np.concatenate(qpos), np.concatenate(act)
 
     @property
@@ -201,7 +207,14 @@ class RandomFrames(IterableDataset):
     """`steps` batches of random (episode, t); mode "episodes" = one random frame per episode per pass."""
 
     def __init__(self, store: EpisodeStore, norm: Normalizer, batch: int, steps: int, mode: str, seed: int):
-        self.store, self.norm, self.batch, self.steps, self.mode, self.seed = store, norm, batch, steps, mode, seed
+        self.store, self.norm, self.batch, self.steps, self.mode, self.seed = (
+            store,
+            norm,
+            batch,
+            steps,
+            mode,
+            seed,
+        )
         self.epoch = 0
 
     def __len__(self) -> int:
@@ -264,7 +277,9 @@ class EpisodeDataModule(L.LightningDataModule):
             raise ValueError(f"unknown epoch_mode {epoch_mode!r}; valid: ['episodes', 'steps']")
         missing = sorted({c for c in [*slots.values(), *(val_slots or {}).values()] if c not in info.cameras})
         if missing:
-            raise ValueError(f"{info.root}: cameras {missing} were not recorded; recorded cameras: {info.cameras}")
+            raise ValueError(
+                f"{info.root}: cameras {missing} were not recorded; recorded cameras: {info.cameras}"
+            )
         self.info, self.slots, self.chunk, self.norm = info, dict(slots), chunk, normalizer
         self.backbones, self.batch_size, self.steps_per_epoch = backbones, batch_size, steps_per_epoch
         self.epoch_mode, self.seed, self.progress = epoch_mode, seed, progress
@@ -282,9 +297,10 @@ class EpisodeDataModule(L.LightningDataModule):
             return
         use = self.cached_slots()
         feats = {}
-        for s, cam in {**self.slots, **self.val_slots}.items():
-            if use.get(s, False):
-                feats[cam] = feature_cache(self.info, cam, self.backbones[s], progress=self.progress)
+        for slots in (self.slots, self.val_slots):  # validation may read another camera into a slot
+            for s, cam in slots.items():
+                if use.get(s, False) and cam not in feats:
+                    feats[cam] = feature_cache(self.info, cam, self.backbones[s], progress=self.progress)
         self.train_store = EpisodeStore(self.info, self.train_eps, self.slots, self.chunk, feats)
         self.val_store = EpisodeStore(self.info, self.val_eps, self.val_slots, self.chunk, feats)
         self.norm.fit(self.train_store.raw_qpos, self.train_store.raw_actions)
@@ -297,7 +313,7 @@ class EpisodeDataModule(L.LightningDataModule):
     def _fit_feature_stats(self, feats: Mapping[str, np.ndarray]) -> None:
         """Per-channel mean/std of trunk features over (a sample of) training frames, per backbone."""
         done = set()
-        for s, cam in self.slots.items():
+        for s in self.slots:
             bb = self.backbones[s]
             if id(bb) in done:
                 continue
@@ -317,8 +333,12 @@ class EpisodeDataModule(L.LightningDataModule):
         return dict(self.train_store.kinds)
 
     def train_dataloader(self) -> DataLoader:
-        ds = RandomFrames(self.train_store, self.norm, self.batch_size, self.steps_per_epoch, self.epoch_mode, self.seed)
+        ds = RandomFrames(
+            self.train_store, self.norm, self.batch_size, self.steps_per_epoch, self.epoch_mode, self.seed
+        )
         return DataLoader(ds, batch_size=None, num_workers=0)
 
     def val_dataloader(self) -> DataLoader:
-        return DataLoader(FixedFrames(self.val_store, self.norm, 64, self.val_frames), batch_size=None, num_workers=0)
+        return DataLoader(
+            FixedFrames(self.val_store, self.norm, 64, self.val_frames), batch_size=None, num_workers=0
+        )

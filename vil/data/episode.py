@@ -65,7 +65,9 @@ def write_episode(
         with h5py.File(tmp, "w") as f:
             f.attrs["sim"] = bool(attrs.get("sim", True))
             for k, v in attrs.items():
-                f.attrs[k] = v if isinstance(v, (int, float, str, bool, np.integer, np.floating)) else _json(v)
+                f.attrs[k] = (
+                    v if isinstance(v, (int, float, str, bool, np.integer, np.floating)) else _json(v)
+                )
             f.attrs["codec"] = codec
             f.attrs["compress"] = codec == "jpeg"
             obs = f.create_group("observations")
@@ -88,12 +90,16 @@ def write_episode(
     return path
 
 
-def _write_images(f: h5py.File, group: h5py.Group, cam: str, im: np.ndarray, codec: str, quality: int) -> None:
+def _write_images(
+    f: h5py.File, group: h5py.Group, cam: str, im: np.ndarray, codec: str, quality: int
+) -> None:
     T, H, W, _ = im.shape
     if codec == "jpeg":
         import cv2
 
-        enc = [cv2.imencode(".jpg", fr[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])[1].ravel() for fr in im]
+        enc = [
+            cv2.imencode(".jpg", fr[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])[1].ravel() for fr in im
+        ]
         lens = np.array([len(e) for e in enc], np.int64)
         buf = np.zeros((T, int(lens.max())), np.uint8)
         for i, e in enumerate(enc):
