@@ -153,3 +153,43 @@ def test_wandb_logger_runs_offline_without_a_key(train_cfg, monkeypatch):
     cfg = train_cfg("experiment=vil", "trainer.max_steps=2", "logger=wandb")
     train(cfg)
     assert list(Path(cfg.run_dir).rglob("offline-run-*")), "no offline wandb run folder"
+
+
+def test_leaky_validation_is_opt_in_and_reads_the_other_view(tmp_path):
+    """`data.val_exocentric=right` validates on the right camera; training still reads `left`."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from vil.collect import run_collect
+    from vil.config import CONF_DIR
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        ccfg = compose(
+            config_name="collect",
+            overrides=[
+                f"paths.root_dir={tmp_path}",
+                "preset=smoke",
+                "data.extra_cameras=[right]",
+                "data.num_episodes=2",
+            ],
+        )
+        tcfg = compose(
+            config_name="train",
+            overrides=[
+                f"paths.root_dir={tmp_path}",
+                "preset=smoke",
+                "experiment=vil",
+                "data.extra_cameras=[right]",
+                "data.name=scripted_left_48x64",
+                "data.val_exocentric=right",
+                "trainer.max_steps=2",
+            ],
+        )
+    GlobalHydra.instance().clear()
+    run_collect(ccfg)
+    train(tcfg)
+    saved = (Path(tcfg.run_dir) / "config.yaml").read_text()
+    assert "val_cameras:\n    wrist: wrist\n    left: right" in saved
+    assert len(list((Path(ccfg.data.dir) / "features").glob("left-*.npy"))) == 1
+    assert len(list((Path(ccfg.data.dir) / "features").glob("right-*.npy"))) == 1
