@@ -17,6 +17,7 @@ policy:
     lr: 2.0e-4
   lr_backbone: 2.0e-4
   warmup_steps: 100
+  lr_schedule: cosine   # measured: constant 2e-4 makes the last checkpoint a lottery (experiments/quick_steps)
   down_dims: [64, 128, 256]   # diffusion policy (ignored by ACT)
 trainer:
   max_steps: 2000
