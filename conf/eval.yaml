@@ -1,7 +1,10 @@
 # Root config of `python -m vil.eval run_dir=<run> viewpoints=[same,symmetric,novel]`.
-# The run folder brings everything else (task, image size, policy); viewpoints are option names of
-# conf/viewpoint/. Results: <run_dir>/eval/<viewpoint option>/metrics.json (checkpoint=final), else
-# <run_dir>/eval/<checkpoint>/<viewpoint option>/metrics.json.
+# The run folder brings everything else (task, image size, policy). `viewpoints` lists evaluation
+# conditions: option names of conf/viewpoint/ (same, symmetric, novel, orbit, wobble, ...), `grid`
+# (every point of `grid` below, relative to the run's training view) or one point `grid/az+30`.
+# Results: <run_dir>/eval/<condition>/metrics.json (+ videos/), grid: eval/grid/<point>/ plus
+# eval/grid/summary.json and grid.png; checkpoint!=final puts everything under eval/<checkpoint>/.
+# A condition whose metrics.json already holds the same protocol is skipped (overwrite=true redoes it).
 defaults:
   - _self_
   - paths: default
@@ -14,6 +17,13 @@ seed: 1000               # evaluation seeds seed, seed+1, ...: the same initial 
 query_every: null        # null: the policy's own (ACT: 35 of each 100-chunk, the authors' sim protocol; DP: 48)
 temporal_ensemble: false # ACT's alternative: query every step, exp(-0.01 i) weights
 max_steps: null          # null: the task's eval_len (cube 400, insertion 400; the authors used 700)
+videos: 2                # the first trials per condition also written as mp4 (exocentric | wrist views)
+video_stride: 2          # render every 2nd step for videos (25 fps); the policy still sees query steps only
+grid:                    # offsets from the training view (the evaluation issue's grid)
+  azimuth: [-90, -60, -45, -30, -15, 0, 15, 30, 45, 60, 90]
+  elevation: [-15, 15]
+  distance: [-0.2, 0.2]  # fractions of the training view's distance
+overwrite: false
 threads: 2
 progress: true
 

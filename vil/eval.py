@@ -1,4 +1,10 @@
-"""`python -m vil.eval run_dir=<run> viewpoints=[same,symmetric,novel]` → <run>/eval/<view>/metrics.json"""
+"""`python -m vil.eval run_dir=<run> viewpoints=[same,symmetric,novel,grid,orbit,wobble]`
+
+Writes <run>/eval/<condition>/metrics.json per condition (see conf/eval.yaml), videos of the first
+trials, and for the grid a summary (area under the success-vs-azimuth curve, first offset below 50 %)
+with its plot. Finished conditions with the same protocol are skipped, so an interrupted evaluation
+resumes where it stopped.
+"""
 
 from __future__ import annotations
 
@@ -10,62 +16,132 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig
 
-from vil.config import ensure_render_backend
+from vil.config import ensure_render_backend, to_dict
+
+__all__ = ["run_eval", "eval_dir"]
+
+
+def eval_dir(run_dir: str | Path, checkpoint: str = "final") -> Path:
+    base = Path(run_dir) / "eval"
+    return base if checkpoint == "final" else base / checkpoint
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_text(json.dumps(obj, indent=2))
+    os.replace(tmp, path)
+
+
+def _protocol_key(res: dict[str, Any]) -> dict[str, Any]:
+    p = res.get("protocol", {})
+    return {
+        "seeds": p.get("seeds"),
+        "max_steps": p.get("max_steps"),
+        "query_every": p.get("query_every"),
+        "temporal_ensemble": p.get("temporal_ensemble"),
+        "checkpoint_step": res.get("checkpoint_step"),
+        "viewpoint_path": res.get("viewpoint_path"),
+    }
 
 
 def run_eval(cfg: DictConfig) -> dict[str, Any]:
     ensure_render_backend()
     import torch
 
+    from vil.evaluate.conditions import expand_conditions, grid_summary
     from vil.evaluate.rollout import evaluate_policy
-    from vil.sim.gym_env import load_viewpoint
     from vil.sim.viewpoints import path_from_config
     from vil.train import load_policy
 
     torch.set_num_threads(int(cfg.threads))
     run_dir = Path(cfg.run_dir)
-    policy, norm, run_cfg = load_policy(run_dir, str(cfg.checkpoint))
-    results = {}
-    for option in cfg.viewpoints:
-        vp = load_viewpoint(str(option))
-        res = evaluate_policy(
-            policy,
-            norm,
-            run_cfg,
-            vp["name"],
-            path_from_config(vp),
-            n_trials=int(cfg.n_trials),
-            seed=int(cfg.seed),
-            query_every=cfg.query_every,
-            temporal_ensemble=bool(cfg.temporal_ensemble),
-            max_steps=cfg.max_steps,
-            progress=bool(cfg.progress),
-        )
+    ck = str(cfg.checkpoint)
+    policy, norm, run_cfg = load_policy(run_dir, ck)
+    grid = to_dict(cfg.grid) if cfg.get("grid") else None
+    conditions = expand_conditions(list(cfg.viewpoints), run_cfg["viewpoint"], grid)
+    ckpt_step = run_cfg.get("checkpoint_step", run_cfg["trainer"].get("max_steps_resolved"))
+    n, seed = int(cfg.n_trials), int(cfg.seed)
+    results: dict[str, Any] = {}
+    for cond in conditions:
+        out = eval_dir(run_dir, ck) / cond.label
+        path = path_from_config(cond.viewpoint)
+        if (out / "metrics.json").exists() and not cfg.overwrite:
+            old = json.loads((out / "metrics.json").read_text())
+            want = {
+                "seeds": [seed, seed + n - 1],
+                "max_steps": old["protocol"]["max_steps"] if cfg.max_steps is None else int(cfg.max_steps),
+                "query_every": old["protocol"]["query_every"]
+                if cfg.query_every is None
+                else int(cfg.query_every),
+                "temporal_ensemble": bool(cfg.temporal_ensemble),
+                "checkpoint_step": ckpt_step,
+                "viewpoint_path": path.describe(),
+            }
+            if _protocol_key(old) == want:
+                print(f"{cond.label}: done before ({old['successes']}/{old['n']}), skipped")
+                results[cond.label] = old
+                continue
+        try:
+            res = evaluate_policy(
+                policy,
+                norm,
+                run_cfg,
+                cond.viewpoint["name"],
+                path,
+                n_trials=n,
+                seed=seed,
+                query_every=cfg.query_every,
+                temporal_ensemble=bool(cfg.temporal_ensemble),
+                max_steps=cfg.max_steps,
+                progress=bool(cfg.progress),
+                videos=int(cfg.videos),
+                video_dir=out / "videos",
+                video_stride=int(cfg.video_stride),
+            )
+        except ValueError as e:
+            if cond.group != "grid" or "visible" not in str(e):
+                raise
+            # a grid point from which the scene cannot be seen is recorded as such, not evaluated
+            res = {"refused": str(e), "n": 0, "successes": 0, "success_rate": None, "protocol": {}}
         res.update(
             {
-                "viewpoint_option": str(option),
-                "checkpoint": str(cfg.checkpoint),
+                "condition": cond.label,
+                "group": cond.group,
+                "grid": {"axis": cond.axis, "offset": cond.offset} if cond.group == "grid" else None,
+                "checkpoint": ck,
                 "run_dir": str(run_dir),
                 "weights": run_cfg.get("weights"),
                 "experiment": run_cfg.get("experiment_name"),
                 "task": run_cfg["task"]["name"],
                 "train_seed": run_cfg.get("seed"),
-                "checkpoint_step": run_cfg.get(
-                    "checkpoint_step", run_cfg["trainer"].get("max_steps_resolved")
-                ),
+                "checkpoint_step": ckpt_step,
             }
         )
-        ck = str(cfg.checkpoint)
-        out = run_dir / "eval" / str(option) if ck == "final" else run_dir / "eval" / ck / str(option)
-        out.mkdir(parents=True, exist_ok=True)
-        tmp = out / "metrics.json.partial"
-        tmp.write_text(json.dumps(res, indent=2))
-        os.replace(tmp, out / "metrics.json")
+        _write_json(out / "metrics.json", res)
+        if res.get("refused"):
+            print(f"{cond.label}: refused ({res['refused']})")
+        else:
+            print(
+                f"{res['experiment']} {res['task']} {cond.label}: {res['successes']}/{res['n']} success, "
+                f"stages {res['stage_rates']}"
+            )
+        results[cond.label] = res
+    grid = {
+        k: v for k, v in results.items() if v.get("group") == "grid" and v.get("success_rate") is not None
+    }
+    if grid:
+        summary = grid_summary(grid)
+        summary.update(experiment=run_cfg.get("experiment_name"), task=run_cfg["task"]["name"], n_trials=n)
+        gdir = eval_dir(run_dir, ck) / "grid"
+        _write_json(gdir / "summary.json", summary)
+        from vil.plots import plot_grid
+
+        plot_grid({f"{summary['experiment']} seed{run_cfg.get('seed')}": (summary, grid)}, gdir / "grid.png")
         print(
-            f"{run_cfg.get('experiment_name')} {run_cfg['task']['name']} {option}: "
-            f"{res['successes']}/{res['n']} success, stages {res['stage_rates']}"
+            f"grid: AUC {summary.get('auc', float('nan')):.3f}, first below 50 %: "
+            f"{summary['first_below_negative']} / +{summary['first_below_positive']}"
         )
-        results[str(option)] = res
     return results
 
 

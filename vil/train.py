@@ -41,7 +41,11 @@ def build_policy(cfg: dict[str, Any], state_dim: int, action_dim: int):
     if p["name"] not in ("act", "diffusion"):
         raise ValueError(f"unknown policy {p['name']!r}; valid policies: ['act', 'diffusion']")
     encoder = build_encoder(
-        cfg["encoder_resolved"], cfg["task"]["egocentric"], cfg["viewpoint"]["name"], p["hidden"]
+        cfg["encoder_resolved"],
+        cfg["task"]["egocentric"],
+        cfg["viewpoint"]["name"],
+        p["hidden"],
+        p.get("crop"),
     )
     if p["name"] == "diffusion":
         from vil.models.diffusion import DiffusionPolicy
@@ -112,6 +116,14 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         "action_spec": info.action_spec,
         "cameras": info.cameras,
     }
+
+    fingerprint = _fingerprint(resolved)
+    previous = _finished(run_dir, fingerprint) if cfg.resume else None
+    if previous is not None:
+        print(
+            f"{run_dir}: finished before with this configuration (step {previous['global_step']}), not retrained"
+        )
+        return previous
 
     policy, normalizer = build_policy(resolved, info.state_dim, info.action_dim)
     enc = policy.encoder
@@ -215,24 +227,63 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     )
     normalizer.to_json(run_dir / "normalizer.json")
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
+    start = _start_step(ckpt_path)
+    old = json.loads((run_dir / "metrics.json").read_text()) if (run_dir / "metrics.json").exists() else {}
     out = {
         "status": "done",
+        "config_fingerprint": fingerprint,
         "global_step": trainer.global_step,
         "resumed_from": ckpt_path,
         "fit_seconds": fit_s,
         "setup_seconds": setup_s,
-        "samples_per_second": (trainer.global_step - _start_step(ckpt_path))
-        * int(tr.batch_size)
-        / max(fit_s, 1e-9),
+        "samples_per_second": (trainer.global_step - start) * int(tr.batch_size) / max(fit_s, 1e-9),
         "weights": resolved["weights"],
         "n_parameters": sum(p.numel() for p in policy.parameters()),
         "n_trainable": sum(p.numel() for p in policy.parameters() if p.requires_grad),
         **metrics,
     }
+    if trainer.global_step == start and old:  # nothing left to train: keep the real throughput figures
+        out.update({k: old[k] for k in ("fit_seconds", "samples_per_second") if k in old})
     tmp = run_dir / "metrics.json.partial"
     tmp.write_text(json.dumps(out, indent=2))
     os.replace(tmp, run_dir / "metrics.json")
     return out
+
+
+_VOLATILE = (
+    "run_dir",
+    "threads",
+    "resume",
+    "trainer.progress",
+    "logger",
+    "paths",
+    "hydra",
+    "sweep",
+    "data.dir",
+)
+
+
+def _fingerprint(resolved: dict[str, Any]) -> str:
+    """Hash of what determines the trained weights (not where they go, threads or progress bars)."""
+    import hashlib
+
+    d = json.loads(json.dumps(resolved, default=str))
+    for k in _VOLATILE:
+        head, _, tail = k.partition(".")
+        if tail:
+            d.get(head, {}).pop(tail, None)
+        else:
+            d.pop(head, None)
+    d.get("dataset", {}).pop("dir", None)
+    return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _finished(run_dir: Path, fingerprint: str) -> dict[str, Any] | None:
+    f = run_dir / "metrics.json"
+    if not (f.exists() and (run_dir / "policy.pt").exists()):
+        return None
+    m = json.loads(f.read_text())
+    return m if m.get("status") == "done" and m.get("config_fingerprint") == fingerprint else None
 
 
 def _start_step(ckpt_path: str | None) -> int:
@@ -302,7 +353,12 @@ def load_policy(run_dir: str | Path, checkpoint: str = "final"):
 
 @hydra.main(config_path="../conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    train(cfg)
+    if cfg.get("sweep"):  # a sweep cell (+sweep=table1): train, then evaluate, record the cell
+        from vil.sweep import run_cell
+
+        run_cell(cfg)
+    else:
+        train(cfg)
 
 
 if __name__ == "__main__":

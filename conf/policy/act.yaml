@@ -1,6 +1,7 @@
 # ACT as the authors configure it (REFERENCE.md §4); presets scale it down.
 name: act
 chunk_size: 100
+crop: null              # [h, w]: centre crop before the backbones (Diffusion Policy uses [224, 224])
 hidden: 512
 ff: 3200
 heads: 8

@@ -1,5 +1,6 @@
 # Diffusion Policy (UMI's diffusion_policy settings as the authors ran it, REFERENCE.md §5).
 name: diffusion
+crop: [224, 224]        # centre crop to 1:1, resized down to 224x224 (never up: 96x128 → 96x96)
 hidden: 256             # the encoder's projection width: FiLM condition = cameras x hidden + qpos
 horizon: 16             # predicted actions per chunk ...
 action_stride: 3        # ... taken every 3 control steps: a chunk spans 48 steps

@@ -26,3 +26,7 @@ trainer:
   steps_per_epoch: 10
   ckpt_every: 10
   progress: false
+preset_eval:            # sweeps at this preset: plumbing-sized rollouts
+  n_trials: 2
+  max_steps: 40
+  videos: 1

@@ -71,3 +71,18 @@ def test_weights_from_a_local_file(tmp_path):
 def test_unknown_backbone_names_valid_ones():
     with pytest.raises(ValueError, match="valid backbones: \\['resnet18', 'resnet50', 'swin_t', 'vit_s'\\]"):
         build_backbone("efficientnet")
+
+
+def test_centre_crop_keeps_the_centre_and_never_upsamples():
+    from vil.models.backbones import centre_crop
+
+    x = torch.arange(96 * 128, dtype=torch.float32).view(1, 1, 96, 128).expand(1, 3, 96, 128)
+    small = centre_crop(x, (224, 224))  # 96x128 → central 96x96, not blown up to 224
+    assert small.shape[-2:] == (96, 96)
+    assert torch.equal(small, x[..., :, 16:112])
+    big = centre_crop(torch.rand(2, 3, 480, 640), (224, 224))  # 480x640 → 480x480 → 224x224
+    assert big.shape == (2, 3, 224, 224)
+    bb = build_backbone("resnet18", crop=(224, 224))
+    assert bb(torch.rand(1, 3, 96, 128)).shape[-2:] == (3, 3)  # 96x96 through stride 32
+    with pytest.raises(ValueError, match="crop"):
+        build_backbone("resnet18", crop=(0, 224))

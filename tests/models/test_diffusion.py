@@ -34,23 +34,29 @@ def _l1_vs_mean_chunk(policy, norm, cfg, run):
     mean_chunk = (acts * w).sum(0) / w.sum(0).clamp_min(1)
     g = torch.Generator().manual_seed(0)
     pred = torch.cat([policy.predict(b["obs"], b["qpos"], dm.kinds(), generator=g) for b in batches])
-    err = ((pred - acts).abs() * w).sum() / w.sum()
-    base = ((mean_chunk[None] - acts).abs() * w).sum() / w.sum()
+    n = w.sum() * acts.shape[-1]  # per action element
+    err = ((pred - acts).abs() * w).sum() / n
+    base = ((mean_chunk[None] - acts).abs() * w).sum() / n
     return float(err), float(base)
 
 
-@pytest.mark.slow  # minutes on 2 cores; the Diffusion Policy issue's acceptance check
+@pytest.mark.slow  # ~2-4 min on 2 cores; the Diffusion Policy issue's acceptance check
 def test_dp_overfits_two_episodes(train_cfg):
+    # Measured: the smoke U-Net ([32, 64], batch 8) is still at 1.5x the mean-chunk error after 800
+    # steps; [64, 128] at batch 32 reaches 9.8 % after 3000 cosine steps and 5.5 % after 4000.
     cfg = train_cfg(
         *FAST,
         "data.train_split=1.0",
-        "trainer.max_steps=800",
-        "trainer.steps_per_epoch=800",
-        "trainer.ckpt_every=800",
-        "policy.optimizer.lr=2e-3",
-        "policy.warmup_steps=50",
-        "policy.down_dims=[32,64]",
-        "policy.hidden=32",
+        "threads=1",
+        "trainer.max_steps=4000",
+        "trainer.steps_per_epoch=4000",
+        "trainer.ckpt_every=4000",
+        "trainer.batch_size=32",
+        "policy.optimizer.lr=1.5e-3",
+        "policy.lr_schedule=cosine",
+        "policy.warmup_steps=100",
+        "policy.down_dims=[64,128]",
+        "policy.hidden=64",
     )
     train(cfg)
     policy, norm, run = load_policy(cfg.run_dir)

@@ -94,6 +94,7 @@ def cache_key(info: DatasetInfo, cam: str, bb: Backbone, hw: tuple[int, int]) ->
         "weights": _weights_id(bb.weights),
         "init_seed": bb.init_seed,
         "image_hw": list(hw),
+        **({"crop": list(bb.crop)} if bb.crop else {}),  # absent when uncropped: old caches stay valid
     }
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -69,19 +70,28 @@ def run_episode(
     ensemble_m: float = 0.01,
     on_frame: Callable[[int, dict[str, np.ndarray]], None] | None = None,
     gripper_filter: GripperFilter | None = None,
+    record_every: int | None = None,
 ) -> dict[str, Any]:
+    """One closed-loop episode. Cameras are rendered at query steps only, unless `record_every` is set:
+    then every `record_every`-th step is rendered too and handed to `on_frame` (videos; the policy
+    still sees frames at query steps only)."""
+    t_start = time.perf_counter()
     obs = env.reset(seed=seed)
+    cam_names = list(dict.fromkeys(slot_to_camera.values()))
     if gripper_filter is not None:
         gripper_filter.reset()
     max_r, chunk, t_q, queries = 0, None, 0, 0
     K = None
     history: list[tuple[int, np.ndarray]] = []
     for t in range(max_steps):
-        if temporal_ensemble or t % query_every == 0:
-            cams = env.render(list(dict.fromkeys(slot_to_camera.values())))
+        query = temporal_ensemble or t % query_every == 0
+        recording = record_every is not None and t % record_every == 0
+        if query or recording:
+            cams = env.render(cam_names)
             frames = {s: cams[c] for s, c in slot_to_camera.items()}
-            if on_frame is not None:
+            if on_frame is not None and (recording or record_every is None):
                 on_frame(t, frames)
+        if query:
             chunk = runner.chunk(obs["qpos"], frames)
             K = len(chunk)
             t_q, queries = t, queries + 1
@@ -106,6 +116,7 @@ def run_episode(
         "max_reward": int(max_r),
         "steps": t + 1,
         "queries": queries,
+        "wall_seconds": time.perf_counter() - t_start,
     }
 
 
@@ -122,8 +133,17 @@ def evaluate_policy(
     max_steps: int | None = None,
     progress: bool = True,
     on_frame: Callable[[int, int, dict[str, np.ndarray]], None] | None = None,
+    videos: int = 0,
+    video_dir: Path | None = None,
+    video_stride: int = 2,
+    record_every: int | None = None,
 ) -> dict[str, Any]:
-    """Roll out `n_trials` episodes (seeds seed, seed+1, ...) under one viewpoint; metrics dict."""
+    """Roll out `n_trials` episodes (seeds seed, seed+1, ...) under one viewpoint; metrics dict.
+
+    videos: the first `videos` trials are also written to `video_dir/trial<i>_seed<s>.mp4`, every
+    `video_stride`-th step, the evaluated exocentric view beside the wrist views. `record_every`
+    renders every that many steps in *all* trials without keeping the frames (the rendering-cost
+    benchmark)."""
     data = run_cfg["data"]
     task = run_cfg["task"]
     slots = list(policy.encoder.cameras)
@@ -149,21 +169,37 @@ def evaluate_policy(
     t0 = time.perf_counter()
     from tqdm import tqdm
 
+    order = ([exo] if exo else []) + [s for s in slots if s != exo]
+    video_files = []
     for i in tqdm(range(n_trials), desc=f"eval {viewpoint_name}", disable=not progress, leave=False):
-        cb = (lambda t, f, i=i: on_frame(i, t, f)) if on_frame else None
-        episodes.append(
-            run_episode(
-                env,
-                runner,
-                seed + i,
-                slot_to_camera,
-                T,
-                query_every,
-                temporal_ensemble,
-                on_frame=cb,
-                gripper_filter=gf,
-            )
+        clip: list[np.ndarray] = []
+        rec = record_every
+        if i < videos and video_dir is not None:
+            rec = video_stride
+
+            def cb(t, f, i=i, clip=clip):
+                clip.append(np.concatenate([f[s] for s in order], axis=1))
+                if on_frame:
+                    on_frame(i, t, f)
+        else:
+            cb = (lambda t, f, i=i: on_frame(i, t, f)) if on_frame else None
+        ep = run_episode(
+            env,
+            runner,
+            seed + i,
+            slot_to_camera,
+            T,
+            query_every,
+            temporal_ensemble,
+            on_frame=cb,
+            gripper_filter=gf,
+            record_every=rec,
         )
+        episodes.append(ep)
+        if clip:
+            video_files.append(
+                _write_video(Path(video_dir) / f"trial{i}_seed{seed + i}.mp4", clip, 50 / video_stride)
+            )
     wall = time.perf_counter() - t0
     env.close()
     return {
@@ -180,4 +216,20 @@ def evaluate_policy(
         "episodes": episodes,
         **aggregate(episodes),
         "wall_seconds": wall,
+        "videos": video_files,
     }
+
+
+def _write_video(path: Path, frames: list[np.ndarray], fps: float) -> str:
+    """mp4 (H.264 through imageio-ffmpeg), written to a temporary name and renamed when complete."""
+    import imageio.v2 as imageio
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.stem + ".partial.mp4")
+    h, w = frames[0].shape[:2]
+    pad_h, pad_w = (-h) % 16, (-w) % 16  # codec-friendly size without imageio's resize warning
+    with imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=1) as wr:
+        for f in frames:
+            wr.append_data(np.pad(f, ((0, pad_h), (0, pad_w), (0, 0))) if pad_h or pad_w else f)
+    tmp.replace(path)
+    return str(path)

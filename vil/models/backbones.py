@@ -66,6 +66,23 @@ class FrozenBatchNorm2d(nn.Module):
         return module
 
 
+def centre_crop(images: Tensor, size: tuple[int, int]) -> Tensor:
+    """Centre crop to the aspect ratio of `size` (h, w), then resize down to `size`; never upsamples.
+
+    Diffusion Policy's 224x224 centre crop: 480x640 → the central 480x480 → 224x224; at the quick
+    preset's 96x128 the same setting keeps the central 96x96 at its own resolution.
+    """
+    H, W = images.shape[-2:]
+    th, tw = size
+    scale = min(H / th, W / tw)  # the largest region of the target aspect ratio that fits
+    ch, cw = min(H, round(th * scale)), min(W, round(tw * scale))
+    y, x = (H - ch) // 2, (W - cw) // 2
+    images = images[..., y : y + ch, x : x + cw]
+    if ch > th:
+        images = F.interpolate(images, size=(th, tw), mode="bilinear", align_corners=False, antialias=True)
+    return images
+
+
 def _missing_weights(name: str, what: str, where: str) -> RuntimeError:
     return RuntimeError(
         f"backbone {name!r}: pretrained weights could not be loaded ({what}). This machine may have no "
@@ -80,9 +97,16 @@ class Backbone(nn.Module):
     trunk_channels: int = 512
     fixed_input: tuple[int, int] | None = None  # resize to this before the trunk
 
-    def __init__(self, weights: str | None = None, freeze: bool = True, init_seed: int = 0):
+    def __init__(
+        self,
+        weights: str | None = None,
+        freeze: bool = True,
+        init_seed: int = 0,
+        crop: tuple[int, int] | None = None,
+    ):
         super().__init__()
         self.weights, self.freeze, self.init_seed = weights, freeze, init_seed
+        self.crop = tuple(int(v) for v in crop) if crop else None  # centre crop (see centre_crop)
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
         with torch.random.fork_rng(devices=[]):
@@ -115,6 +139,8 @@ class Backbone(nn.Module):
         return self
 
     def preprocess(self, images: Tensor) -> Tensor:
+        if self.crop is not None:
+            images = centre_crop(images, self.crop)
         if self.fixed_input is not None and tuple(images.shape[-2:]) != self.fixed_input:
             images = F.interpolate(images, size=self.fixed_input, mode="bilinear", align_corners=False)
         return (images - self.mean) / self.std
@@ -243,10 +269,16 @@ BACKBONES: dict[str, type[Backbone]] = {c.name: c for c in (ResNet18, ResNet50, 
 
 
 def build_backbone(
-    name: str, weights: str | None = None, freeze: bool = True, init_seed: int = 0
+    name: str,
+    weights: str | None = None,
+    freeze: bool = True,
+    init_seed: int = 0,
+    crop: tuple[int, int] | None = None,
 ) -> Backbone:
     if name not in BACKBONES:
         raise ValueError(f"unknown backbone {name!r}; valid backbones: {sorted(BACKBONES)}")
     if weights in ("none", "null", "random", ""):
         weights = None
-    return BACKBONES[name](weights=weights, freeze=freeze, init_seed=init_seed)
+    if crop is not None and (len(crop) != 2 or min(crop) <= 0):
+        raise ValueError(f"crop must be [height, width] with positive sizes, got {crop!r}")
+    return BACKBONES[name](weights=weights, freeze=freeze, init_seed=init_seed, crop=crop)

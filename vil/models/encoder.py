@@ -90,16 +90,27 @@ class ImageEncoder(nn.Module):
         return self.backbone_for(cam).freeze
 
 
-def _bb(cfg: Mapping[str, Any]) -> Backbone:
+def _bb(cfg: Mapping[str, Any], crop: Sequence[int] | None = None) -> Backbone:
     return build_backbone(
-        cfg["name"], cfg.get("weights"), bool(cfg.get("freeze", True)), int(cfg.get("init_seed", 0))
+        cfg["name"],
+        cfg.get("weights"),
+        bool(cfg.get("freeze", True)),
+        int(cfg.get("init_seed", 0)),
+        tuple(crop) if crop else None,
     )
 
 
 def build_encoder(
-    cfg: Mapping[str, Any], egocentric: Sequence[str], exocentric: str | None, hidden: int
+    cfg: Mapping[str, Any],
+    egocentric: Sequence[str],
+    exocentric: str | None,
+    hidden: int,
+    crop: Sequence[int] | None = None,
 ) -> ImageEncoder:
-    """cfg: {name, egocentric: backbone cfg, exocentric: backbone cfg | null, shared: bool}."""
+    """cfg: {name, egocentric: backbone cfg, exocentric: backbone cfg | null, shared: bool}.
+
+    `crop` [h, w]: every camera's images centre-cropped before its backbone (Diffusion Policy's setting).
+    """
     ego_cfg, exo_cfg = cfg.get("egocentric"), cfg.get("exocentric")
     if not egocentric and not (exo_cfg and exocentric):
         raise ValueError(f"encoder {cfg.get('name')!r} would see no camera")
@@ -118,9 +129,9 @@ def build_encoder(
                 f"encoder {cfg.get('name')!r}: shared=true needs one backbone for every camera, "
                 f"got {ego_cfg['name']} and {exo_cfg['name']}"
             )
-        backbones = {"shared": _bb(ego_cfg)}
+        backbones = {"shared": _bb(ego_cfg, crop)}
     else:
-        backbones = {c: _bb(ego_cfg) for c in egocentric}
+        backbones = {c: _bb(ego_cfg, crop) for c in egocentric}
         if use_exo:
-            backbones[exocentric] = _bb(exo_cfg)
+            backbones[exocentric] = _bb(exo_cfg, crop)
     return ImageEncoder(cameras, exocentric if use_exo else None, backbones, hidden, shared)

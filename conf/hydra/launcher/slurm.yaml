@@ -1,0 +1,16 @@
+# A SLURM cluster through Hydra's submitit plugin: one GPU job per sweep cell.
+#   python -m vil.train -m +sweep=table1 preset=paper seed=0,1,2 hydra/launcher=slurm \
+#       hydra.launcher.partition=gpu hydra.launcher.timeout_min=600
+# Every key of hydra-submitit-launcher's SlurmQueueConf can be overridden the same way
+# (account, qos, constraint, mem_gb, array_parallelism, setup commands, ...).
+defaults:
+  - submitit_slurm
+
+partition: gpu              # your cluster's GPU partition
+gpus_per_node: 1            # GPUs per job (one cell per job)
+tasks_per_node: 1
+cpus_per_task: 8            # data loading + rendering for the evaluation
+mem_gb: 48
+timeout_min: 720            # paper preset: 20k steps at 480x640 plus 3 x 20 rollouts
+array_parallelism: 32       # cells running at once
+submitit_folder: ${hydra.sweep.dir}/.submitit/%j

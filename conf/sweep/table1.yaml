@@ -1,0 +1,37 @@
+# @package _global_
+# Table I as a Hydra multirun: experiment x task x seed; every cell trains, then evaluates each
+# condition, and records <sweep dir>/<cell>/result.json. At the end a callback writes the table.
+#   python -m vil.train -m +sweep=table1                      # quick preset, seed 0, serial
+#   python -m vil.train -m +sweep=table1 seed=0,1,2 preset=paper hydra/launcher=slurm
+#   python -m vil.train -m +sweep=table1 hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1
+# Cell folders are named by their overrides alone (not job numbers), so rerunning the same command
+# skips finished cells, resumes interrupted ones and retries failed ones.
+sweep:
+  name: table1
+  conditions: [same, symmetric, novel]  # any vil.eval condition: add grid, orbit, wobble
+  n_trials: ${oc.select:preset_eval.n_trials,20}     # the paper: 20 trials per view and seed
+  eval_seed: 1000
+  max_steps: ${oc.select:preset_eval.max_steps,null}  # null: the task's eval_len
+  videos: ${oc.select:preset_eval.videos,1}           # mp4 of the first trial per condition
+  grid: null            # null: vil.eval's default grid (used only when `grid` is a condition)
+
+run_dir: ${hydra:sweep.dir}/${hydra:sweep.subdir}
+
+hydra:
+  sweep:
+    dir: ${paths.output_dir}/sweeps/${sweep.name}_${preset_name}
+    subdir: ${hydra.job.override_dirname}
+  job:
+    config:
+      override_dirname:
+        # what names a cell: its identity overrides; run-time knobs do not move it
+        exclude_keys: [sweep, preset, threads, resume, paths.root_dir, paths.output_dir, trainer.progress,
+                       sweep.n_trials, sweep.videos, sweep.conditions, sweep.max_steps, hydra.launcher.n_jobs]
+  sweeper:
+    params:
+      experiment: act,dp,act_res18_res50,act_res_vit,act_all_swin,vil,act_ego_only
+      task: transfer_cube,insertion
+      seed: "0"
+  callbacks:
+    table1:
+      _target_: vil.table.TableCallback

@@ -1,0 +1,109 @@
+"""Sweeps through the real CLI: Table I's full smoke grid on joblib, submitit_local, failures and reruns."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from vil.table import METHODS, TASKS, VIEWS, build_table
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _cli(*args: str, root: Path, timeout: int = 900) -> subprocess.CompletedProcess:
+    env = {**os.environ, "MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl", "HYDRA_FULL_ERROR": "1"}
+    cmd = [sys.executable, "-m", "vil.train", "-m", "+sweep=table1", "preset=smoke",
+           f"paths.root_dir={root}", "trainer.progress=false", *args]  # fmt: skip
+    p = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    return p
+
+
+@pytest.fixture(scope="session")
+def sweep_root(smoke_data_root, tmp_path_factory) -> Path:
+    """Smoke data of both tasks (the cube episodes are the session's; insertion recorded here)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from vil.collect import run_collect
+    from vil.config import CONF_DIR
+
+    root = tmp_path_factory.mktemp("sweeproot")
+    shutil.copytree(smoke_data_root / "data", root / "data")
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("collect", [f"paths.root_dir={root}", "preset=smoke", "task=insertion"])
+    GlobalHydra.instance().clear()
+    run_collect(cfg)
+    return root
+
+
+def _table(root: Path) -> dict:
+    return json.loads((root / "outputs" / "sweeps" / "table1_smoke" / "table1.json").read_text())
+
+
+def test_full_smoke_sweep_on_joblib_fills_table_one(sweep_root):
+    _cli("hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "threads=1", root=sweep_root)
+    sweep = sweep_root / "outputs" / "sweeps" / "table1_smoke"
+    rows = _table(sweep_root)["rows"]
+    assert len(rows) == len(METHODS) * len(TASKS) * len(VIEWS) == 42
+    status = {(r["task"], r["method"], r["view"]): r["status"] for r in rows}
+    for (task, m, v), s in status.items():
+        want = "n/a" if m == "act_ego_only" and v != "same" else "ok"
+        assert s == want, (task, m, v, s)
+    ok = [r for r in rows if r["status"] == "ok"]
+    assert all(r["trials"] == 2 and r["paper"] is not None for r in ok)
+    # cells are named by their overrides alone, and every cell left its run and a video
+    cell = sweep / "experiment=vil,seed=0,task=insertion"
+    assert (cell / "policy.pt").exists() and (cell / "eval" / "novel" / "metrics.json").exists()
+    assert list((cell / "eval" / "same" / "videos").glob("*.mp4"))
+    for f in ("table1.md", "table1.csv", "table1.tex", "table1.png"):
+        assert (sweep / f).stat().st_size > 200
+    md = (sweep / "table1.md").read_text()
+    assert "VIL res&swin" in md and "93.3" in md and "random-init" in md
+
+
+def test_two_cells_on_submitit_local(sweep_root, tmp_path):
+    out = tmp_path / "out"
+    _cli("hydra/launcher=submitit_local", "experiment=act_ego_only", "task=transfer_cube", "seed=0,1",
+         f"paths.output_dir={out}", "threads=1", root=sweep_root)  # fmt: skip
+    cells = sorted((out / "sweeps" / "table1_smoke").glob("*/result.json"))
+    assert [json.loads(c.read_text())["status"] for c in cells] == ["done", "done"]
+    assert {c.parent.name for c in cells} == {
+        "experiment=act_ego_only,seed=0,task=transfer_cube",
+        "experiment=act_ego_only,seed=1,task=transfer_cube",
+    }
+
+
+def test_failed_cell_keeps_the_sweep_going_and_a_rerun_completes_only_it(sweep_root, tmp_path):
+    root = tmp_path / "root"
+    shutil.copytree(sweep_root / "data" / "transfer_cube", root / "data" / "transfer_cube")  # no insertion
+    args = ("experiment=act_ego_only", "task=transfer_cube,insertion")
+    _cli(*args, root=root)
+    sweep = root / "outputs" / "sweeps" / "table1_smoke"
+    cube, ins = (sweep / f"experiment=act_ego_only,seed=0,task={t}" / "result.json" for t in TASKS)
+    assert json.loads(cube.read_text())["status"] == "done"
+    failed = json.loads(ins.read_text())
+    assert failed["status"] == "failed" and "insertion" in failed["error"]
+    rows = {
+        (r["task"], r["view"]): r["status"] for r in _table(root)["rows"] if r["method"] == "act_ego_only"
+    }
+    assert rows[("transfer_cube", "same")] == "ok" and rows[("insertion", "same")] == "failed"
+    assert rows[("transfer_cube", "novel")] == "n/a"
+    cube_before = cube.read_text()
+    shutil.copytree(sweep_root / "data" / "insertion", root / "data" / "insertion")
+    p = _cli(*args, root=root)
+    assert "done before, skipped" in p.stdout + p.stderr
+    assert cube.read_text() == cube_before  # the finished cell was not redone
+    again = json.loads(ins.read_text())
+    assert again["status"] == "done" and again["attempts"] == 2
+    table = build_table(sweep)  # the table is a pure function of the folder
+    assert {r["status"] for r in table["rows"] if r["method"] == "act_ego_only" and r["view"] == "same"} == {
+        "ok"
+    }

@@ -1,0 +1,128 @@
+"""One cell of a sweep (`python -m vil.train -m +sweep=table1 ...`): train, then evaluate every condition.
+
+A cell's folder is named by its overrides alone (Hydra's `override_dirname`, identity keys only), under
+a fixed sweep folder, and holds the run (config, checkpoints, policy.pt, eval/) and `result.json`:
+    status: done | failed, the cell's identity, train and eval summaries, wall time, or the error.
+Rerunning the same sweep command skips cells whose result says done (with the same evaluation
+protocol), resumes interrupted training from its last checkpoint, and retries failed cells. A failing
+cell writes its error and returns normally, so the launcher goes on with the rest.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from vil.config import to_dict
+
+__all__ = ["run_cell", "RESULT"]
+
+RESULT = "result.json"
+SUMMARY_KEYS = (
+    "n",
+    "successes",
+    "success_rate",
+    "wilson95",
+    "stage_rates",
+    "mean_max_reward",
+    "wall_seconds",
+)
+
+
+def _identity(cfg: DictConfig) -> dict[str, Any]:
+    overrides: list[str] = []
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        overrides = list(HydraConfig.get().overrides.task)
+    except ValueError:  # not inside a Hydra job (called as a function)
+        pass
+    return {
+        "experiment": str(cfg.experiment_name),
+        "task": str(cfg.task.name),
+        "seed": int(cfg.seed),
+        "preset": str(cfg.get("preset_name", "?")),
+        "overrides": overrides,
+    }
+
+
+def _eval_protocol(cfg: DictConfig) -> dict[str, Any]:
+    s = cfg.sweep
+    conditions = list(s.conditions)
+    if cfg.encoder.get("exocentric") is None:
+        conditions = conditions[:1]  # no exocentric camera: other views are the same input (n/a)
+    return {
+        "conditions": conditions,
+        "n_trials": int(s.n_trials),
+        "seed": int(s.eval_seed),
+        "max_steps": s.get("max_steps"),
+        "videos": int(s.get("videos", 0)),
+    }
+
+
+def _write(path: Path, obj: dict[str, Any]) -> None:
+    tmp = path.with_name(path.name + f".partial-{os.getpid()}")
+    tmp.write_text(json.dumps(obj, indent=2))
+    os.replace(tmp, path)
+
+
+def run_cell(cfg: DictConfig) -> dict[str, Any]:
+    from vil.eval import run_eval
+    from vil.train import train
+
+    cell = Path(cfg.run_dir)
+    cell.mkdir(parents=True, exist_ok=True)
+    ident, protocol = _identity(cfg), _eval_protocol(cfg)
+    f = cell / RESULT
+    old: dict[str, Any] = json.loads(f.read_text()) if f.exists() else {}
+    if old.get("status") == "done" and old.get("protocol") == protocol:
+        print(f"cell {cell.name}: done before, skipped")
+        return old
+    t0 = time.perf_counter()
+    result: dict[str, Any] = {"status": "running", **ident, "protocol": protocol}
+    try:
+        train_metrics = train(cfg)
+        ecfg = OmegaConf.create(
+            {
+                "run_dir": str(cell),
+                "checkpoint": "final",
+                "viewpoints": protocol["conditions"],
+                "n_trials": protocol["n_trials"],
+                "seed": protocol["seed"],
+                "query_every": None,
+                "temporal_ensemble": False,
+                "max_steps": protocol["max_steps"],
+                "videos": protocol["videos"],
+                "video_stride": 2,
+                "grid": to_dict(cfg.sweep.get("grid")) if cfg.sweep.get("grid") else None,
+                "overwrite": False,
+                "threads": int(cfg.threads),
+                "progress": bool(cfg.trainer.progress),
+            }
+        )
+        evals = run_eval(ecfg)
+        run = OmegaConf.to_container(OmegaConf.load(cell / "config.yaml"))
+        result.update(
+            status="done",
+            train={
+                k: train_metrics.get(k)
+                for k in ("global_step", "fit_seconds", "samples_per_second", "n_parameters", "n_trainable")
+            },
+            weights=train_metrics.get("weights"),
+            image_hw=[run["data"]["height"], run["data"]["width"]],
+            max_steps=run["trainer"]["max_steps_resolved"],
+            eval={k: {m: v.get(m) for m in SUMMARY_KEYS} for k, v in evals.items()},
+        )
+    except Exception as e:  # the cell fails, the sweep goes on
+        result.update(status="failed", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc())
+        print(f"cell {cell.name} FAILED: {result['error']}")
+    result["attempts"] = int(old.get("attempts", 0)) + 1
+    result["wall_seconds"] = time.perf_counter() - t0 + float(old.get("wall_seconds", 0.0))  # all attempts
+    _write(f, result)
+    return result

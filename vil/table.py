@@ -1,0 +1,307 @@
+"""`python -m vil.table <sweep dir> [--out DIR]`: Table I as a pure function of a sweep folder.
+
+Reads every cell's `result.json` (see vil.sweep), reduces over training seeds and writes
+table1.md / table1.csv / table1.tex / table1.png (and table1.json with every number) into the sweep
+folder or `--out`. Per (task, method, view): mean ± std over seeds of the per-seed success rate over
+its trials, the Wilson 95 % interval of all trials pooled, and the paper's number (REFERENCE.md §6).
+Missing cells print as `missing`, failed ones as `failed`; ego-only cells under symmetric / novel
+print `n/a` as in the paper. Also the Hydra callback that runs it at the end of a multirun.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from hydra.experimental.callback import Callback
+
+from vil.evaluate.metrics import wilson
+from vil.sweep import RESULT
+
+__all__ = ["build_table", "TableCallback", "METHODS", "PAPER"]
+
+# Table I columns: experiment option -> the paper's label, in the paper's order.
+METHODS: dict[str, str] = {
+    "act": "ACT",
+    "dp": "DP",
+    "act_res18_res50": "ACT res18&50",
+    "act_res_vit": "ACT res&vit",
+    "act_all_swin": "ACT all-swin",
+    "vil": "VIL res&swin",
+    "act_ego_only": "ACT ego-only",
+}
+TASKS = ("transfer_cube", "insertion")
+VIEWS = ("same", "symmetric", "novel")
+# The paper's Table I (success %, 3 seeds x 20 trials; REFERENCE.md §6). None: n/a in the paper.
+PAPER: dict[tuple[str, str], list[float | None]] = {
+    ("transfer_cube", "same"): [93.3, 76.7, 91.7, 90.0, 88.3, 91.7, 83.3],
+    ("transfer_cube", "symmetric"): [21.7, 11.7, 33.3, 71.7, 70.0, 83.3, None],
+    ("transfer_cube", "novel"): [3.3, 18.3, 23.3, 1.7, 76.7, 93.3, None],
+    ("insertion", "same"): [50.0, 43.3, 36.7, 33.3, 43.3, 56.7, 46.7],
+    ("insertion", "symmetric"): [13.3, 8.3, 28.3, 6.7, 35.0, 51.7, None],
+    ("insertion", "novel"): [1.7, 13.3, 20.0, 5.0, 33.3, 53.3, None],
+}
+
+
+def paper_value(task: str, method: str, view: str) -> float | None:
+    row = PAPER.get((task, view))
+    return None if row is None or method not in METHODS else row[list(METHODS).index(method)]
+
+
+def load_cells(sweep_dir: Path) -> list[dict[str, Any]]:
+    cells = []
+    for f in sorted(Path(sweep_dir).rglob(RESULT)):
+        try:
+            r = json.loads(f.read_text())
+        except json.JSONDecodeError:
+            continue  # a cell being written by a running job
+        r["cell_dir"] = str(f.parent.relative_to(sweep_dir))
+        cells.append(r)
+    return cells
+
+
+def reduce(
+    cells: Sequence[dict[str, Any]],
+    methods: Sequence[str] | None = None,
+    tasks: Sequence[str] | None = None,
+    views: Sequence[str] = VIEWS,
+) -> list[dict[str, Any]]:
+    """One row per (task, method, view) of the expected grid, plus any other method found."""
+    methods = list(methods or METHODS)
+    methods += sorted({c["experiment"] for c in cells} - set(methods))
+    tasks = list(tasks or TASKS)
+    rows = []
+    for task in tasks:
+        for m in methods:
+            mine = [c for c in cells if c["task"] == task and c["experiment"] == m]
+            done = [c for c in mine if c["status"] == "done"]
+            for v in views:
+                row: dict[str, Any] = {
+                    "task": task,
+                    "method": m,
+                    "label": METHODS.get(m, m),
+                    "view": v,
+                    "paper": paper_value(task, m, v),
+                    "seeds": sorted(c["seed"] for c in done if v in c["eval"]),
+                }
+                per_seed = [c["eval"][v] for c in done if v in c["eval"]]
+                if per_seed:
+                    rates = [100 * e["success_rate"] for e in per_seed]
+                    k, n = sum(e["successes"] for e in per_seed), sum(e["n"] for e in per_seed)
+                    mean = sum(rates) / len(rates)
+                    std = (
+                        math.sqrt(sum((r - mean) ** 2 for r in rates) / (len(rates) - 1))
+                        if len(rates) > 1
+                        else None
+                    )
+                    lo, hi = wilson(k, n)
+                    row.update(
+                        status="ok",
+                        mean=mean,
+                        std=std,
+                        successes=k,
+                        trials=n,
+                        wilson95=[100 * lo, 100 * hi],
+                        per_seed=rates,
+                        stage_rates={
+                            s: 100 * sum(e["stage_rates"][s] * e["n"] for e in per_seed) / n
+                            for s in per_seed[0]["stage_rates"]
+                        },
+                    )
+                elif (
+                    done
+                    and v != "same"
+                    and all(c.get("protocol", {}).get("conditions") == ["same"] for c in done)
+                ):
+                    row["status"] = "n/a"  # no exocentric camera
+                elif any(c["status"] == "failed" for c in mine):
+                    row["status"] = "failed"
+                    row["error"] = next(c.get("error") for c in mine if c["status"] == "failed")
+                elif any(c["status"] == "running" for c in mine):
+                    row["status"] = "running"
+                else:
+                    row["status"] = "missing"
+                rows.append(row)
+    return rows
+
+
+def _cell_text(r: dict[str, Any], interval: bool = True) -> str:
+    if r["status"] != "ok":
+        return r["status"]
+    s = f"{r['mean']:.1f}"
+    s += f" ± {r['std']:.1f}" if r["std"] is not None else ""
+    if interval:
+        s += f" [{r['wilson95'][0]:.0f}, {r['wilson95'][1]:.0f}]"
+    return s
+
+
+def _paper_text(r: dict[str, Any]) -> str:
+    return "n/a" if r["paper"] is None else f"{r['paper']:.1f}"
+
+
+def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> str:
+    done = [c for c in cells if c["status"] == "done"]
+    presets = sorted({c.get("preset", "?") for c in cells}) or ["?"]
+    sizes = sorted({"x".join(map(str, c["image_hw"])) for c in done if c.get("image_hw")})
+    steps = sorted({c["max_steps"] for c in done if c.get("max_steps")})
+    weights = sorted({c.get("weights") or "?" for c in done})
+    trials = sorted({c["protocol"]["n_trials"] for c in done})
+    seeds = sorted({c["seed"] for c in done})
+    wall = sum(c.get("wall_seconds", 0) for c in cells)
+    n_fail = sum(c["status"] == "failed" for c in cells)
+    n_missing = sum(r["status"] == "missing" for r in rows)
+    return (
+        f"Success rate (%) per task and viewpoint: mean ± std over training seeds {seeds} of each seed's "
+        f"success over its trials, [Wilson 95 % interval of all trials pooled]; 'paper' = Table I of the "
+        f"VIL paper (3 seeds x 20 trials, ImageNet-pretrained backbones). Ours: preset {', '.join(presets)}, "
+        f"images {', '.join(sizes) or '?'}, {', '.join(map(str, steps)) or '?'} training steps, "
+        f"{', '.join(map(str, trials)) or '?'} trials per view and seed (evaluation seeds from 1000), "
+        f"backbone weights: {'; '.join(weights)}. Cells: {len(done)} done, {n_fail} failed, "
+        f"{n_missing} view cells missing; total cell wall time {wall / 3600:.2f} h."
+    )
+
+
+def to_markdown(rows, cap: str) -> str:
+    out = io.StringIO()
+    out.write("# Table I (reproduction)\n\n")
+    for task in dict.fromkeys(r["task"] for r in rows):
+        out.write(
+            f"## {task}\n\n| method | " + " | ".join(f"{v} (ours) | {v} (paper)" for v in VIEWS) + " |\n"
+        )
+        out.write("|---|" + "---|---|" * len(VIEWS) + "\n")
+        for m in dict.fromkeys(r["method"] for r in rows if r["task"] == task):
+            rs = {r["view"]: r for r in rows if r["task"] == task and r["method"] == m}
+            label = next(iter(rs.values()))["label"]
+            cells = " | ".join(f"{_cell_text(rs[v])} | {_paper_text(rs[v])}" for v in VIEWS if v in rs)
+            out.write(f"| {label} (`{m}`) | {cells} |\n")
+        out.write("\n")
+    stage = [r for r in rows if r["status"] == "ok" and r["task"] == "insertion"]
+    if stage:
+        out.write("## Insertion reward stages (% of trials reaching each stage, pooled over seeds)\n\n")
+        out.write(
+            "| method | view | 1 touch both | 2 both lifted | 3 peg in socket | 4 peg touches pin (success) |\n|---|---|---|---|---|---|\n"
+        )
+        for r in stage:
+            st = r["stage_rates"]
+            out.write(
+                f"| {r['label']} | {r['view']} | " + " | ".join(f"{st[s]:.0f}" for s in sorted(st)) + " |\n"
+            )
+        out.write("\n")
+    out.write(f"*{cap}*\n")
+    return out.getvalue()
+
+
+def to_csv(rows) -> str:
+    out = io.StringIO()
+    w = csv.writer(out)
+    w.writerow(
+        [
+            "task",
+            "method",
+            "view",
+            "status",
+            "mean",
+            "std",
+            "wilson_lo",
+            "wilson_hi",
+            "successes",
+            "trials",
+            "seeds",
+            "paper",
+        ]
+    )
+    for r in rows:
+        ok = r["status"] == "ok"
+        w.writerow([
+            r["task"], r["method"], r["view"], r["status"],
+            f"{r['mean']:.2f}" if ok else "", f"{r['std']:.2f}" if ok and r["std"] is not None else "",
+            f"{r['wilson95'][0]:.2f}" if ok else "", f"{r['wilson95'][1]:.2f}" if ok else "",
+            r.get("successes", ""), r.get("trials", ""), " ".join(map(str, r["seeds"])),
+            "" if r["paper"] is None else r["paper"],
+        ])  # fmt: skip
+    return out.getvalue()
+
+
+def to_latex(rows, cap: str) -> str:
+    tasks = list(dict.fromkeys(r["task"] for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    lines = [
+        "\\begin{table}[t]\\centering\\small",
+        "\\begin{tabular}{ll" + "c" * len(methods) + "}",
+        "\\toprule",
+        "task & view & " + " & ".join(METHODS.get(m, m).replace("&", "\\&") for m in methods) + " \\\\",
+        "\\midrule",
+    ]
+    for task in tasks:
+        for v in VIEWS:
+            cells = []
+            for m in methods:
+                r = next((r for r in rows if r["task"] == task and r["method"] == m and r["view"] == v), None)
+                if r is None:
+                    cells.append("")
+                    continue
+                ours = _cell_text(r, interval=False).replace("±", "$\\pm$")
+                cells.append(f"{ours} ({_paper_text(r)})")
+            lines.append(f"{task.replace('_', ' ')} & {v} & " + " & ".join(cells) + " \\\\")
+        lines.append("\\midrule")
+    lines[-1] = "\\bottomrule"
+    tex_cap = cap.replace("%", "\\%").replace("&", "\\&")
+    lines += ["\\end{tabular}", "\\caption{Ours (paper). " + tex_cap + "}", "\\end{table}"]
+    return "\n".join(lines) + "\n"
+
+
+def _atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def build_table(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str, Any]:
+    from vil.plots import plot_table
+
+    sweep_dir = Path(sweep_dir)
+    if not sweep_dir.is_dir():
+        raise FileNotFoundError(f"sweep folder {sweep_dir} does not exist")
+    cells = load_cells(sweep_dir)
+    rows = reduce(cells)
+    cap = caption(cells, rows)
+    out = Path(out or sweep_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    _atomic(out / "table1.md", to_markdown(rows, cap))
+    _atomic(out / "table1.csv", to_csv(rows))
+    _atomic(out / "table1.tex", to_latex(rows, cap))
+    _atomic(out / "table1.json", json.dumps({"caption": cap, "rows": rows, "cells": [
+        {k: c.get(k) for k in ("cell_dir", "experiment", "task", "seed", "status", "error", "wall_seconds")}
+        for c in cells]}, indent=1))  # fmt: skip
+    tasks = [t for t in TASKS if any(r["task"] == t for r in rows)]
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    plot_table(rows, methods, VIEWS, tasks, out / "table1.png", cap)
+    return {"rows": rows, "caption": cap, "out": str(out), "n_cells": len(cells)}
+
+
+class TableCallback(Callback):
+    """Hydra callback (conf/sweep/table1.yaml): the table of the sweep folder when a multirun ends."""
+
+    def on_multirun_end(self, config, **kwargs) -> None:
+        res = build_table(config.hydra.sweep.dir)
+        print(f"table of {res['n_cells']} cells -> {res['out']}/table1.md")
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m vil.table", description=__doc__.splitlines()[0])
+    ap.add_argument("sweep_dir")
+    ap.add_argument("--out", default=None, help="folder for table1.* (default: the sweep folder)")
+    a = ap.parse_args(argv)
+    res = build_table(a.sweep_dir, a.out)
+    print(Path(res["out"], "table1.md").read_text())
+
+
+if __name__ == "__main__":
+    main()
