@@ -9,6 +9,8 @@ export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 # Extra Hydra overrides for collect / reproduce-table, e.g. `make collect ARGS="data.num_episodes=10"`.
 ARGS ?=
+# Scale of `make reproduce-table`: smoke (minutes, plumbing) | quick (a CPU laptop) | paper (GPUs)
+PRESET ?= quick
 
 .DEFAULT_GOAL := help
 .PHONY: help install test test-all lint collect train eval bench reproduce-table clean
@@ -45,12 +47,15 @@ train: $(STAMP)  ## train a policy: make train ARGS="experiment=vil task=transfe
 eval: $(STAMP)  ## evaluate a run: make eval ARGS="run_dir=outputs/train/vil/transfer_cube/seed0 viewpoints=[same,symmetric,novel]"
 	$(BIN)/python -m vil.eval $(ARGS)
 
-bench: $(STAMP)  ## simulation, collection and policy benchmarks -> experiments/bench/*.json
-	$(BIN)/python -m experiments.bench.sim_bench $(ARGS)
+bench: $(STAMP)  ## simulation, collection, policy and evaluation benchmarks -> experiments/bench/*.json
+	$(BIN)/python -m experiments.bench.sim_bench
 	$(BIN)/python -m experiments.bench.train_bench
+	$(BIN)/python -m experiments.bench.eval_bench
 
-reproduce-table: $(STAMP)  ## the main job (so far: scripted data for both tasks at the quick preset)
-	$(BIN)/python -m vil.collect -m task=transfer_cube,insertion preset=quick $(ARGS)
+reproduce-table: $(STAMP)  ## the main job: collect (reused) -> Table I sweep -> experiments/table1/$(PRESET)/
+	$(BIN)/python -m vil.collect -m task=transfer_cube,insertion preset=$(PRESET)
+	$(BIN)/python -m vil.train -m +sweep=table1 preset=$(PRESET) $(ARGS)
+	$(BIN)/python -m vil.table outputs/sweeps/table1_$(PRESET) --out experiments/table1/$(PRESET)
 
 clean:  ## remove caches and outputs (keeps .venv and data/)
 	rm -rf outputs multirun .pytest_cache .ruff_cache

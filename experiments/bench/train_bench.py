@@ -4,7 +4,9 @@
 
 Figures: parameter counts per experiment (total / trainable at the quick preset); training samples/s
 for `act` and `vil` at the quick and the paper model sizes, with cached trunk features and with live
-backbones (ratio); chunk inference latency at batch 1 for `vil` at 480x640 and 96x128. Synthetic
+backbones (ratio); chunk inference latency at batch 1 for `vil` at 480x640 and 96x128; Diffusion
+Policy (`dp`) next to `act` in the same run: training samples/s (quick) and chunk latency at batch 1
+(16 DDIM steps vs one ACT decoder pass). Synthetic
 inputs of the real shapes: a training step costs the same whatever the pixels are.
 All backbones random-init (no weights can be downloaded here).
 """
@@ -21,7 +23,8 @@ from pathlib import Path
 import torch
 
 OUT = Path(__file__).resolve().parent / "train.json"
-EXPERIMENTS = ["act", "act_res18_res50", "act_res_vit", "act_all_swin", "vil", "act_ego_only"]
+EXPERIMENTS = ["act", "dp", "act_res18_res50", "act_res_vit", "act_all_swin", "vil", "act_ego_only"]
+SECTIONS = ("parameters", "training", "latency", "dp")
 
 
 def _cfg(experiment: str, preset: str, *extra: str):
@@ -98,9 +101,26 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--only", nargs="*", choices=SECTIONS, default=list(SECTIONS))
     args = ap.parse_args()
     torch.set_num_threads(2)
     res: dict = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "threads": 2, "weights": "random-init"}
+    if "parameters" in args.only:
+        res["parameters"] = parameters()
+    if "training" in args.only:
+        res["training"] = training(args.steps)
+    if "latency" in args.only:
+        res["chunk_latency_ms_batch1"] = latency()
+    if "dp" in args.only:
+        res["dp_vs_act"] = dp_vs_act(args.steps)
+    old = json.loads(args.out.read_text()) if args.out.exists() else {}
+    old.update(res)
+    tmp = args.out.with_suffix(".json.partial")
+    tmp.write_text(json.dumps(old, indent=2))
+    os.replace(tmp, args.out)
+
+
+def parameters() -> dict:
     params = {}
     for e in EXPERIMENTS:
         p = _policy(_cfg(e, "quick"))
@@ -108,7 +128,10 @@ def main() -> None:
             "total": sum(x.numel() for x in p.parameters()),
             "trainable_quick": sum(x.numel() for x in p.parameters() if x.requires_grad),
         }
-    res["parameters"] = params
+    return params
+
+
+def training(steps: int) -> dict:
     train = {}
     settings = {"quick": ((96, 128), True), "paper": ((480, 640), True)}
     for e in ("act", "vil"):
@@ -121,7 +144,7 @@ def main() -> None:
                 b = B if (kind == "trunk" or preset == "quick") else 8
                 batch = _batch(p, b, K, hw, kind)
                 row[f"{key}_samples_per_s"] = samples_per_s(
-                    p, batch, kind, args.steps if kind == "trunk" else 2, bf16
+                    p, batch, kind, steps if kind == "trunk" else 2, bf16
                 )
                 row[f"{key}_batch"] = b
             row["cached_over_live"] = row["cached_samples_per_s"] / row["live_samples_per_s"]
@@ -129,19 +152,42 @@ def main() -> None:
             print(
                 e, preset, {k: round(v, 2) if isinstance(v, float) else v for k, v in row.items()}, flush=True
             )
-    res["training"] = train
+    return train
+
+
+def latency() -> dict:
     lat = {}
     for hw in ((96, 128), (480, 640)):
         for preset, repeats in (("quick", 5), ("paper", 3)):
             p = _policy(_cfg("vil", preset)).eval()
             lat[f"vil_{preset}_model/{hw[0]}x{hw[1]}"] = chunk_latency_ms(p, hw, repeats)
-    res["chunk_latency_ms_batch1"] = lat
     print(lat)
-    old = json.loads(args.out.read_text()) if args.out.exists() else {}
-    old.update(res)
-    tmp = args.out.with_suffix(".json.partial")
-    tmp.write_text(json.dumps(old, indent=2))
-    os.replace(tmp, args.out)
+    return lat
+
+
+def dp_vs_act(steps: int) -> dict:
+    """Quick preset, same machine, same run: dp (U-Net, horizon 16 x stride 3) and act (chunk 100)."""
+    out = {}
+    for e in ("act", "dp"):
+        r = _cfg(e, "quick", "freeze_backbones=true")
+        p = _policy(r)
+        hw = (int(r["data"]["height"]), int(r["data"]["width"]))
+        B, K = int(r["trainer"]["batch_size"]), int(p.chunk_size)
+        row = {"batch": B, "chunk_steps": K, "image": list(hw)}
+        row["cached_samples_per_s"] = samples_per_s(p, _batch(p, B, K, hw, "trunk"), "trunk", steps, True)
+        row["live_samples_per_s"] = samples_per_s(p, _batch(p, B, K, hw, "image"), "image", 2, True)
+        p.eval()
+        for res_hw in (hw, (480, 640)):
+            row[f"chunk_latency_ms/{res_hw[0]}x{res_hw[1]}"] = chunk_latency_ms(p, res_hw, 5)
+        if e == "dp":
+            row["inference_steps"] = p.inference_steps
+        out[e] = row
+        print(e, {k: round(v, 2) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
+    for k in ("cached_samples_per_s", "live_samples_per_s"):
+        out[f"dp_over_act/{k}"] = out["dp"][k] / out["act"][k]
+    for k in [k for k in out["dp"] if k.startswith("chunk_latency")]:
+        out[f"dp_over_act/{k}"] = out["dp"][k] / out["act"][k]
+    return out
 
 
 if __name__ == "__main__":
