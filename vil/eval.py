@@ -51,6 +51,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
 
     from vil.evaluate.conditions import expand_conditions, grid_summary
     from vil.evaluate.rollout import evaluate_policy
+    from vil.sim.env import ViewpointError
     from vil.sim.viewpoints import path_from_config
     from vil.train import load_policy
 
@@ -99,8 +100,8 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
                 video_dir=out / "videos",
                 video_stride=int(cfg.video_stride),
             )
-        except ValueError as e:
-            if cond.group != "grid" or "visible" not in str(e):
+        except ViewpointError as e:
+            if cond.group != "grid":
                 raise
             # a grid point from which the scene cannot be seen is recorded as such, not evaluated
             res = {"refused": str(e), "n": 0, "successes": 0, "success_rate": None, "protocol": {}}

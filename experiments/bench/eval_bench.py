@@ -70,7 +70,15 @@ def main() -> None:
         for key, every in (("query_steps", None), ("every_step", 1)):
             t = time.perf_counter()
             r = evaluate_policy(
-                policy, norm, run, vp["name"], path, n_trials=1, seed=1000 + i, progress=False, record_every=every
+                policy,
+                norm,
+                run,
+                vp["name"],
+                path,
+                n_trials=1,
+                seed=1000 + i,
+                progress=False,
+                record_every=every,
             )
             times[key].append(time.perf_counter() - t)
             steps[key].append(r["episodes"][0]["steps"])
@@ -87,7 +95,9 @@ def main() -> None:
         "median_episode_seconds": med,
         "every_step_over_query_steps": med["every_step"] / med["query_steps"],
     }
-    print(json.dumps({k: res[k] for k in ("median_episode_seconds", "every_step_over_query_steps")}, indent=1))
+    print(
+        json.dumps({k: res[k] for k in ("median_episode_seconds", "every_step_over_query_steps")}, indent=1)
+    )
     old = json.loads(a.out.read_text()) if a.out.exists() else {}
     old.update(res)
     tmp = a.out.with_suffix(".json.partial")

@@ -53,6 +53,16 @@ def _close_all() -> None:
         env.close()
 
 
+def _import_triton_before_gl() -> None:
+    """Measured here: `import triton` (pulled in by torch._dynamo, e.g. when torchvision.ops is first
+    imported) segfaults once an EGL context exists in the process. Importing it before the first
+    context avoids that; a process without triton (no CUDA build of torch) loses nothing."""
+    try:
+        import triton  # noqa: F401
+    except Exception:
+        pass
+
+
 class AlohaEnv:
     """One task's simulation.
 
@@ -289,6 +299,8 @@ class AlohaEnv:
         if r is None:
             vis = self.model.vis.global_
             vis.offheight, vis.offwidth = max(vis.offheight, height), max(vis.offwidth, width)
+            if not _ATEXIT:
+                _import_triton_before_gl()
             r = self._renderers[key] = mujoco.Renderer(self.model, height, width)
             if not _ATEXIT:
                 _ATEXIT.append(atexit.register(_close_all))
