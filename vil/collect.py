@@ -26,11 +26,13 @@ def run_collect(cfg: DictConfig) -> dict[str, Any]:
     path_from_config(vp_cfg)  # validates the schema before any worker starts
     data = cfg.data
     exo = vp_cfg["name"]
-    cameras = [*cfg.task.egocentric, exo, *[c for c in data.extra_cameras if c != exo]]
+    views = {exo: vp_cfg, **_training_views(cfg, vp_cfg)}
+    extra = [c for c in data.extra_cameras if c not in views]
+    cameras = [*cfg.task.egocentric, *views, *extra]
     spec = CollectSpec(
         task=task.name,
         cameras=list(cameras),
-        viewpoints={exo: vp_cfg},
+        viewpoints=views,
         num_episodes=int(data.num_episodes),
         seed_offset=int(data.seed_offset),
         height=int(data.height),
@@ -49,6 +51,22 @@ def run_collect(cfg: DictConfig) -> dict[str, Any]:
         f"{manifest['scripted_success_rate']:.1%} (MuJoCo {manifest['mujoco_version']})"
     )
     return manifest
+
+
+def _training_views(cfg: DictConfig, vp_cfg: dict) -> dict[str, dict]:
+    """Multi-view data: the extra exocentric training views, refused near a test view."""
+    labels = list(cfg.data.get("train_views") or [])
+    if not labels:
+        return {}
+    from vil.data.multiview import check_separation, extra_views
+
+    views = extra_views(vp_cfg, labels)
+    check_separation(
+        {vp_cfg["name"]: vp_cfg, **views},
+        list(cfg.data.get("test_views") or ["symmetric", "novel"]),
+        float(cfg.data.get("min_test_separation_deg", 15.0)),
+    )
+    return views
 
 
 def _check_cameras(spec) -> None:

@@ -127,8 +127,18 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 
     policy, normalizer = build_policy(resolved, info.state_dim, info.action_dim)
     enc = policy.encoder
-    slots = {c: c for c in enc.cameras}
+    slots: dict[str, Any] = {c: c for c in enc.cameras}
     val_slots = dict(slots)
+    if cfg.data.get("train_views") and enc.exocentric:  # multi-view data: the slot samples every view
+        from vil.data.multiview import camera_name, check_separation, extra_views
+
+        extra = extra_views(to_dict(cfg.viewpoint), list(cfg.data.train_views))
+        check_separation(
+            {enc.exocentric: to_dict(cfg.viewpoint), **extra},
+            list(cfg.data.get("test_views") or ["symmetric", "novel"]),
+            float(cfg.data.get("min_test_separation_deg", 15.0)),
+        )
+        slots[enc.exocentric] = [enc.exocentric, *(camera_name(v) for v in cfg.data.train_views)]
     if cfg.data.get("val_exocentric") and enc.exocentric:
         val_slots[enc.exocentric] = str(cfg.data.val_exocentric)  # opt-in: the authors' leaky protocol
     backbones = {c: enc.backbone_for(c) for c in enc.cameras}

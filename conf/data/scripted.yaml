@@ -6,6 +6,7 @@ height: 96
 width: 128
 codec: gzip             # gzip (lossless, ACT-readable) | lzf | jpeg (act-plus-plus compress layout)
 extra_cameras: []       # record more views beside the training ones, e.g. [right, top]
+train_views: []         # extra exocentric *training* views (offsets, e.g. [az-30]); see data/multiview.yaml
 shadows: false          # software rendering: shadows cost ~3x per frame
 multisample: 4          # MSAA samples (gym-aloha's scene value); 0 halves render time, aliases edges
 weld_torquescale: 20.0  # MuJoCo >= 3 mocap-weld fix of the scripting model (vil/sim/assets.py)

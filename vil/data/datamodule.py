@@ -140,21 +140,25 @@ class EpisodeStore:
         self,
         info: DatasetInfo,
         episodes: Sequence[int],
-        slots: Mapping[str, str],  # slot -> source camera
+        slots: Mapping[str, str | Sequence[str]],  # slot -> source camera, or alternatives (multi-view)
         chunk: int,
         features: Mapping[str, np.ndarray] | None = None,  # source camera -> all-frame cache
     ):
         self.chunk = chunk
-        qpos, act, lens, frames = [], [], [], {s: [] for s in slots}
+        cams = {s: [c] if isinstance(c, str) else list(c) for s, c in slots.items()}
+        self.n_views = {s: len(c) for s, c in cams.items()}
+        qpos, act, lens = [], [], []
+        frames: dict[str, list[list[np.ndarray]]] = {s: [[] for _ in c] for s, c in cams.items()}
         starts = _episode_starts(info)
         for e in episodes:
             with EpisodeReader(info.episodes[e]) as r:
                 q, a = r.qpos.astype(np.float32), r.action.astype(np.float32)
-                for s, cam in slots.items():
-                    if features is not None and cam in features:
-                        frames[s].append(np.asarray(features[cam][starts[e] : starts[e] + len(a)]))
-                    else:
-                        frames[s].append(r.images(cam).all().transpose(0, 3, 1, 2))
+                for s, cs in cams.items():
+                    for v, cam in enumerate(cs):
+                        if features is not None and cam in features:
+                            frames[s][v].append(np.asarray(features[cam][starts[e] : starts[e] + len(a)]))
+                        else:
+                            frames[s][v].append(r.images(cam).all().transpose(0, 3, 1, 2))
             qpos.append(q)
             act.append(a)
             lens.append(len(a))
@@ -167,25 +171,42 @@ class EpisodeStore:
         for i, a in enumerate(act):
             padded[i, : len(a)] = a
         self.actions = torch.from_numpy(padded)  # (E, T + K, A)
-        self.frames = {s: torch.from_numpy(np.concatenate(v)) for s, v in frames.items()}
-        self.kinds = {
-            s: ("trunk" if features is not None and cam in features else "image") for s, cam in slots.items()
+        # (N, ...) per slot; a multi-view slot holds (V, N, ...), view 0 = the training view
+        self.frames = {
+            s: torch.from_numpy(np.concatenate(v[0]))
+            if len(v) == 1
+            else torch.from_numpy(np.stack([np.concatenate(x) for x in v]))
+            for s, v in frames.items()
         }
+        kinds = {}
+        for s, cs in cams.items():
+            cached = {features is not None and c in features for c in cs}
+            if len(cached) > 1:
+                raise ValueError(f"slot {s!r}: cameras {cs} mix cached features and raw images")
+            kinds[s] = "trunk" if cached.pop() else "image"
+        self.kinds = kinds
         self.raw_qpos, self.raw_actions = np.concatenate(qpos), np.concatenate(act)
 
     @property
     def n_frames(self) -> int:
         return int(self.lengths.sum())
 
-    def gather(self, ep: Tensor, t: Tensor, norm: Normalizer) -> dict[str, Any]:
-        """Batch for (episode index, step) pairs, normalised."""
+    def gather(
+        self, ep: Tensor, t: Tensor, norm: Normalizer, views: Mapping[str, Tensor] | None = None
+    ) -> dict[str, Any]:
+        """Batch for (episode index, step) pairs, normalised; `views` picks a multi-view slot's camera
+        per sample (default: view 0, the training view)."""
         flat = self.offsets[ep] + t
         steps = t[:, None] + torch.arange(self.chunk)[None]
         actions = self.actions[ep[:, None], steps]
         is_pad = steps >= self.lengths[ep][:, None]
         obs = {}
         for s, fr in self.frames.items():
-            x = fr[flat]
+            if self.n_views[s] > 1:
+                v = views[s] if views is not None and s in views else torch.zeros_like(flat)
+                x = fr[v, flat]
+            else:
+                x = fr[flat]
             obs[s] = x.float().div_(255) if self.kinds[s] == "image" else x.float()
         return {
             "qpos": norm.norm_qpos(self.qpos[flat]),
@@ -231,7 +252,10 @@ class RandomFrames(IterableDataset):
             else:
                 ep = torch.randint(E, (self.batch,), generator=g)
             t = (torch.rand(len(ep), generator=g) * self.store.lengths[ep]).long()
-            yield self.store.gather(ep, t, self.norm)
+            views = {
+                s: torch.randint(n, (len(ep),), generator=g) for s, n in self.store.n_views.items() if n > 1
+            }
+            yield self.store.gather(ep, t, self.norm, views)
 
 
 class FixedFrames(IterableDataset):
@@ -276,7 +300,11 @@ class EpisodeDataModule(L.LightningDataModule):
         super().__init__()
         if epoch_mode not in ("steps", "episodes"):
             raise ValueError(f"unknown epoch_mode {epoch_mode!r}; valid: ['episodes', 'steps']")
-        missing = sorted({c for c in [*slots.values(), *(val_slots or {}).values()] if c not in info.cameras})
+
+        def flat(m):
+            return [c for v in (m or {}).values() for c in ([v] if isinstance(v, str) else v)]
+
+        missing = sorted({c for c in [*flat(slots), *flat(val_slots)] if c not in info.cameras})
         if missing:
             raise ValueError(
                 f"{info.root}: cameras {missing} were not recorded; recorded cameras: {info.cameras}"
@@ -284,7 +312,8 @@ class EpisodeDataModule(L.LightningDataModule):
         self.info, self.slots, self.chunk, self.norm = info, dict(slots), chunk, normalizer
         self.backbones, self.batch_size, self.steps_per_epoch = backbones, batch_size, steps_per_epoch
         self.epoch_mode, self.seed, self.progress = epoch_mode, seed, progress
-        self.val_slots = dict(val_slots or slots)
+        # validation: the training view only (view 0 of a multi-view slot) unless told otherwise
+        self.val_slots = dict(val_slots or {s: c if isinstance(c, str) else c[0] for s, c in slots.items()})
         self.val_frames = val_frames_per_episode
         self.cache = cache_features
         self.train_eps, self.val_eps = split_episodes(len(info.episodes), train_split, split_seed)
@@ -299,9 +328,10 @@ class EpisodeDataModule(L.LightningDataModule):
         use = self.cached_slots()
         feats = {}
         for slots in (self.slots, self.val_slots):  # validation may read another camera into a slot
-            for s, cam in slots.items():
-                if use.get(s, False) and cam not in feats:
-                    feats[cam] = feature_cache(self.info, cam, self.backbones[s], progress=self.progress)
+            for s, cams in slots.items():
+                for cam in [cams] if isinstance(cams, str) else cams:
+                    if use.get(s, False) and cam not in feats:
+                        feats[cam] = feature_cache(self.info, cam, self.backbones[s], progress=self.progress)
         self.train_store = EpisodeStore(self.info, self.train_eps, self.slots, self.chunk, feats)
         self.val_store = EpisodeStore(self.info, self.val_eps, self.val_slots, self.chunk, feats)
         self.norm.fit(self.train_store.raw_qpos, self.train_store.raw_actions)
@@ -320,11 +350,14 @@ class EpisodeDataModule(L.LightningDataModule):
                 continue
             done.add(id(bb))
             g = torch.Generator().manual_seed(0)
-            idx = torch.randperm(self.train_store.n_frames, generator=g)[:512]
+            fr = self.train_store.frames[s]
+            if self.train_store.n_views[s] > 1:
+                fr = fr.flatten(0, 1)  # every training view of a multi-view slot
+            idx = torch.randperm(len(fr), generator=g)[:512]
             if self.train_store.kinds[s] == "trunk":
-                x = self.train_store.frames[s][idx].float()
+                x = fr[idx].float()
             else:
-                imgs = self.train_store.frames[s][idx].float().div(255)
+                imgs = fr[idx].float().div(255)
                 x = torch.cat([bb.trunk_forward(imgs[i : i + 64]) for i in range(0, len(imgs), 64)])
             x = x.transpose(0, 1).reshape(x.shape[1], -1)
             bb.feat_mean.copy_(x.mean(1))
