@@ -1,0 +1,53 @@
+"""Table I reduction from cell results: seeds, intervals, paper values, missing / failed / n/a cells."""
+
+from __future__ import annotations
+
+import json
+import math
+
+from vil.evaluate.metrics import wilson
+from vil.table import build_table, paper_value
+
+
+def _cell(tmp, experiment, task, seed, rates, status="done", conditions=("same", "symmetric", "novel")):
+    d = tmp / f"experiment={experiment},seed={seed},task={task}"
+    d.mkdir(parents=True)
+    ev = {
+        v: {"n": 20, "successes": round(20 * r), "success_rate": round(20 * r) / 20,
+            "stage_rates": {"1": 1.0, "2": 1.0, "3": r, "4": r}, "wall_seconds": 1.0}
+        for v, r in zip(conditions, rates, strict=True)
+    }  # fmt: skip
+    res = {"status": status, "experiment": experiment, "task": task, "seed": seed, "preset": "quick",
+           "protocol": {"conditions": list(conditions), "n_trials": 20}, "eval": ev, "image_hw": [96, 128],
+           "max_steps": 2000, "weights": "random-init", "wall_seconds": 3600.0}  # fmt: skip
+    if status == "failed":
+        res.update(eval={}, error="RuntimeError: boom")
+    (d / "result.json").write_text(json.dumps(res))
+
+
+def test_table_reduces_seeds_and_marks_every_kind_of_cell(tmp_path):
+    _cell(tmp_path, "act", "transfer_cube", 0, [1.0, 0.5, 0.0])
+    _cell(tmp_path, "act", "transfer_cube", 1, [0.9, 0.3, 0.1])
+    _cell(tmp_path, "act_ego_only", "transfer_cube", 0, [0.8], conditions=("same",))
+    _cell(tmp_path, "vil", "transfer_cube", 0, [], status="failed", conditions=())
+    t = build_table(tmp_path)
+    rows = {(r["task"], r["method"], r["view"]): r for r in t["rows"]}
+    assert len(t["rows"]) == 42
+    sym = rows[("transfer_cube", "act", "symmetric")]
+    assert sym["status"] == "ok" and sym["seeds"] == [0, 1]
+    assert math.isclose(sym["mean"], 40.0) and math.isclose(sym["std"], math.sqrt(200))  # 50 and 30 %
+    lo, hi = wilson(16, 40)  # pooled trials of both seeds
+    assert sym["successes"] == 16 and sym["trials"] == 40
+    assert math.isclose(sym["wilson95"][0], 100 * lo) and math.isclose(sym["wilson95"][1], 100 * hi)
+    assert sym["paper"] == paper_value("transfer_cube", "act", "symmetric") == 21.7
+    assert rows[("transfer_cube", "act_ego_only", "same")]["status"] == "ok"
+    assert rows[("transfer_cube", "act_ego_only", "novel")]["status"] == "n/a"
+    assert rows[("transfer_cube", "vil", "same")]["status"] == "failed"
+    assert rows[("insertion", "act", "same")]["status"] == "missing"
+    md = (tmp_path / "table1.md").read_text()
+    assert "| ACT (`act`) | 95.0 ± 7.1 [" in md and "failed" in md and "missing" in md
+    assert "Cells: 3 done, 1 failed" in t["caption"] and "random-init" in t["caption"]
+    tex = (tmp_path / "table1.tex").read_text()
+    assert "\\begin{tabular}" in tex and "95.0 $\\pm$ 7.1 (93.3)" in tex
+    csv = (tmp_path / "table1.csv").read_text().splitlines()
+    assert csv[0].startswith("task,method,view,status") and len(csv) == 43
