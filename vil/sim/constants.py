@@ -50,4 +50,14 @@ class GripperCalibration:
         return finger_vel / (self.open - self.closed)
 
 
-PUPPET_GRIPPER = GripperCalibration()
+def sim_gripper_calibration() -> GripperCalibration:
+    """The simulation's gripper constants from `conf/calibration/sim.yaml` (the `sim` rig)."""
+    import yaml
+
+    from vil.config import CONF_DIR
+
+    g = yaml.safe_load((CONF_DIR / "calibration" / "sim.yaml").read_text())["gripper"]
+    return GripperCalibration(open=float(g["finger_open"]), closed=float(g["finger_closed"]))
+
+
+PUPPET_GRIPPER = sim_gripper_calibration()

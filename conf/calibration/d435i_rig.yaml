@@ -1,0 +1,23 @@
+# Example handheld rig (REPLACE the numbers with your own: python -m vil.calibrate writes this file).
+# Exocentric camera: Intel RealSense D435i colour stream at 640x480 (factory intrinsics order of magnitude).
+name: d435i_rig
+gripper:
+  stroke: 0.085           # Robotiq 2F-85: 85 mm
+  speed_limit: 0.1        # m/s, the Robotiq's maximum jaw speed
+trigger:                  # GP2Y0A51SK0F raw ADC counts (10-bit) with the trigger released / pulled
+  open_reading: 212.0
+  closed_reading: 655.0
+camera:
+  width: 640
+  height: 480
+  fx: 615.0
+  fy: 615.0
+  cx: 320.0
+  cy: 240.0
+  dist: [0.0, 0.0, 0.0, 0.0, 0.0]
+marker:
+  dictionary: DICT_4X4_50
+  id: 7
+  size: 0.040             # m, the printed black square
+  to_tcp_xyz: [0.0, -0.045, 0.160]   # marker frame -> fingertip midpoint (m), from the CAD model
+  to_tcp_rpy_deg: [0.0, 0.0, 0.0]

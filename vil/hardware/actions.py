@@ -1,0 +1,74 @@
+"""Relative end-effector actions (UMI's convention) and the gripper speed limit.
+
+Relative pose actions: for the current end-effector pose T_t (4x4, base frame) the actions are the
+future poses expressed in the current end-effector frame, A_k = T_t^-1 T_{t+k}; execution inverts it,
+T_{t+k} = T_t A_k, so the policy never sees the base frame a demonstration was recorded in. A pose
+is flattened as xyz + the first two columns of its rotation (the continuous 6-D representation);
+with the gripper command an action is 10-D.
+
+Gripper speed limit (the paper's appendix A.2, "temporal smoothing with forward rescaling"): a
+handheld demonstrator closes the jaws faster than the Robotiq 2F-85's 0.1 m/s. `limit_speed` makes a
+chunk of width commands feasible in advance: a backward pass moves every change earlier, so the jaw
+starts moving soon enough to reach each later target on time when that is possible, and a forward
+pass from the measured width caps every step at speed_limit * dt. The result never exceeds the
+limit, and still completes every motion that the chunk leaves time for.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["relative_actions", "absolute_poses", "pose_to_vec", "vec_to_pose", "limit_speed"]
+
+
+def _inv(T: np.ndarray) -> np.ndarray:
+    R, p = T[..., :3, :3], T[..., :3, 3]
+    out = np.zeros_like(T)
+    out[..., :3, :3] = np.swapaxes(R, -1, -2)
+    out[..., :3, 3] = -np.einsum("...ji,...j->...i", R, p)
+    out[..., 3, 3] = 1
+    return out
+
+
+def relative_actions(current: np.ndarray, future: np.ndarray) -> np.ndarray:
+    """current (4, 4), future (K, 4, 4) → (K, 4, 4) in the current end-effector frame."""
+    return _inv(current)[None] @ future
+
+
+def absolute_poses(current: np.ndarray, relative: np.ndarray) -> np.ndarray:
+    return current[None] @ relative
+
+
+def pose_to_vec(T: np.ndarray) -> np.ndarray:
+    """(..., 4, 4) → (..., 9): position and the rotation's first two columns."""
+    return np.concatenate([T[..., :3, 3], T[..., :3, 0], T[..., :3, 1]], -1)
+
+
+def vec_to_pose(v: np.ndarray) -> np.ndarray:
+    """Inverse of pose_to_vec, re-orthonormalising the two columns (Gram-Schmidt)."""
+    v = np.asarray(v, float)
+    a, b = v[..., 3:6], v[..., 6:9]
+    x = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    b = b - (x * b).sum(-1, keepdims=True) * x
+    y = b / np.linalg.norm(b, axis=-1, keepdims=True)
+    z = np.cross(x, y)
+    T = np.zeros((*v.shape[:-1], 4, 4))
+    T[..., :3, 0], T[..., :3, 1], T[..., :3, 2], T[..., :3, 3] = x, y, z, v[..., :3]
+    T[..., 3, 3] = 1
+    return T
+
+
+def limit_speed(widths: np.ndarray, current: float, speed_limit: float, dt: float) -> np.ndarray:
+    """Feasible jaw widths (m) for a chunk of commanded widths at period dt (see the module doc)."""
+    w = np.asarray(widths, float)
+    if speed_limit <= 0 or dt <= 0:
+        raise ValueError(f"speed_limit and dt must be > 0, got {speed_limit}, {dt}")
+    step = speed_limit * dt
+    back = w.copy()
+    for t in range(len(w) - 2, -1, -1):  # reach later targets: start moving earlier
+        back[t] = np.clip(back[t], back[t + 1] - step, back[t + 1] + step)
+    out = np.empty_like(w)
+    prev = float(current)
+    for t in range(len(w)):  # from where the jaw is, never faster than the limit
+        prev = out[t] = np.clip(back[t], prev - step, prev + step)
+    return out
