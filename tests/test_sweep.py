@@ -48,6 +48,7 @@ def _table(root: Path) -> dict:
     return json.loads((root / "outputs" / "sweeps" / "table1_smoke" / "table1.json").read_text())
 
 
+@pytest.mark.timeout(1800)  # the whole 14-cell grid; ~5 min alone on 2 cores
 def test_full_smoke_sweep_on_joblib_fills_table_one(sweep_root):
     _cli("hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "threads=1", root=sweep_root)
     sweep = sweep_root / "outputs" / "sweeps" / "table1_smoke"
