@@ -100,7 +100,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     from vil.models.lit import LitPolicy
     from vil.sim import get_task
 
-    get_task(cfg.task.name)
+    if cfg.task.get("sim", True):
+        get_task(cfg.task.name)  # a simulated task must exist (real data, e.g. handheld, need not)
     torch.set_num_threads(int(cfg.threads))
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     run_dir = Path(cfg.run_dir)

@@ -132,6 +132,10 @@ def test_camera_that_cannot_see_the_table_is_refused(env, vp, why):
 @pytest.mark.parametrize("option", group_options("viewpoint"))
 def test_every_viewpoint_config_builds_and_sees_the_table(option):
     cfg = load_viewpoint(option)
+    if cfg.get("real"):  # a real rig's camera (handheld data): refused by the simulation, by name
+        with pytest.raises(ValueError, match=f"{cfg['name']}' is a real camera"):
+            path_from_config(cfg)
+        return
     path = path_from_config(cfg)
     e = AlohaEnv("transfer_cube", viewpoints={cfg["name"]: path}, height=24, width=32)
     try:

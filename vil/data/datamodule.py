@@ -62,6 +62,12 @@ def load_dataset_info(root: str | Path) -> DatasetInfo:
     aspec = m.get("action_spec") or spec.get("action") or {}
     if aspec.get("dim", A) != A:
         raise ValueError(f"{root}: declared action dim {aspec.get('dim')} but episodes hold {A}")
+    if aspec.get("serve_state") is not None:  # e.g. handheld data: only the gripper is proprioception
+        P = len(aspec["serve_state"])
+    if aspec.get("frame", "absolute") not in ("absolute", "relative_to_current"):
+        raise ValueError(
+            f"{root}: unknown action frame {aspec['frame']!r}; valid: ['absolute', 'relative_to_current']"
+        )
     ident = json.loads((root / "dataset.json").read_text()) if (root / "dataset.json").exists() else {}
     return DatasetInfo(root, eps, cams, aspec, P, A, ident)
 
@@ -145,6 +151,10 @@ class EpisodeStore:
         features: Mapping[str, np.ndarray] | None = None,  # source camera -> all-frame cache
     ):
         self.chunk = chunk
+        spec = info.action_spec or {}
+        self.relative = spec.get("frame") == "relative_to_current"
+        self.pose_slice = tuple(spec.get("pose_slice", (0, 9)))
+        self.serve_state = spec.get("serve_state")
         cams = {s: [c] if isinstance(c, str) else list(c) for s, c in slots.items()}
         self.n_views = {s: len(c) for s, c in cams.items()}
         qpos, act, lens = [], [], []
@@ -170,7 +180,12 @@ class EpisodeStore:
         padded = np.zeros((len(episodes), T + chunk, A), np.float32)
         for i, a in enumerate(act):
             padded[i, : len(a)] = a
+            if self.relative:
+                padded[i, len(a) :] = a[-1]  # poses hold still after the end (masked in the loss anyway)
         self.actions = torch.from_numpy(padded)  # (E, T + K, A)
+        self.full_qpos = self.qpos
+        if self.serve_state is not None:
+            self.qpos = self.qpos[:, list(self.serve_state)].contiguous()
         # (N, ...) per slot; a multi-view slot holds (V, N, ...), view 0 = the training view
         self.frames = {
             s: torch.from_numpy(np.concatenate(v[0]))
@@ -185,7 +200,22 @@ class EpisodeStore:
                 raise ValueError(f"slot {s!r}: cameras {cs} mix cached features and raw images")
             kinds[s] = "trunk" if cached.pop() else "image"
         self.kinds = kinds
-        self.raw_qpos, self.raw_actions = np.concatenate(qpos), np.concatenate(act)
+        self.raw_qpos, self.raw_actions = self.qpos.numpy(), np.concatenate(act)
+        if self.relative:  # the normaliser sees what the policy predicts: chunks relative to t
+            g = torch.Generator().manual_seed(0)
+            ep = torch.randint(len(lens), (2048,), generator=g)
+            t = (torch.rand(2048, generator=g) * self.lengths[ep]).long()
+            self.raw_actions = self._relative(ep, t).reshape(-1, A).numpy()
+
+    def _relative(self, ep: Tensor, t: Tensor) -> Tensor:
+        """(B, K, A) chunks with poses expressed in the end-effector frame at t: T_t^-1 T_{t+k}."""
+        a, b = self.pose_slice
+        steps = t[:, None] + torch.arange(self.chunk)[None]
+        actions = self.actions[ep[:, None], steps].clone()
+        cur = _vec_to_pose(self.full_qpos[self.offsets[ep] + t][:, a:b])  # (B, 4, 4)
+        rel = torch.linalg.inv(cur)[:, None] @ _vec_to_pose(actions[..., a:b])
+        actions[..., a:b] = _pose_to_vec(rel)
+        return actions
 
     @property
     def n_frames(self) -> int:
@@ -198,7 +228,7 @@ class EpisodeStore:
         per sample (default: view 0, the training view)."""
         flat = self.offsets[ep] + t
         steps = t[:, None] + torch.arange(self.chunk)[None]
-        actions = self.actions[ep[:, None], steps]
+        actions = self._relative(ep, t) if self.relative else self.actions[ep[:, None], steps]
         is_pad = steps >= self.lengths[ep][:, None]
         obs = {}
         for s, fr in self.frames.items():
@@ -214,6 +244,21 @@ class EpisodeStore:
             "is_pad": is_pad,
             "obs": obs,
         }
+
+
+def _vec_to_pose(v: Tensor) -> Tensor:
+    """(..., 9) xyz + two rotation columns → (..., 4, 4) (Gram-Schmidt), as vil.hardware.actions."""
+    x = torch.nn.functional.normalize(v[..., 3:6], dim=-1)
+    y = v[..., 6:9] - (x * v[..., 6:9]).sum(-1, keepdim=True) * x
+    y = torch.nn.functional.normalize(y, dim=-1)
+    T = torch.zeros(*v.shape[:-1], 4, 4, dtype=v.dtype)
+    T[..., :3, 0], T[..., :3, 1], T[..., :3, 2], T[..., :3, 3] = x, y, torch.linalg.cross(x, y), v[..., :3]
+    T[..., 3, 3] = 1
+    return T
+
+
+def _pose_to_vec(T: Tensor) -> Tensor:
+    return torch.cat([T[..., :3, 3], T[..., :3, 0], T[..., :3, 1]], -1)
 
 
 def _episode_starts(info: DatasetInfo) -> list[int]:

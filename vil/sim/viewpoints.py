@@ -29,6 +29,7 @@ KEYS = {
     "offset",
     "motion",
     "description",
+    "real",
 }
 
 
@@ -40,6 +41,8 @@ def viewpoint_from_config(cfg: Mapping[str, Any]) -> Viewpoint:
     name = cfg.get("name")
     if not name:
         raise ValueError("viewpoint config needs a 'name'")
+    if cfg.get("real"):
+        raise ValueError(f"viewpoint {name!r} is a real camera (real: true): it has no simulated pose")
     target = tuple(float(v) for v in (cfg.get("target") or (0.0, 0.6, 0.0)))
     fovy, roll = float(cfg.get("fovy", 78.0)), float(cfg.get("roll", 0.0))
     if not 1.0 <= fovy <= 170.0:
