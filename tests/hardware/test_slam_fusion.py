@@ -53,7 +53,8 @@ def test_verdicts_name_their_reason():
     wrong = cam.copy()
     wrong[:, :3, 3] += rng.normal(0, 0.05, (len(t), 3))  # a marker offset calibrated wrong / outliers
     f = fuse(slam, MarkerTrack(t, wrong, np.ones(len(t), bool)), UsabilityRule(max_rmse_mm=15))
-    assert not f.usable and "alignment residual" in f.reason
+    assert not f.usable and "ArUco not used: alignment residual" in f.reason and "SLAM gap" in f.reason
+    assert not (f.source == 2).any()  # untrusted ArUco fills nothing
 
 
 def test_tum_file_errors(tmp_path):

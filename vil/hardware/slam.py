@@ -5,8 +5,9 @@ ORB-SLAM3 tracks the gripper's wrist camera in its own map frame and loses track
 track sees the same tool centre from the exocentric camera whenever the marker is visible. `fuse`
 estimates the rigid map ← camera transform on the samples both have (Umeyama, no scale: both are
 metric), fills SLAM's gaps with transformed ArUco poses, and gives each demonstration a verdict by a
-fixed rule (`UsabilityRule`): usable iff the longest stretch without any pose is at most `max_gap_s`
-and the alignment residual on the overlap is at most `max_rmse_mm`. Trajectory I/O, association and
+fixed rule (`UsabilityRule`): usable iff the longest stretch without any pose is at most `max_gap_s`.
+ArUco fills gaps only when the alignment residual on the overlap is at most `max_rmse_mm` (with at
+least `min_overlap` shared samples); otherwise the demonstration is judged on SLAM alone. Trajectory I/O, association and
 alignment are evo's.
 """
 
@@ -100,23 +101,19 @@ def fuse(
         map_T_cam = np.eye(4)
         map_T_cam[:3, :3], map_T_cam[:3, 3] = R, tr
         rmse = float(1e3 * np.sqrt(np.mean(np.sum((R @ x + tr[:, None] - y) ** 2, 0))))
+    trusted = map_T_cam is not None and rmse <= rule.max_rmse_mm
+    if trusted:  # ArUco fills SLAM's gaps only when the two agree on their overlap
         fill = aruco.valid & ~have_slam
         out[fill], src[fill] = map_T_cam[None] @ aruco.poses[fill], 2
     gap = longest_gap(src > 0, t)
     usable_slam_only = gap_slam <= rule.max_gap_s
+    slam_says = "SLAM alone is complete enough" if usable_slam_only else f"SLAM gap {gap_slam:.2f} s > {rule.max_gap_s} s"
     if map_T_cam is None:
-        usable, reason = (
-            usable_slam_only,
-            (
-                f"only {int(both.sum())} samples seen by both trackers (< {rule.min_overlap}): no fusion; "
-                + ("SLAM alone is complete enough" if usable_slam_only else f"SLAM gap {gap_slam:.2f} s")
-            ),
-        )
-    elif rmse > rule.max_rmse_mm:
-        usable, reason = (
-            False,
-            f"ArUco/SLAM disagree: alignment residual {rmse:.1f} mm > {rule.max_rmse_mm} mm",
-        )
+        usable = usable_slam_only
+        reason = f"only {int(both.sum())} samples seen by both trackers (< {rule.min_overlap}): no fusion; {slam_says}"
+    elif not trusted:
+        usable = usable_slam_only  # fusion never makes a demonstration worse than SLAM alone
+        reason = f"ArUco not used: alignment residual {rmse:.1f} mm > {rule.max_rmse_mm} mm; {slam_says}"
     elif gap > rule.max_gap_s:
         usable, reason = False, f"longest gap {gap:.2f} s > {rule.max_gap_s} s even after filling"
     else:
