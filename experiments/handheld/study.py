@@ -42,7 +42,9 @@ def world_T_cam_cv():
 
     vp = NAMED_VIEWPOINTS["left"]
     T = np.eye(4)
-    T[:3, :3] = vp.rotation @ np.diag([1.0, -1.0, -1.0])  # MuJoCo (right, up, back) → OpenCV (right, down, fwd)
+    T[:3, :3] = vp.rotation @ np.diag(
+        [1.0, -1.0, -1.0]
+    )  # MuJoCo (right, up, back) → OpenCV (right, down, fwd)
     T[:3, 3] = vp.position
     return T
 
@@ -76,7 +78,9 @@ def gripper_trajectory(env, seed: int) -> np.ndarray:
     return np.stack(out)
 
 
-def slam_of(tcp_world: np.ndarray, t: np.ndarray, map_T_world: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray]:
+def slam_of(
+    tcp_world: np.ndarray, t: np.ndarray, map_T_world: np.ndarray, rng
+) -> tuple[np.ndarray, np.ndarray]:
     """The fixed dropout rule: lost below LOST_BELOW_M, back only after REINIT_S above it."""
     ok = np.zeros(len(t), bool)
     above_since = t[0]
@@ -120,7 +124,9 @@ def main() -> None:
 
     # -- marker figures on random poses (the same renderer and detector as below)
     flip = Rotation.from_euler("x", 180, degrees=True)
-    bare = dataclasses.replace(rig, marker=dataclasses.replace(rig.marker, to_tcp_xyz=(0, 0, 0), to_tcp_rpy_deg=(0, 0, 0)))
+    bare = dataclasses.replace(
+        rig, marker=dataclasses.replace(rig.marker, to_tcp_xyz=(0, 0, 0), to_tcp_rpy_deg=(0, 0, 0))
+    )
     pos_err, ang_err, seen = [], [], 0
     for _ in range(300):
         T = np.eye(4)
@@ -165,7 +171,11 @@ def main() -> None:
         poses, valid = [], []
         for i in frames:
             cam_T_marker = cTw @ link[i] @ np.linalg.inv(marker_to_tcp)
-            E = detect_marker(r, render_marker(r, cam_T_marker, rng=rng)) if cam_T_marker[2, 3] > 0.1 else None
+            E = (
+                detect_marker(r, render_marker(r, cam_T_marker, rng=rng))
+                if cam_T_marker[2, 3] > 0.1
+                else None
+            )
             valid.append(E is not None)
             poses.append(E if E is not None else np.full((4, 4), np.nan))
         track = MarkerTrack(t[frames], np.stack(poses), np.array(valid))
@@ -179,7 +189,9 @@ def main() -> None:
         err = 1e3 * np.linalg.norm(f.poses[have, :3, 3] - gt[have, :3, 3], axis=1)
         demo_err.append(float(np.median(err)))
         if (f.source == 2).any():
-            filled_err.extend(1e3 * np.linalg.norm(f.poses[f.source == 2, :3, 3] - gt[f.source == 2, :3, 3], axis=1))
+            filled_err.extend(
+                1e3 * np.linalg.norm(f.poses[f.source == 2, :3, 3] - gt[f.source == 2, :3, 3], axis=1)
+            )
         demos.append({"seed": seed, "usable": f.usable, "usable_slam_only": f.usable_slam_only, "reason": f.reason,
                       "gap_s": f.gap_s, "gap_s_slam_only": f.gap_s_slam_only, "rmse_mm": f.rmse_mm,
                       "marker_detection_rate": track.detection_rate, "median_error_mm": demo_err[-1]})  # fmt: skip
@@ -187,16 +199,26 @@ def main() -> None:
     env.close()
     res = {
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
-        "rules": {"lost_below_m": LOST_BELOW_M, "reinit_s": REINIT_S, "slam_noise_m": SLAM_NOISE_M,
-                  "frame_hz": 1 / (DT * FRAME_EVERY), **dataclasses.asdict(rule)},  # fmt: skip
+        "rules": {
+            "lost_below_m": LOST_BELOW_M,
+            "reinit_s": REINIT_S,
+            "slam_noise_m": SLAM_NOISE_M,
+            "frame_hz": 1 / (DT * FRAME_EVERY),
+            **dataclasses.asdict(rule),
+        },  # fmt: skip
         "marker_random_poses": marker,
         "demos": len(demos),
         "usable_slam_only": sum(d["usable_slam_only"] for d in demos),
         "usable_fused": sum(d["usable"] for d in demos),
         "marker_detection_rate_in_demos": float(np.mean(det_rates)),
         "fused_error_mm": {"median_of_demo_medians": float(np.median(demo_err))},
-        "filled_frames_error_mm": {"median": float(np.median(filled_err)), "p95": float(np.percentile(filled_err, 95)),
-                                   "frames": len(filled_err)} if filled_err else None,  # fmt: skip
+        "filled_frames_error_mm": {
+            "median": float(np.median(filled_err)),
+            "p95": float(np.percentile(filled_err, 95)),
+            "frames": len(filled_err),
+        }
+        if filled_err
+        else None,  # fmt: skip
         "per_demo": demos,
         "wall_seconds": time.perf_counter() - t0,
     }
@@ -206,7 +228,17 @@ def main() -> None:
     tmp.write_text(json.dumps(res, indent=1))
     os.replace(tmp, OUT / f"results{a.tag}.json")
     _plot(res, a.tag)
-    print({k: res[k] for k in ("usable_slam_only", "usable_fused", "marker_detection_rate_in_demos", "filled_frames_error_mm")})
+    print(
+        {
+            k: res[k]
+            for k in (
+                "usable_slam_only",
+                "usable_fused",
+                "marker_detection_rate_in_demos",
+                "filled_frames_error_mm",
+            )
+        }
+    )
 
 
 def _plot(res, tag: str = "") -> None:
@@ -223,7 +255,9 @@ def _plot(res, tag: str = "") -> None:
     ax[0].set_xlabel("longest gap without a pose (s)")
     ax[0].set_ylabel("demonstrations")
     ax[0].legend(fontsize=8)
-    ax[1].bar(["SLAM only", "SLAM + ArUco"], [res["usable_slam_only"], res["usable_fused"]], color=["C0", "C1"])
+    ax[1].bar(
+        ["SLAM only", "SLAM + ArUco"], [res["usable_slam_only"], res["usable_fused"]], color=["C0", "C1"]
+    )
     ax[1].set_ylabel(f"usable of {res['demos']}")
     for i, v in enumerate([res["usable_slam_only"], res["usable_fused"]]):
         ax[1].text(i, v + 0.5, str(v), ha="center")

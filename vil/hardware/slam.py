@@ -107,7 +107,11 @@ def fuse(
         out[fill], src[fill] = map_T_cam[None] @ aruco.poses[fill], 2
     gap = longest_gap(src > 0, t)
     usable_slam_only = gap_slam <= rule.max_gap_s
-    slam_says = "SLAM alone is complete enough" if usable_slam_only else f"SLAM gap {gap_slam:.2f} s > {rule.max_gap_s} s"
+    slam_says = (
+        "SLAM alone is complete enough"
+        if usable_slam_only
+        else f"SLAM gap {gap_slam:.2f} s > {rule.max_gap_s} s"
+    )
     if map_T_cam is None:
         usable = usable_slam_only
         reason = f"only {int(both.sum())} samples seen by both trackers (< {rule.min_overlap}): no fusion; {slam_says}"

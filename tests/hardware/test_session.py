@@ -1,0 +1,107 @@
+"""A recording session end to end: cameras + trigger stream → session files → fused demonstration →
+episode. The exocentric camera renders the rig's marker along a known trajectory (exact projection),
+the wrist camera is a plain frame source, the trigger streams through pyserial's loopback port."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from evo.core.trajectory import PoseTrajectory3D
+from scipy.spatial.transform import Rotation
+
+from vil.hardware.calibration import load_calibration
+from vil.hardware.recorder import write_handheld_dataset
+from vil.hardware.session import record_session, session_to_demo
+from vil.hardware.slam import write_tum
+from vil.hardware.tracking import render_marker
+
+RIG = load_calibration("d435i_rig")
+FACING = Rotation.from_euler("x", 180, degrees=True).as_matrix()
+
+
+def cam_T_tcp(t):
+    """A slow sweep in front of the exocentric camera (camera frame)."""
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("y", 15 * np.sin(t), degrees=True).as_matrix() @ FACING
+    T[:3, 3] = [0.1 * np.sin(2 * t), 0.05 * np.cos(t), 0.6 + 0.05 * t]
+    return T @ RIG.marker.to_tcp()  # the TCP, seen through its marker
+
+
+class MarkerCamera:  # the exocentric RealSense's place in the interface: renders what it would see
+    def __init__(self, t0):
+        self.t0, self.rng = t0, np.random.default_rng(0)
+
+    def read(self):
+        t = time.time()
+        T = cam_T_tcp(t - self.t0) @ np.linalg.inv(RIG.marker.to_tcp())
+        return t, render_marker(RIG, T, rng=self.rng)
+
+
+class WristCamera:
+    def read(self):
+        time.sleep(0.01)
+        return time.time(), np.zeros((48, 64, 3), np.uint8)
+
+
+def test_session_to_demo_to_episode(tmp_path, monkeypatch):
+    import serial
+
+    port = serial.serial_for_url("loop://", timeout=0.1)
+    monkeypatch.setattr(serial, "serial_for_url", lambda url, **kw: port)
+    stop = threading.Event()
+    t0 = time.time()
+
+    def firmware():  # 40 Hz; the jaw closes after 1 s; device clock starts at an arbitrary 5 s
+        i = 0
+        while not stop.is_set():
+            el = time.time() - t0
+            raw = 212 + (655 - 212) * min(1.0, max(0.0, el - 1.0))
+            try:
+                port.write(f"{5_000_000 + int(el * 1e6)},{int(raw)}\n".encode())
+            except serial.PortNotOpenError:  # the recorder closed its port: the session is over
+                break
+            i += 1
+            time.sleep(0.025)
+
+    th = threading.Thread(target=firmware, daemon=True)
+    th.start()
+    try:
+        sess = record_session(
+            {"exo": MarkerCamera(t0), "wrist": WristCamera()}, "loop://", 2.5, tmp_path / "s0"
+        )
+    finally:
+        stop.set()
+        th.join()
+    z = np.load(sess / "session.npz")
+    t = z["t_exo"]
+    assert len(t) > 20 and (sess / "trigger.log").exists()
+    # SLAM of the same motion in a map frame, lost for 0.3 s in the middle (within the 0.5 s rule)
+    map_T_cam = np.eye(4)
+    map_T_cam[:3, 3] = [1.0, 2.0, 0.5]
+    ts = np.arange(t[0], t[-1], 1 / 60)
+    keep = np.abs(ts - ts.mean()) > 0.15
+    slam = [map_T_cam @ cam_T_tcp(x - t0) for x in ts[keep]]
+    write_tum(tmp_path / "slam.txt", PoseTrajectory3D(poses_se3=slam, timestamps=ts[keep]))
+    demo = session_to_demo(sess, tmp_path / "slam.txt", RIG)
+    # SLAM's 0.3 s gap is within the rule; the ArUco track of this rig (4 cm marker, 16 cm lever arm
+    # to the TCP) is too noisy to be trusted (RMS residual > 15 mm): SLAM alone, gap interpolated
+    assert demo.usable and "SLAM alone is complete enough" in demo.reason, demo.reason
+    truth = np.stack([map_T_cam @ cam_T_tcp(x - t0) for x in t])
+    err = 1e3 * np.linalg.norm(demo.tcp[:, :3, 3] - truth[:, :3, 3], axis=1)
+    assert not np.isnan(demo.tcp).any() and np.median(err) < 10
+    # the trigger, on its own clock, lands on the frames: open before 1 s, closed after 2 s
+    assert demo.gripper[t - t0 < 0.9].min() > 0.95 and demo.gripper[t - t0 > 2.1].max() < 0.05
+    m = write_handheld_dataset(tmp_path / "ds", [demo])
+    assert m["num_episodes"] == 1
+
+
+def test_a_dead_trigger_port_is_reported(tmp_path, monkeypatch):
+    import serial
+
+    port = serial.serial_for_url("loop://", timeout=0.05)
+    monkeypatch.setattr(serial, "serial_for_url", lambda url, **kw: port)
+    with pytest.raises(RuntimeError, match=r"only 0 samples in 0.3 s \(is the firmware running\?\)"):
+        record_session({"wrist": WristCamera()}, "loop://", 0.3, tmp_path / "dead")
