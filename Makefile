@@ -51,6 +51,7 @@ bench: $(STAMP)  ## simulation, collection, policy and evaluation benchmarks -> 
 	$(BIN)/python -m experiments.bench.sim_bench
 	$(BIN)/python -m experiments.bench.train_bench
 	$(BIN)/python -m experiments.bench.eval_bench
+	$(BIN)/python -m experiments.bench.deploy_bench
 
 reproduce-table: $(STAMP)  ## the main job: collect (reused) -> Table I sweep -> experiments/table1/$(PRESET)/
 	$(BIN)/python -m vil.collect -m task=transfer_cube,insertion preset=$(PRESET)
