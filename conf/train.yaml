@@ -12,6 +12,7 @@ defaults:
   - trainer: default
   - logger: csv
   - paths: default
+  - calibration: sim     # the rig (handheld data); `sim` is the simulation's own gripper calibration
   - experiment: act
   - preset: quick
 

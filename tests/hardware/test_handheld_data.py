@@ -60,7 +60,7 @@ def test_handheld_episodes_train_with_relative_actions(compose_cfg, tmp_path):
         cfg = compose(
             "train",
             [f"paths.root_dir={tmp_path}", "preset=smoke", "experiment=vil", "task=handheld",
-             "viewpoint=handheld_exo", "data=handheld", "data.train_split=1.0", "trainer.max_steps=3"],
+             "viewpoint=handheld_exo", "data=handheld", "calibration=d435i_rig", "data.train_split=1.0", "trainer.max_steps=3"],
         )  # fmt: skip
     metrics = train(cfg)
     assert metrics["global_step"] == 3
