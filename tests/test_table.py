@@ -47,6 +47,7 @@ def test_table_reduces_seeds_and_marks_every_kind_of_cell(tmp_path):
     md = (tmp_path / "table1.md").read_text()
     assert "| ACT (`act`) | 95.0 ± 7.1 [" in md and "failed" in md and "missing" in md
     assert "Cells: 3 done, 1 failed" in t["caption"] and "random-init" in t["caption"]
+    assert "0.00 h evaluation" in t["caption"] and "sweep wall time 4.00 h" in t["caption"]
     tex = (tmp_path / "table1.tex").read_text()
     assert "\\begin{tabular}" in tex and "95.0 $\\pm$ 7.1 (93.3)" in tex
     csv = (tmp_path / "table1.csv").read_text().splitlines()

@@ -100,7 +100,6 @@ def plot_table(
                         color=cmap(j),
                         yerr=r.get("std") or 0,
                         capsize=2,
-                        label=m if i == 0 else None,
                     )
                 if r.get("paper") is not None:
                     ax.plot([x - width / 2, x + width / 2], [r["paper"]] * 2, color="black", lw=1.5)
@@ -109,10 +108,12 @@ def plot_table(
         ax.set_ylim(0, 105)
         ax.set_ylabel("success (%)")
         ax.grid(axis="y", alpha=0.3)
-    handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(
-        handles, labels, loc="upper center", ncol=min(7, len(labels)), fontsize=8, bbox_to_anchor=(0.5, 1.02)
-    )
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    handles = [Patch(color=cmap(j), label=m) for j, m in enumerate(methods)]
+    handles.append(Line2D([], [], color="black", lw=1.5, label="paper (Table I)"))
+    fig.legend(handles=handles, loc="upper center", ncol=len(handles), fontsize=8, bbox_to_anchor=(0.5, 1.04))
     if caption:
         fig.text(0.5, -0.02, caption, ha="center", va="top", fontsize=7, wrap=True)
     _save(fig, path)

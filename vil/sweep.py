@@ -112,7 +112,14 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
             status="done",
             train={
                 k: train_metrics.get(k)
-                for k in ("global_step", "fit_seconds", "samples_per_second", "n_parameters", "n_trainable")
+                for k in (
+                    "global_step",
+                    "fit_seconds",
+                    "setup_seconds",
+                    "samples_per_second",
+                    "n_parameters",
+                    "n_trainable",
+                )
             },
             weights=train_metrics.get("weights"),
             image_hw=[run["data"]["height"], run["data"]["width"]],

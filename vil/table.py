@@ -63,6 +63,9 @@ def load_cells(sweep_dir: Path) -> list[dict[str, Any]]:
         except json.JSONDecodeError:
             continue  # a cell being written by a running job
         r["cell_dir"] = str(f.parent.relative_to(sweep_dir))
+        run_metrics = f.parent / "metrics.json"  # the cell's own run: fills figures older results lack
+        if r.get("train") is not None and "setup_seconds" not in r["train"] and run_metrics.exists():
+            r["train"]["setup_seconds"] = json.loads(run_metrics.read_text()).get("setup_seconds")
         cells.append(r)
     return cells
 
@@ -155,6 +158,9 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
     trials = sorted({c["protocol"]["n_trials"] for c in done})
     seeds = sorted({c["seed"] for c in done})
     wall = sum(c.get("wall_seconds", 0) for c in cells)
+    fit = sum((c.get("train") or {}).get("fit_seconds") or 0 for c in done)
+    setup = sum((c.get("train") or {}).get("setup_seconds") or 0 for c in done)
+    ev = sum(e.get("wall_seconds") or 0 for c in done for e in c.get("eval", {}).values())
     n_fail = sum(c["status"] == "failed" for c in cells)
     n_missing = sum(r["status"] == "missing" for r in rows)
     return (
@@ -164,7 +170,10 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
         f"images {', '.join(sizes) or '?'}, {', '.join(map(str, steps)) or '?'} training steps, "
         f"{', '.join(map(str, trials)) or '?'} trials per view and seed (evaluation seeds from 1000), "
         f"backbone weights: {'; '.join(weights)}. Cells: {len(done)} done, {n_fail} failed, "
-        f"{n_missing} view cells missing; total cell wall time {wall / 3600:.2f} h."
+        f"{n_missing} view cells missing. Compute recorded by the done cells: {fit / 3600:.2f} h training, "
+        f"{setup / 3600:.2f} h data set-up and feature caches, {ev / 3600:.2f} h evaluation (2 CPU cores "
+        f"where run here); sweep wall time {wall / 3600:.2f} h (cells trained before the sweep count only "
+        "their skip)."
     )
 
 

@@ -254,7 +254,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         **metrics,
     }
     if trainer.global_step == start and old:  # nothing left to train: keep the real throughput figures
-        out.update({k: old[k] for k in ("fit_seconds", "samples_per_second") if k in old})
+        out.update({k: old[k] for k in ("fit_seconds", "samples_per_second", "setup_seconds") if k in old})
     tmp = run_dir / "metrics.json.partial"
     tmp.write_text(json.dumps(out, indent=2))
     os.replace(tmp, run_dir / "metrics.json")
