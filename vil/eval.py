@@ -69,12 +69,11 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
         path = path_from_config(cond.viewpoint)
         if (out / "metrics.json").exists() and not cfg.overwrite:
             old = json.loads((out / "metrics.json").read_text())
+            op = old.get("protocol", {})  # empty for a refused grid point: it is tried again
             want = {
                 "seeds": [seed, seed + n - 1],
-                "max_steps": old["protocol"]["max_steps"] if cfg.max_steps is None else int(cfg.max_steps),
-                "query_every": old["protocol"]["query_every"]
-                if cfg.query_every is None
-                else int(cfg.query_every),
+                "max_steps": op.get("max_steps") if cfg.max_steps is None else int(cfg.max_steps),
+                "query_every": op.get("query_every") if cfg.query_every is None else int(cfg.query_every),
                 "temporal_ensemble": bool(cfg.temporal_ensemble),
                 "checkpoint_step": ckpt_step,
                 "viewpoint_path": path.describe(),
