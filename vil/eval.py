@@ -51,6 +51,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
 
     from vil.evaluate.conditions import expand_conditions, grid_summary
     from vil.evaluate.rollout import evaluate_policy
+    from vil.sim import get_task
     from vil.sim.env import ViewpointError
     from vil.sim.viewpoints import path_from_config
     from vil.train import load_policy
@@ -69,11 +70,14 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
         path = path_from_config(cond.viewpoint)
         if (out / "metrics.json").exists() and not cfg.overwrite:
             old = json.loads((out / "metrics.json").read_text())
-            op = old.get("protocol", {})  # empty for a refused grid point: it is tried again
-            want = {
+            want = {  # what evaluate_policy would run now (the same defaults)
                 "seeds": [seed, seed + n - 1],
-                "max_steps": op.get("max_steps") if cfg.max_steps is None else int(cfg.max_steps),
-                "query_every": op.get("query_every") if cfg.query_every is None else int(cfg.query_every),
+                "max_steps": int(
+                    cfg.max_steps
+                    or run_cfg["task"].get("eval_len")
+                    or get_task(run_cfg["task"]["name"]).eval_len
+                ),
+                "query_every": int(cfg.query_every or run_cfg["policy"].get("query_every") or 35),
                 "temporal_ensemble": bool(cfg.temporal_ensemble),
                 "checkpoint_step": ckpt_step,
                 "viewpoint_path": path.describe(),

@@ -102,3 +102,5 @@ def test_eval_of_grid_points_moving_cameras_and_videos_resumes(train_cfg):
     assert again["wobble"]["successes"] == res["wobble"]["successes"]
     ev("n_trials=3", "viewpoints=[wobble]")  # another protocol: redone
     assert json.loads((out / "wobble" / "metrics.json").read_text())["n"] == 3
+    ev("n_trials=3", "viewpoints=[wobble]", "max_steps=null", "videos=0")  # the task's default length now
+    assert json.loads((out / "wobble" / "metrics.json").read_text())["protocol"]["max_steps"] == 400
