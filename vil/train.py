@@ -158,6 +158,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         val_slots=val_slots,
         val_frames_per_episode=int(cfg.data.val_frames_per_episode),
         cache_features=bool(cfg.data.cache_features),
+        feature_stat_frames=int(cfg.data.get("feature_stat_frames", 512)),
         seed=int(cfg.seed),
         progress=bool(tr.progress),
     )

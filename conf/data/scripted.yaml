@@ -19,3 +19,4 @@ split_seed: 0
 val_exocentric: null    # e.g. right: validate on another view (the authors' protocol; leaks the test view)
 val_frames_per_episode: 10
 cache_features: true    # frozen backbones: compute trunk features once, store them beside the data
+feature_stat_frames: 512  # training frames sampled for the per-channel feature statistics

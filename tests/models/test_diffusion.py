@@ -10,7 +10,7 @@ from vil.data.datamodule import EpisodeDataModule, load_dataset_info
 from vil.evaluate.rollout import GripperFilter
 from vil.train import load_policy, train
 
-FAST = ("experiment=dp", "freeze_backbones=true")  # cached features: seconds, not minutes
+FAST = ("experiment=dp", "freeze_backbones=true", "data.cache_features=true")  # cached: seconds, not minutes
 
 
 def _l1_vs_mean_chunk(policy, norm, cfg, run):

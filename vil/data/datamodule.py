@@ -341,6 +341,7 @@ class EpisodeDataModule(L.LightningDataModule):
         cache_features: bool = True,
         seed: int = 0,
         progress: bool = True,
+        feature_stat_frames: int = 512,
     ):
         super().__init__()
         if epoch_mode not in ("steps", "episodes"):
@@ -361,6 +362,7 @@ class EpisodeDataModule(L.LightningDataModule):
         self.val_slots = dict(val_slots or {s: c if isinstance(c, str) else c[0] for s, c in slots.items()})
         self.val_frames = val_frames_per_episode
         self.cache = cache_features
+        self.stat_frames = int(feature_stat_frames)  # training frames sampled for the feature statistics
         self.train_eps, self.val_eps = split_episodes(len(info.episodes), train_split, split_seed)
         self._setup_done = False
 
@@ -398,7 +400,7 @@ class EpisodeDataModule(L.LightningDataModule):
             fr = self.train_store.frames[s]
             if self.train_store.n_views[s] > 1:
                 fr = fr.flatten(0, 1)  # every training view of a multi-view slot
-            idx = torch.randperm(len(fr), generator=g)[:512]
+            idx = torch.randperm(len(fr), generator=g)[: self.stat_frames]
             if self.train_store.kinds[s] == "trunk":
                 x = fr[idx].float()
             else:
