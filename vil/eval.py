@@ -9,7 +9,6 @@ resumes where it stopped.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -27,10 +26,10 @@ def eval_dir(run_dir: str | Path, checkpoint: str = "final") -> Path:
 
 
 def _write_json(path: Path, obj: Any) -> None:
+    from vil.data.collect import atomic_write_json
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(json.dumps(obj, indent=2))
-    os.replace(tmp, path)
+    atomic_write_json(path, obj)
 
 
 def _protocol_key(res: dict[str, Any]) -> dict[str, Any]:

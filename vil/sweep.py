@@ -11,7 +11,6 @@ cell writes its error and returns normally, so the launcher goes on with the res
 from __future__ import annotations
 
 import json
-import os
 import time
 import traceback
 from pathlib import Path
@@ -20,6 +19,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from vil.config import to_dict
+from vil.data.collect import atomic_write_json
 
 __all__ = ["run_cell", "RESULT"]
 
@@ -64,12 +64,6 @@ def _eval_protocol(cfg: DictConfig) -> dict[str, Any]:
         "max_steps": s.get("max_steps"),
         "videos": int(s.get("videos", 0)),
     }
-
-
-def _write(path: Path, obj: dict[str, Any]) -> None:
-    tmp = path.with_name(path.name + f".partial-{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=2))
-    os.replace(tmp, path)
 
 
 def run_cell(cfg: DictConfig) -> dict[str, Any]:
@@ -131,5 +125,5 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
         print(f"cell {cell.name} FAILED: {result['error']}")
     result["attempts"] = int(old.get("attempts", 0)) + 1
     result["wall_seconds"] = time.perf_counter() - t0 + float(old.get("wall_seconds", 0.0))  # all attempts
-    _write(f, result)
+    atomic_write_json(f, result)
     return result
