@@ -23,6 +23,7 @@ grid:                    # offsets from the training view (the evaluation issue'
   azimuth: [-90, -60, -45, -30, -15, 0, 15, 30, 45, 60, 90]
   elevation: [-15, 15]
   distance: [-0.2, 0.2]  # fractions of the training view's distance
+appearance: robot        # how the arms look at test time (robot | handheld); not robot: eval/<look>-look/...
 overwrite: false
 threads: 2
 progress: true

@@ -7,6 +7,7 @@ defaults:
   - task: transfer_cube
   - viewpoint: same
   - data: scripted
+  - preprocess: none    # visual alignment of the exocentric frames (offline on data, online at eval)
   - encoder: shared_resnet18
   - policy: act
   - trainer: default

@@ -43,6 +43,7 @@ def run_collect(cfg: DictConfig) -> dict[str, Any]:
         multisample=int(data.multisample),
         weld_torquescale=float(data.weld_torquescale),
         script=to_dict(data.script),
+        appearance=str(data.get("appearance", "robot")),
     )
     _check_cameras(spec)
     manifest = collect(spec, Path(data.dir), workers=int(data.workers), config=to_dict(cfg))

@@ -20,9 +20,10 @@ from vil.config import ensure_render_backend, to_dict
 __all__ = ["run_eval", "eval_dir"]
 
 
-def eval_dir(run_dir: str | Path, checkpoint: str = "final") -> Path:
+def eval_dir(run_dir: str | Path, checkpoint: str = "final", appearance: str = "robot") -> Path:
     base = Path(run_dir) / "eval"
-    return base if checkpoint == "final" else base / checkpoint
+    base = base if checkpoint == "final" else base / checkpoint
+    return base if appearance == "robot" else base / f"{appearance}-look"
 
 
 def _write_json(path: Path, obj: Any) -> None:
@@ -41,6 +42,8 @@ def _protocol_key(res: dict[str, Any]) -> dict[str, Any]:
         "temporal_ensemble": p.get("temporal_ensemble"),
         "checkpoint_step": res.get("checkpoint_step"),
         "viewpoint_path": res.get("viewpoint_path"),
+        "appearance": p.get("appearance", "robot"),
+        "preprocess": p.get("preprocess", "none"),
     }
 
 
@@ -48,6 +51,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     ensure_render_backend()
     import torch
 
+    from vil.align import is_active
     from vil.evaluate.conditions import expand_conditions, grid_summary
     from vil.evaluate.rollout import evaluate_policy
     from vil.sim import get_task
@@ -65,7 +69,8 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     n, seed = int(cfg.n_trials), int(cfg.seed)
     results: dict[str, Any] = {}
     for cond in conditions:
-        out = eval_dir(run_dir, ck) / cond.label
+        look = str(cfg.get("appearance", "robot"))
+        out = eval_dir(run_dir, ck, look) / cond.label
         path = path_from_config(cond.viewpoint)
         if (out / "metrics.json").exists() and not cfg.overwrite:
             old = json.loads((out / "metrics.json").read_text())
@@ -80,6 +85,10 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
                 "temporal_ensemble": bool(cfg.temporal_ensemble),
                 "checkpoint_step": ckpt_step,
                 "viewpoint_path": path.describe(),
+                "appearance": look,
+                "preprocess": (run_cfg.get("preprocess") or {}).get("name", "none")
+                if is_active(run_cfg.get("preprocess"))
+                else "none",
             }
             if _protocol_key(old) == want:
                 print(f"{cond.label}: done before ({old['successes']}/{old['n']}), skipped")
@@ -101,6 +110,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
                 videos=int(cfg.videos),
                 video_dir=out / "videos",
                 video_stride=int(cfg.video_stride),
+                appearance=look,
             )
         except ViewpointError as e:
             if cond.group != "grid":
@@ -136,7 +146,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     if grid:
         summary = grid_summary(grid)
         summary.update(experiment=run_cfg.get("experiment_name"), task=run_cfg["task"]["name"], n_trials=n)
-        gdir = eval_dir(run_dir, ck) / "grid"
+        gdir = eval_dir(run_dir, ck, str(cfg.get("appearance", "robot"))) / "grid"
         _write_json(gdir / "summary.json", summary)
         from vil.plots import plot_grid
 

@@ -128,6 +128,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 
     policy, normalizer = build_policy(resolved, info.state_dim, info.action_dim)
     enc = policy.encoder
+    info = _aligned(cfg, info, enc, resolved)
     slots: dict[str, Any] = {c: c for c in enc.cameras}
     val_slots = dict(slots)
     if cfg.data.get("train_views") and enc.exocentric:  # multi-view data: the slot samples every view
@@ -262,6 +263,30 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     return out
 
 
+def _aligned(cfg: DictConfig, info, enc, resolved: dict[str, Any]):
+    """The dataset as the policy sees it: with `preprocess` active, its aligned copy (made once)."""
+    from vil.align import is_active
+
+    pre = to_dict(cfg.get("preprocess")) or {}
+    if not is_active(pre):
+        return info
+    from vil.align.preprocess import preprocess_dataset
+    from vil.data.datamodule import load_dataset_info
+
+    which = pre.get("cameras", "exocentric")
+    if which not in ("exocentric", "all"):
+        raise ValueError(f"preprocess.cameras={which!r}; valid: ['all', 'exocentric']")
+    cams = list(info.cameras) if which == "all" else [c for c in info.cameras if c not in cfg.task.egocentric]
+    if not cams:
+        raise ValueError(f"preprocess {pre['name']!r}: no exocentric camera in {info.cameras}")
+    t0 = time.perf_counter()
+    out = preprocess_dataset(info.root, pre, cams, progress=bool(cfg.trainer.progress))
+    resolved["dataset"]["aligned_dir"] = str(out)
+    resolved["dataset"]["aligned_cameras"] = cams
+    resolved["dataset"]["align_seconds"] = time.perf_counter() - t0
+    return load_dataset_info(out)
+
+
 _VOLATILE = (
     "run_dir",
     "threads",
@@ -287,6 +312,12 @@ def _fingerprint(resolved: dict[str, Any]) -> str:
         else:
             d.pop(head, None)
     d.get("dataset", {}).pop("dir", None)
+    d.get("dataset", {}).pop("aligned_dir", None)
+    # options added after runs existed, at their neutral value: such a run's weights are unchanged
+    if d.get("data", {}).get("appearance") == "robot":
+        d["data"].pop("appearance")
+    if (d.get("preprocess") or {}).get("name", "none") == "none":
+        d.pop("preprocess", None)
     return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 

@@ -9,6 +9,7 @@ extra_cameras: []       # record more views beside the training ones, e.g. [righ
 train_views: []         # extra exocentric *training* views (offsets, e.g. [az-30]); see data/multiview.yaml
 shadows: false          # software rendering: shadows cost ~3x per frame
 multisample: 4          # MSAA samples (gym-aloha's scene value); 0 halves render time, aliases edges
+appearance: robot       # how the arms look: robot | handheld (data/handheld_look.yaml)
 weld_torquescale: 20.0  # MuJoCo >= 3 mocap-weld fix of the scripting model (vil/sim/assets.py)
 workers: 2
 script: {}              # scripted-policy keyword overrides, e.g. {lift_right: 0.00715, insert_x: 0.05} = ACT's insertion

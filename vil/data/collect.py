@@ -42,12 +42,15 @@ class CollectSpec:
     multisample: int = 4
     weld_torquescale: float = 20.0
     script: dict[str, Any] = field(default_factory=dict)
+    appearance: str = "robot"  # how the arms look (vil.sim.env.APPEARANCES); gripper identical
 
     def identity(self) -> dict[str, Any]:
         """Fields that must match for a rerun to resume into the same folder (not num_episodes:
         asking for more episodes extends a dataset)."""
         d = asdict(self)
         d.pop("num_episodes")
+        if d["appearance"] == "robot":
+            d.pop("appearance")  # datasets recorded before looks existed keep their identity
         return d
 
 
@@ -77,6 +80,7 @@ def _init_worker(spec: CollectSpec, out_dir: str) -> None:
         width=spec.width,
         shadows=spec.shadows,
         multisample=spec.multisample,
+        appearance=spec.appearance,
     )
     _W["joint"] = AlohaEnv(spec.task, **kw)
     _W["ee"] = AlohaEnv(spec.task, control="ee", weld_torquescale=spec.weld_torquescale)
@@ -108,6 +112,7 @@ def _record(i: int) -> dict[str, Any]:
         "width": spec.width,
         "dt": 0.02,
         "mujoco_version": mujoco.__version__,
+        "appearance": spec.appearance,
         "spec": {"action": ACTION_SPEC, "qpos": ACTION_SPEC},
     }
     write_episode(

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from vil.evaluate.metrics import aggregate
-from vil.sim import AlohaEnv, CameraPath
+from vil.sim import DT, AlohaEnv, CameraPath
 
 __all__ = ["GripperFilter", "PolicyRunner", "run_episode", "evaluate_policy"]
 
@@ -71,13 +71,18 @@ def run_episode(
     on_frame: Callable[[int, dict[str, np.ndarray]], None] | None = None,
     gripper_filter: GripperFilter | None = None,
     record_every: int | None = None,
+    aligners: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """One closed-loop episode. Cameras are rendered at query steps only, unless `record_every` is set:
     then every `record_every`-th step is rendered too and handed to `on_frame` (videos; the policy
-    still sees frames at query steps only)."""
+    still sees frames at query steps only). `aligners`: slot -> `vil.align.Aligner` applied to that
+    slot's frame at every query (videos show the raw frames)."""
     t_start = time.perf_counter()
     obs = env.reset(seed=seed)
     cam_names = list(dict.fromkeys(slot_to_camera.values()))
+    aligners = dict(aligners or {})
+    for al in aligners.values():
+        al.reset()
     if gripper_filter is not None:
         gripper_filter.reset()
     max_r, chunk, t_q, queries = 0, None, 0, 0
@@ -92,6 +97,8 @@ def run_episode(
             if on_frame is not None and (recording or record_every is None):
                 on_frame(t, frames)
         if query:
+            if aligners:
+                frames = _align(env, aligners, slot_to_camera, frames, t)
             chunk = runner.chunk(obs["qpos"], frames)
             K = len(chunk)
             t_q, queries = t, queries + 1
@@ -120,6 +127,18 @@ def run_episode(
     }
 
 
+def _align(env: AlohaEnv, aligners, slot_to_camera, frames, t: int) -> dict[str, np.ndarray]:
+    out = dict(frames)
+    need = [slot_to_camera[s] for s, al in aligners.items() if al.needs_classes]
+    classes = env.segment(need, *frames[next(iter(aligners))].shape[:2]) if need else {}
+    for s, al in aligners.items():
+        aux = {"t": t * DT}
+        if slot_to_camera[s] in classes:
+            aux["classes"] = classes[slot_to_camera[s]]
+        out[s] = al(frames[s], aux)
+    return out
+
+
 def evaluate_policy(
     policy,
     normalizer,
@@ -137,13 +156,19 @@ def evaluate_policy(
     video_dir: Path | None = None,
     video_stride: int = 2,
     record_every: int | None = None,
+    appearance: str = "robot",
+    preprocess: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Roll out `n_trials` episodes (seeds seed, seed+1, ...) under one viewpoint; metrics dict.
 
     videos: the first `videos` trials are also written to `video_dir/trial<i>_seed<s>.mp4`, every
     `video_stride`-th step, the evaluated exocentric view beside the wrist views. `record_every`
     renders every that many steps in *all* trials without keeping the frames (the rendering-cost
-    benchmark)."""
+    benchmark). `appearance`: how the arms look at evaluation (robot by default, whatever the
+    training data looked like). `preprocess`: the alignment config applied at every query (default:
+    the run's own `preprocess`)."""
+    from vil.align import build_aligner, is_active
+
     data = run_cfg["data"]
     task = run_cfg["task"]
     slots = list(policy.encoder.cameras)
@@ -156,7 +181,13 @@ def evaluate_policy(
         width=data["width"],
         shadows=data.get("shadows", False),
         multisample=data.get("multisample", 4),
+        appearance=appearance,
     )
+    pre = dict(preprocess if preprocess is not None else (run_cfg.get("preprocess") or {}))
+    aligners = {}
+    if is_active(pre):
+        which = pre.get("cameras", "exocentric")
+        aligners = {s: build_aligner(pre) for s in slots if which == "all" or s == exo}
     runner = PolicyRunner(policy, normalizer, slots, seed)
     pcfg = run_cfg["policy"]
     query_every = int(query_every or pcfg.get("query_every") or 35)
@@ -194,6 +225,7 @@ def evaluate_policy(
             on_frame=cb,
             gripper_filter=gf,
             record_every=rec,
+            aligners=aligners,
         )
         episodes.append(ep)
         if clip:
@@ -212,7 +244,10 @@ def evaluate_policy(
             "query_every": query_every,
             "temporal_ensemble": temporal_ensemble,
             "gripper_filter": pcfg.get("gripper_filter"),
+            **({"appearance": appearance} if appearance != "robot" else {}),
+            **({"preprocess": pre.get("name")} if aligners else {}),
         },
+        **({"alignment": {s: al.summary() for s, al in aligners.items()}} if aligners else {}),
         "episodes": episodes,
         **aggregate(episodes),
         "wall_seconds": wall,

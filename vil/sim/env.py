@@ -32,10 +32,26 @@ from .constants import (
 )
 from .tasks import Task, get_task
 
-__all__ = ["AlohaEnv", "SEG_CLASSES", "ViewpointError"]
+__all__ = ["APPEARANCES", "AlohaEnv", "SEG_CLASSES", "ViewpointError"]
 
 # Segmentation classes (uint8 values of `segment`).
 SEG_CLASSES = {"background": 0, "table": 1, "arm": 2, "gripper": 3, "object": 4}
+
+# How the arms look (the gripper, fingers and everything else never change). `handheld`: the
+# simulated counterpart of a handheld-gripper demonstration: no robot base on the table, a sleeve
+# over shoulder / upper arm / upper forearm and skin on the lower forearm and wrist (the "hand").
+# Link -> RGBA; alpha 0 hides the link. Geometry and physics are the robot's in every look.
+APPEARANCES: dict[str, dict[str, tuple[float, float, float, float]] | None] = {
+    "robot": None,
+    "handheld": {
+        "1_base": (0.0, 0.0, 0.0, 0.0),
+        "2_shoulder": (0.16, 0.24, 0.45, 1.0),
+        "3_upper_arm": (0.16, 0.24, 0.45, 1.0),
+        "4_upper_forearm": (0.16, 0.24, 0.45, 1.0),
+        "5_lower_forearm": (0.87, 0.65, 0.52, 1.0),
+        "6_wrist": (0.80, 0.58, 0.46, 1.0),
+    },
+}
 
 
 class ViewpointError(ValueError):
@@ -76,6 +92,7 @@ class AlohaEnv:
         multisample: MSAA samples of the offscreen buffer (gym-aloha's scene: 4; 0 halves render time).
         weld_torquescale: mocap weld torque scale of the ee model (see vil.sim.assets).
         gripper: finger calibration for the normalised gripper command.
+        appearance: how the arms look (`APPEARANCES`): `robot` (the scene's own) or `handheld`.
     """
 
     def __init__(
@@ -90,6 +107,7 @@ class AlohaEnv:
         multisample: int = 4,
         weld_torquescale: float = 20.0,
         gripper: GripperCalibration = PUPPET_GRIPPER,
+        appearance: str = "robot",
     ):
         self.task = task if isinstance(task, Task) else get_task(task)
         if control not in ("joint", "ee"):
@@ -112,6 +130,7 @@ class AlohaEnv:
         self._geom_names = np.array([self.model.geom(i).name for i in range(self.model.ngeom)], dtype=object)
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self._seg_lut = self._segmentation_lut()
+        self.appearance = self._apply_appearance(appearance)
         self._table_corners = self._table_top_corners()
         self.paths: dict[str, CameraPath] = {}
         for name, path in paths.items():
@@ -315,15 +334,50 @@ class AlohaEnv:
         return cams
 
     def render(
-        self, cameras: Sequence[str], height: int | None = None, width: int | None = None
+        self,
+        cameras: Sequence[str],
+        height: int | None = None,
+        width: int | None = None,
+        hide: Sequence[str] = (),
     ) -> dict[str, np.ndarray]:
-        """RGB frames (H, W, 3) uint8 of the current state, one per camera."""
+        """RGB frames (H, W, 3) uint8 of the current state, one per camera. `hide`: segmentation
+        classes left out of the picture (e.g. `["arm"]`: the same frame without the arms, the
+        ground truth of inpainting); physics is untouched."""
         r = self._renderer(height or self.height, width or self.width)
         out = {}
-        for c in self._check_cameras(cameras):
-            r.update_scene(self.data, camera=c)
-            out[c] = r.render()
+        saved = self._hide(hide)
+        try:
+            for c in self._check_cameras(cameras):
+                r.update_scene(self.data, camera=c)
+                out[c] = r.render()
+        finally:
+            if saved is not None:
+                self.model.geom_rgba[saved[0]] = saved[1]
         return out
+
+    def _hide(self, classes: Sequence[str]) -> tuple[np.ndarray, np.ndarray] | None:
+        if not classes:
+            return None
+        bad = [c for c in classes if c not in SEG_CLASSES]
+        if bad:
+            raise ValueError(f"unknown segmentation classes {bad}; valid: {list(SEG_CLASSES)}")
+        ids = np.flatnonzero(np.isin(self._seg_lut[1:], [SEG_CLASSES[c] for c in classes]))
+        saved = (ids, self.model.geom_rgba[ids].copy())
+        self.model.geom_rgba[ids, 3] = 0.0  # MuJoCo draws no geom whose alpha is 0
+        return saved
+
+    def _apply_appearance(self, appearance: str) -> str:
+        if appearance not in APPEARANCES:
+            raise ValueError(f"unknown appearance {appearance!r}; valid: {list(APPEARANCES)}")
+        look = APPEARANCES[appearance]
+        if look:
+            m = self.model
+            for gid in np.flatnonzero(self._seg_lut[1:] == SEG_CLASSES["arm"]):
+                link = m.geom(int(gid)).name.split("/")[-1]
+                if link in look:
+                    m.geom_matid[gid] = -1  # the geom's own colour, not a material's
+                    m.geom_rgba[gid] = look[link]
+        return appearance
 
     def segment(
         self,

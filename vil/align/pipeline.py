@@ -1,0 +1,124 @@
+"""Visual alignment: segment the manipulator, inpaint it away, paste back only the masked pixels.
+
+`Aligner(segmenter, inpainter)` is applied with the same code offline (every frame of a dataset,
+`vil.align.preprocess`) and online (every policy query, `vil.evaluate.rollout`). As the paper, it
+works at 240x320: larger frames are downsampled for inpainting and the inpainted pixels are
+upsampled and pasted into the mask at full size; smaller frames (the quick preset's 96x128) are
+processed at their own size (never upsampled). Frames whose mask is empty (nothing found), nearly
+everything (a failed segmentation) or whose segmenter raises `SegmentationFailed` pass through
+unchanged and are counted in `stats`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from vil.align.inpaint import Inpainter, make_inpainter
+from vil.align.segment import SegmentationFailed, Segmenter, make_segmenter
+
+__all__ = ["Aligner", "build_aligner", "is_active"]
+
+STAT_KEYS = ("frames", "inpainted", "bypass_empty", "bypass_full", "bypass_failed")
+
+
+class Aligner:
+    def __init__(
+        self,
+        segmenter: Segmenter,
+        inpainter: Inpainter,
+        work_size: tuple[int, int] = (240, 320),
+        dilate: int = 1,
+        min_fraction: float = 1e-4,
+        max_fraction: float = 0.6,
+        name: str = "aligned",
+    ):
+        if not 0 <= min_fraction < max_fraction <= 1:
+            raise ValueError(f"need 0 <= min_fraction < max_fraction <= 1, got {min_fraction}, {max_fraction}")
+        self.segmenter, self.inpainter, self.name = segmenter, inpainter, name
+        self.work_size = (int(work_size[0]), int(work_size[1]))
+        self.dilate, self.min_fraction, self.max_fraction = int(dilate), float(min_fraction), float(max_fraction)
+        self.stats = dict.fromkeys(STAT_KEYS, 0)
+        self.seconds = {"segment": 0.0, "inpaint": 0.0}
+
+    @property
+    def needs_classes(self) -> bool:
+        return bool(getattr(self.segmenter, "needs_classes", False))
+
+    def reset(self) -> None:
+        """A new stream (episode): trackers and temporal memories start again; stats accumulate."""
+        self.segmenter.reset()
+        self.inpainter.reset()
+
+    def __call__(self, frame: np.ndarray, aux: Mapping[str, Any] | None = None) -> np.ndarray:
+        import cv2
+
+        self.stats["frames"] += 1
+        t0 = time.perf_counter()
+        try:
+            mask = np.asarray(self.segmenter(frame, aux or {}), bool)
+        except SegmentationFailed:
+            self.stats["bypass_failed"] += 1
+            return frame
+        finally:
+            self.seconds["segment"] += time.perf_counter() - t0
+        frac = float(mask.mean())
+        if frac < self.min_fraction:
+            self.stats["bypass_empty"] += 1
+            return frame
+        if frac > self.max_fraction:
+            self.stats["bypass_full"] += 1
+            return frame
+        t1 = time.perf_counter()
+        H, W = frame.shape[:2]
+        h, w = min(H, self.work_size[0]), min(W, self.work_size[1])
+        small, m = frame, mask
+        if (h, w) != (H, W):
+            small = cv2.resize(frame, (w, h), interpolation=cv2.INTER_AREA)
+            m = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_AREA) > 0
+        if self.dilate > 0:
+            k = np.ones((2 * self.dilate + 1,) * 2, np.uint8)
+            m = cv2.dilate(m.astype(np.uint8), k) > 0  # anti-aliased edges carry the arm's colour
+        filled = self.inpainter(small, m)
+        full_mask = mask
+        if (h, w) != (H, W):
+            filled = cv2.resize(filled, (W, H), interpolation=cv2.INTER_LINEAR)
+            full_mask = cv2.resize(m.astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST) > 0
+        elif self.dilate > 0:
+            full_mask = m
+        out = frame.copy()
+        out[full_mask] = filled[full_mask]
+        self.seconds["inpaint"] += time.perf_counter() - t1
+        self.stats["inpainted"] += 1
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        n = max(self.stats["frames"], 1)
+        return {
+            "preprocess": self.name,
+            **self.stats,
+            "bypass_rate": 1.0 - self.stats["inpainted"] / n,
+            "ms_per_frame": {k: 1000 * v / n for k, v in self.seconds.items()},
+        }
+
+
+def is_active(cfg: Mapping[str, Any] | None) -> bool:
+    return bool(cfg) and cfg.get("segmenter") is not None and cfg.get("name", "none") != "none"
+
+
+def build_aligner(cfg: Mapping[str, Any]) -> Aligner:
+    """From a `conf/preprocess/*.yaml` mapping."""
+    seg = dict(cfg["segmenter"])
+    inp = dict(cfg["inpainter"])
+    return Aligner(
+        make_segmenter(seg.pop("kind"), **seg),
+        make_inpainter(inp.pop("kind"), **inp),
+        work_size=tuple(cfg.get("work_size", (240, 320))),
+        dilate=int(cfg.get("dilate", 1)),
+        min_fraction=float(cfg.get("min_fraction", 1e-4)),
+        max_fraction=float(cfg.get("max_fraction", 0.6)),
+        name=str(cfg.get("name", "aligned")),
+    )

@@ -1,0 +1,78 @@
+"""Segmenters: which pixels of a frame show the manipulator (arm or hand) to be removed.
+
+Every segmenter has the same call, `segmenter(frame, aux) -> (H, W) bool mask`, and raises
+`SegmentationFailed` when it cannot say (the pipeline then passes the frame through unchanged and
+counts it). `aux` carries what a segmenter may need beside the pixels: `t` (seconds since the
+stream started) for trackers, `classes` (a MuJoCo class map) for the simulation's ground truth.
+`reset()` starts a new stream.
+
+- `SimSegmenter`: MuJoCo's segmentation render (`AlohaEnv.segment`), the classes in `remove`
+  (default the arm, as the paper: gripper and fingers are kept).
+- `Sam2Segmenter` (`vil.align.sam2`): detector boxes prompt SAM2, re-initialised every 2.5 s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any, Protocol
+
+import numpy as np
+
+__all__ = ["SEGMENTERS", "Segmenter", "SegmentationFailed", "SimSegmenter", "make_segmenter"]
+
+
+class SegmentationFailed(RuntimeError):
+    """The segmenter has no mask for this frame (no detection, a lost track, ...)."""
+
+
+class Segmenter(Protocol):
+    name: str
+    needs_classes: bool  # True: the caller must put a simulation class map in aux["classes"]
+
+    def __call__(self, frame: np.ndarray, aux: Mapping[str, Any]) -> np.ndarray: ...
+
+    def reset(self) -> None: ...
+
+
+class SimSegmenter:
+    """Ground truth in simulation: pixels whose class is in `remove`."""
+
+    name = "sim"
+    needs_classes = True
+
+    def __init__(self, remove: Sequence[str] = ("arm",)):
+        from vil.sim.env import SEG_CLASSES
+
+        bad = [c for c in remove if c not in SEG_CLASSES]
+        if bad or not remove:
+            raise ValueError(f"segmenter remove={list(remove)}: unknown classes {bad}; valid: {list(SEG_CLASSES)}")
+        if "gripper" in remove:
+            raise ValueError("segmenter remove must keep the gripper (the policy's action grounding); drop 'gripper'")
+        self.remove = list(remove)
+        self.values = np.array([SEG_CLASSES[c] for c in remove], np.uint8)
+
+    def __call__(self, frame: np.ndarray, aux: Mapping[str, Any]) -> np.ndarray:
+        classes = aux.get("classes") if aux else None
+        if classes is None:
+            raise ValueError("the simulation segmenter needs aux['classes'] (AlohaEnv.segment of the same frame)")
+        if classes.shape != frame.shape[:2]:
+            raise ValueError(f"class map {classes.shape} does not match the frame {frame.shape[:2]}")
+        return np.isin(classes, self.values)
+
+    def reset(self) -> None:
+        pass
+
+
+def _sam2(**kw):
+    from vil.align.sam2 import Sam2Segmenter
+
+    return Sam2Segmenter(**kw)
+
+
+SEGMENTERS = {"sim": SimSegmenter, "sam2": _sam2}
+
+
+def make_segmenter(kind: str, **kwargs) -> Segmenter:
+    if kind not in SEGMENTERS:
+        raise ValueError(f"unknown segmenter {kind!r}; valid: {list(SEGMENTERS)}")
+    return SEGMENTERS[kind](**kwargs)
