@@ -7,9 +7,8 @@ back only the masked pixels, so an inpainter may do anything to unmasked pixels.
 
 - `mean`: every masked pixel gets the mean colour of the unmasked ones (the baseline to beat).
 - `telea`, `ns`: OpenCV's fast-marching (Telea 2004) and Navier-Stokes (Bertalmio 2001) per frame.
-- `temporal`: background propagation for a static camera: a per-pixel memory of the last colour seen
-  while that pixel was unmasked; masked pixels take it where it exists, the rest falls back to a
-  per-frame inpainter. The paper's E2FGVI propagates flow-guided content across frames; for a fixed
+- `temporal`: background propagation for a static camera: masked pixels take the median of their
+  recent background observations (or the last one), the rest falls back to a per-frame inpainter. The paper's E2FGVI propagates flow-guided content across frames; for a fixed
   camera the flow of the background is zero, which is what this exploits.
 """
 
@@ -64,33 +63,60 @@ class OpenCVInpainter:
 
 
 class TemporalInpainter:
-    """Fill from the last unmasked observation of each pixel (static camera); `fallback` fills
-    pixels never seen unmasked. `max_age`: memories older than this many frames are not used."""
+    """Fill from recent unmasked observations of each pixel (static camera).
+
+    A ring of the last `history` frames keeps, per pixel, the values seen as background; a masked
+    pixel takes their median, else the last background value ever seen, else `fallback` inpaints it.
+    "Background" is `static` when the segmenter provides it (measured: remembering every unmasked
+    pixel stores the moving gripper and ghosts it back into the hole), else every unmasked pixel.
+    `max_age`: last-seen values older than this many frames are not used."""
 
     name = "temporal"
 
-    def __init__(self, fallback: str = "telea", radius: float = 3.0, max_age: int | None = None):
+    def __init__(
+        self, fallback: str = "telea", radius: float = 3.0, history: int = 9, max_age: int | None = None
+    ):
+        if history < 1:
+            raise ValueError(f"temporal inpainter: history must be >= 1, got {history}")
         self.fallback = OpenCVInpainter(fallback, radius) if fallback != "mean" else MeanFill()
-        self.max_age = max_age
+        self.history, self.max_age = int(history), max_age
         self.reset()
 
     def reset(self) -> None:
-        self.memory: np.ndarray | None = None
+        self.ring: np.ndarray | None = None  # (K, H, W, 3)
+        self.valid: np.ndarray | None = None  # (K, H, W): slot seen unmasked
+        self.last: np.ndarray | None = None
         self.age: np.ndarray | None = None  # frames since each pixel was last seen unmasked
+        self.i = 0
 
-    def __call__(self, frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        if self.memory is None or self.memory.shape != frame.shape:
-            self.memory = frame.copy()
-            self.age = np.where(mask, np.iinfo(np.int32).max, 0).astype(np.int32)
-        else:
-            self.age = np.where(mask, np.minimum(self.age, np.iinfo(np.int32).max - 1) + 1, 0).astype(np.int32)
-            self.memory[~mask] = frame[~mask]
-        never = self.age == np.iinfo(np.int32).max
-        stale = never if self.max_age is None else never | (self.age > self.max_age)
-        known = mask & ~stale
+    uses_static = True  # accepts `static`: pixels known to be static background (safe to remember)
+
+    def __call__(self, frame: np.ndarray, mask: np.ndarray, static: np.ndarray | None = None) -> np.ndarray:
+        never = np.iinfo(np.int32).max
+        seen = ~mask if static is None else (static & ~mask)
+        if self.ring is None or self.ring.shape[1:] != frame.shape:
+            self.ring = np.zeros((self.history, *frame.shape), np.uint8)
+            self.valid = np.zeros((self.history, *frame.shape[:2]), bool)
+            self.last = frame.copy()
+            self.age = np.full(frame.shape[:2], never, np.int32)
+        self.ring[self.i], self.valid[self.i] = frame, seen
+        self.i = (self.i + 1) % self.history
+        self.age = np.where(seen, 0, np.where(self.age == never, never, self.age + 1)).astype(np.int32)
+        self.last[seen] = frame[seen]
         out = frame.copy()
-        out[known] = self.memory[known]
-        rest = mask & stale
+        ys, xs = np.nonzero(mask)
+        v = self.valid[:, ys, xs]  # (K, n)
+        has = v.any(0)
+        if has.any():
+            vals = self.ring[:, ys[has], xs[has]].astype(np.float32)  # (K, m, 3)
+            vals[~v[:, has]] = np.nan
+            out[ys[has], xs[has]] = np.nanmedian(vals, axis=0).round().astype(np.uint8)
+        age = self.age[ys, xs]
+        old = (age != never) if self.max_age is None else (age <= self.max_age)
+        use_last = ~has & old
+        out[ys[use_last], xs[use_last]] = self.last[ys[use_last], xs[use_last]]
+        rest = np.zeros(mask.shape, bool)
+        rest[ys[~has & ~old], xs[~has & ~old]] = True
         if rest.any():
             filled = self.fallback(out, rest)
             out[rest] = filled[rest]

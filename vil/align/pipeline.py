@@ -37,10 +37,16 @@ class Aligner:
         name: str = "aligned",
     ):
         if not 0 <= min_fraction < max_fraction <= 1:
-            raise ValueError(f"need 0 <= min_fraction < max_fraction <= 1, got {min_fraction}, {max_fraction}")
+            raise ValueError(
+                f"need 0 <= min_fraction < max_fraction <= 1, got {min_fraction}, {max_fraction}"
+            )
         self.segmenter, self.inpainter, self.name = segmenter, inpainter, name
         self.work_size = (int(work_size[0]), int(work_size[1]))
-        self.dilate, self.min_fraction, self.max_fraction = int(dilate), float(min_fraction), float(max_fraction)
+        self.dilate, self.min_fraction, self.max_fraction = (
+            int(dilate),
+            float(min_fraction),
+            float(max_fraction),
+        )
         self.stats = dict.fromkeys(STAT_KEYS, 0)
         self.seconds = {"segment": 0.0, "inpaint": 0.0}
 
@@ -75,14 +81,23 @@ class Aligner:
         t1 = time.perf_counter()
         H, W = frame.shape[:2]
         h, w = min(H, self.work_size[0]), min(W, self.work_size[1])
+        static = None
+        if getattr(self.inpainter, "uses_static", False) and hasattr(self.segmenter, "static_mask"):
+            static = self.segmenter.static_mask(aux or {})
         small, m = frame, mask
         if (h, w) != (H, W):
             small = cv2.resize(frame, (w, h), interpolation=cv2.INTER_AREA)
             m = cv2.resize(mask.astype(np.uint8), (w, h), interpolation=cv2.INTER_AREA) > 0
+            if static is not None:  # a working pixel is static only if all of it is
+                static = cv2.resize(static.astype(np.float32), (w, h), interpolation=cv2.INTER_AREA) > 0.999
+        k = np.ones((2 * max(self.dilate, 1) + 1,) * 2, np.uint8)
         if self.dilate > 0:
-            k = np.ones((2 * self.dilate + 1,) * 2, np.uint8)
             m = cv2.dilate(m.astype(np.uint8), k) > 0  # anti-aliased edges carry the arm's colour
-        filled = self.inpainter(small, m)
+        if static is not None:
+            static = cv2.erode(static.astype(np.uint8), k) > 0  # and so do the static region's edges
+            filled = self.inpainter(small, m, static=static)
+        else:
+            filled = self.inpainter(small, m)
         full_mask = mask
         if (h, w) != (H, W):
             filled = cv2.resize(filled, (W, H), interpolation=cv2.INTER_LINEAR)

@@ -115,7 +115,9 @@ def preprocess_dataset(
     for stale in out.glob("*.partial-*"):
         stale.unlink()
     ident = json.loads((root / "dataset.json").read_text()) if (root / "dataset.json").exists() else {}
-    atomic_write_json(out / "dataset.json", {**ident, "preprocess": dict(cfg), "aligned_cameras": list(cameras)})
+    atomic_write_json(
+        out / "dataset.json", {**ident, "preprocess": dict(cfg), "aligned_cameras": list(cameras)}
+    )
     aligner = build_aligner(cfg)
     from tqdm import tqdm
 
@@ -130,7 +132,13 @@ def preprocess_dataset(
                 totals[k] = totals.get(k, 0) + int(v)
     atomic_write_json(
         out / "manifest.json",
-        {**manifest, "source": str(root), "preprocess": dict(cfg), "aligned_cameras": list(cameras),
-         "alignment": totals, "alignment_last_run": aligner.summary() if todo else None},
+        {
+            **manifest,
+            "source": str(root),
+            "preprocess": dict(cfg),
+            "aligned_cameras": list(cameras),
+            "alignment": totals,
+            "alignment_last_run": aligner.summary() if todo else None,
+        },
     )
     return out

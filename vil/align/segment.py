@@ -4,7 +4,8 @@ Every segmenter has the same call, `segmenter(frame, aux) -> (H, W) bool mask`, 
 `SegmentationFailed` when it cannot say (the pipeline then passes the frame through unchanged and
 counts it). `aux` carries what a segmenter may need beside the pixels: `t` (seconds since the
 stream started) for trackers, `classes` (a MuJoCo class map) for the simulation's ground truth.
-`reset()` starts a new stream.
+`reset()` starts a new stream. A segmenter may also offer `static_mask(aux)`: the pixels known to
+be static background (not arm, gripper or objects), which temporal inpainters learn from.
 
 - `SimSegmenter`: MuJoCo's segmentation render (`AlohaEnv.segment`), the classes in `remove`
   (default the arm, as the paper: gripper and fingers are kept).
@@ -45,19 +46,34 @@ class SimSegmenter:
 
         bad = [c for c in remove if c not in SEG_CLASSES]
         if bad or not remove:
-            raise ValueError(f"segmenter remove={list(remove)}: unknown classes {bad}; valid: {list(SEG_CLASSES)}")
+            raise ValueError(
+                f"segmenter remove={list(remove)}: unknown classes {bad}; valid: {list(SEG_CLASSES)}"
+            )
         if "gripper" in remove:
-            raise ValueError("segmenter remove must keep the gripper (the policy's action grounding); drop 'gripper'")
+            raise ValueError(
+                "segmenter remove must keep the gripper (the policy's action grounding); drop 'gripper'"
+            )
         self.remove = list(remove)
         self.values = np.array([SEG_CLASSES[c] for c in remove], np.uint8)
 
     def __call__(self, frame: np.ndarray, aux: Mapping[str, Any]) -> np.ndarray:
         classes = aux.get("classes") if aux else None
         if classes is None:
-            raise ValueError("the simulation segmenter needs aux['classes'] (AlohaEnv.segment of the same frame)")
+            raise ValueError(
+                "the simulation segmenter needs aux['classes'] (AlohaEnv.segment of the same frame)"
+            )
         if classes.shape != frame.shape[:2]:
             raise ValueError(f"class map {classes.shape} does not match the frame {frame.shape[:2]}")
         return np.isin(classes, self.values)
+
+    def static_mask(self, aux: Mapping[str, Any]) -> np.ndarray | None:
+        """Pixels of the static background (table, room): what a background memory may learn."""
+        from vil.sim.env import SEG_CLASSES
+
+        classes = aux.get("classes") if aux else None
+        if classes is None:
+            return None
+        return np.isin(classes, [SEG_CLASSES["background"], SEG_CLASSES["table"]])
 
     def reset(self) -> None:
         pass

@@ -1,0 +1,250 @@
+"""Visual alignment: segmenters, inpainters, the aligner's bypass rules, offline and online use."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from vil.align import Aligner, SegmentationFailed, SimSegmenter, build_aligner, make_inpainter
+from vil.align.quality import heldout_streams, masked_psnr, masked_ssim, score_inpainters
+from vil.config import CONF_DIR
+from vil.sim import SEG_CLASSES, AlohaEnv
+
+BASE = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "preprocess" / "inpaint_sim.yaml"))
+
+
+@pytest.fixture(scope="module")
+def streams():
+    """Two held-out scripted episodes at 120x160, every 25 steps (the frames, arm-free truth, classes)."""
+    return list(heldout_streams("transfer_cube", [1100, 1101], height=120, width=160, stride=25))
+
+
+def test_every_inpainter_beats_the_mean_fill_inside_the_mask(streams):
+    res = score_inpainters(streams, {k: {"kind": k} for k in ("mean", "telea", "ns", "temporal")}, BASE)
+    mean = res["mean"]
+    assert mean["frames_scored"] == sum(len(s) for s in streams)
+    for k in ("telea", "ns", "temporal"):
+        # measured at 240x320 on 10 episodes: +7-10 dB and +0.65-0.8 SSIM over the mean fill; a margin of
+        # 3 dB / 0.3 SSIM fails an inpainter that only smears the mean colour around
+        assert res[k]["psnr_median"] > mean["psnr_median"] + 3.0, (
+            k,
+            res[k]["psnr_median"],
+            mean["psnr_median"],
+        )
+        assert res[k]["ssim_median"] > mean["ssim_median"] + 0.3, (
+            k,
+            res[k]["ssim_median"],
+            mean["ssim_median"],
+        )
+
+
+def test_masked_metrics_see_only_the_mask():
+    rng = np.random.default_rng(0)
+    a = rng.integers(0, 255, (40, 50, 3), dtype=np.uint8)
+    b = a.copy()
+    m = np.zeros((40, 50), bool)
+    m[10:20, 10:20] = True
+    b[~m] = 0  # damage outside the mask only
+    assert masked_psnr(a, b, m) == float("inf")
+    assert masked_ssim(a, a, m) == pytest.approx(1.0)
+    b2 = a.copy()
+    b2[m] = 255 - b2[m]
+    assert masked_psnr(a, b2, m) < 10 and masked_ssim(a, b2, m) < 0.5
+    with pytest.raises(ValueError, match="empty mask"):
+        masked_psnr(a, b, np.zeros_like(m))
+
+
+def test_aligner_changes_only_masked_pixels_and_pastes_back_at_full_size():
+    env = AlohaEnv("transfer_cube", height=480, width=640)
+    env.reset(seed=1000)
+    f = env.render(["left"])["left"]
+    cls = env.segment(["left"])["left"]
+    env.close()
+    al = build_aligner(BASE)
+    out = al(f, {"classes": cls})
+    changed = np.any(out != f, -1)
+    arm = cls == SEG_CLASSES["arm"]
+    assert arm.mean() > 0.02 and changed.any()
+    # the working size is 240x320: the pasted region is the 1 px (working) dilation of the arm, i.e.
+    # within ~3 full-size pixels of it; everything else, the gripper included, is untouched
+    import cv2
+
+    near_arm = cv2.dilate(arm.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+    assert not (changed & ~near_arm).any()
+    grip = cv2.erode((cls == SEG_CLASSES["gripper"]).astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+    assert grip.any() and not changed[grip].any()
+    assert al.stats["inpainted"] == 1
+
+
+def test_nothing_or_everything_found_passes_through_and_is_counted():
+    f = np.full((48, 64, 3), 100, np.uint8)
+    al = build_aligner(BASE)
+    empty = np.zeros((48, 64), np.uint8)
+    full = np.full((48, 64), SEG_CLASSES["arm"], np.uint8)
+    assert al(f, {"classes": empty}) is f
+    assert al(f, {"classes": full}) is f
+
+    class Lost:
+        name, needs_classes = "lost", False
+
+        def __call__(self, frame, aux):
+            raise SegmentationFailed("no detection")
+
+        def reset(self):
+            pass
+
+    lost = Aligner(Lost(), make_inpainter("telea"))
+    assert lost(f) is f
+    assert al.stats == {"frames": 2, "inpainted": 0, "bypass_empty": 1, "bypass_full": 1, "bypass_failed": 0}
+    assert lost.summary()["bypass_failed"] == 1 and lost.summary()["bypass_rate"] == 1.0
+
+
+def test_bad_configs_name_the_valid_choices():
+    with pytest.raises(ValueError, match="valid: \\['mean', 'telea', 'ns', 'temporal'\\]"):
+        make_inpainter("e2fgvi")
+    with pytest.raises(ValueError, match="keep the gripper"):
+        SimSegmenter(remove=["arm", "gripper"])
+    with pytest.raises(ValueError, match="unknown classes \\['hand'\\]"):
+        SimSegmenter(remove=["hand"])
+    with pytest.raises(ValueError, match="unknown appearance 'human'"):
+        AlohaEnv("transfer_cube", appearance="human")
+    with pytest.raises(ValueError, match="needs aux\\['classes'\\]"):
+        build_aligner(BASE)(np.zeros((8, 8, 3), np.uint8), {})
+
+
+def test_handheld_look_changes_only_arm_pixels():
+    frames = {}
+    for look in ("robot", "handheld"):
+        env = AlohaEnv("transfer_cube", height=120, width=160, appearance=look)
+        env.reset(seed=1000)
+        frames[look] = env.render(["left"])["left"]
+        if look == "robot":
+            arm = env.segment(["left"])["left"] == SEG_CLASSES["arm"]
+        env.close()
+    diff = np.any(frames["robot"] != frames["handheld"], -1)
+    assert diff[arm].mean() > 0.9  # the arm looks different almost everywhere ...
+    import cv2
+
+    near = cv2.dilate(arm.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    assert not (diff & ~near).any()  # ... and nothing else changes (anti-aliased edges aside)
+
+
+def test_arm_free_render_hides_the_arm_and_restores_it():
+    env = AlohaEnv("transfer_cube", height=96, width=128)
+    env.reset(seed=1000)
+    before = env.render(["left"])["left"]
+    clean = env.render(["left"], hide=["arm"])["left"]
+    after = env.render(["left"])["left"]
+    arm = env.segment(["left"])["left"] == SEG_CLASSES["arm"]
+    env.close()
+    assert np.array_equal(before, after)
+    assert np.any(before != clean, -1)[arm].mean() > 0.9
+    with pytest.raises(ValueError, match="unknown segmentation classes \\['robot'\\]"):
+        AlohaEnv("transfer_cube").render(["left"], hide=["robot"])
+
+
+def test_offline_alignment_is_stored_beside_the_data_reused_and_refuses_a_diverged_replay(
+    smoke_data_root, tmp_path
+):
+    import shutil
+
+    import h5py
+
+    from vil.align.preprocess import ReplayDiverged, preprocess_dataset
+    from vil.data.episode import EpisodeReader
+
+    src = next((smoke_data_root / "data" / "transfer_cube").iterdir())
+    root = tmp_path / src.name
+    shutil.copytree(src, root, ignore=shutil.ignore_patterns("aligned", "features"))
+    out = preprocess_dataset(root, BASE, ["left"], progress=False)
+    assert out.parent == root / "aligned"
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["alignment"]["frames"] == m["alignment"]["inpainted"] > 0
+    with EpisodeReader(root / "episode_0.hdf5") as a, EpisodeReader(out / "episode_0.hdf5") as b:
+        assert not np.array_equal(a.images("left").all(), b.images("left").all())
+        assert np.array_equal(a.images("wrist").all(), b.images("wrist").all())  # exocentric only
+        assert np.array_equal(a.action, b.action)
+    mtime = (out / "episode_0.hdf5").stat().st_mtime_ns
+    assert preprocess_dataset(root, BASE, ["left"], progress=False) == out
+    assert (out / "episode_0.hdf5").stat().st_mtime_ns == mtime  # reused, not recomputed
+    # a recording whose replay does not reproduce it is refused, not given wrong masks
+    with h5py.File(root / "episode_1.hdf5", "r+") as f:
+        f["observations/qpos"][5, 0] += 0.01
+    (out / "episode_1.hdf5").unlink()
+    with pytest.raises(ReplayDiverged, match="step 5"):
+        preprocess_dataset(root, BASE, ["left"], progress=False)
+
+
+def test_train_and_eval_with_alignment_through_the_configs(train_cfg, tmp_path):
+    from vil.eval import run_eval
+    from vil.train import train
+
+    m = train(train_cfg("preprocess=inpaint_sim", "experiment_name=aligned"))
+    assert m["status"] == "done"
+    run_dir = tmp_path / "out" / "train" / "aligned" / "transfer_cube" / "seed0"
+    cfg = OmegaConf.load(run_dir / "config.yaml")
+    assert "/aligned/inpaint_sim-" in cfg.dataset.aligned_dir
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        ecfg = compose("eval", [f"run_dir={run_dir}", "viewpoints=[same]", "n_trials=2", "max_steps=80",
+                                "videos=0", "progress=false"])  # fmt: skip
+    res = run_eval(ecfg)["same"]
+    al = res["alignment"]["left"]
+    assert res["protocol"]["preprocess"] == "inpaint_sim"
+    assert al["frames"] == res["episodes"][0]["queries"] + res["episodes"][1]["queries"]
+    assert al["inpainted"] + al["bypass_empty"] + al["bypass_full"] + al["bypass_failed"] == al["frames"]
+
+
+def test_detector_refuses_missing_weights_and_unknown_models(tmp_path):
+    from vil.align.detector import ArmDetector, boxes_from_mask
+
+    with pytest.raises(FileNotFoundError, match="plumbing only"):
+        ArmDetector(weights=str(tmp_path / "none.pt"))
+    with pytest.raises(ValueError, match="unknown detection model 'deim'"):
+        ArmDetector(arch="deim")
+    m = np.zeros((30, 40), bool)
+    m[2:6, 3:9] = True
+    m[20:28, 30:38] = True
+    np.testing.assert_array_equal(boxes_from_mask(m, min_area=5), [[3, 2, 9, 6], [30, 20, 38, 28]])
+
+
+@pytest.mark.slow
+def test_detector_finetuning_lowers_its_loss(streams):
+    """Random-init Faster R-CNN (MobileNet-v3, 320 px) on sim-labelled frames: measured 1.51 -> 0.85
+    over 40 steps (mean of the first / last 5)."""
+    from vil.align.detector import ArmDetector, boxes_from_mask, finetune_detector
+
+    recs = [r for s in streams for r in s]
+    boxes = [boxes_from_mask(r["classes"] == SEG_CLASSES["arm"]) for r in recs]
+    losses = finetune_detector(ArmDetector(), [r["frame"] for r in recs], boxes, steps=40, progress=False)
+    assert np.mean(losses[-5:]) < 0.75 * np.mean(losses[:5])
+
+
+@pytest.mark.slow
+def test_sam2_plumbing_reinitialises_every_2_5_s_and_tracks_between(streams):
+    """Plumbing check, not a quality check: SAM2 (Hiera-T config) with random weights (no checkpoint
+    can be downloaded here), prompted by the simulation's oracle boxes. ~8 s per frame on this CPU."""
+    pytest.importorskip("sam2")
+    from vil.align.detector import SimBoxDetector
+    from vil.align.sam2 import Sam2Segmenter
+
+    seg = Sam2Segmenter(checkpoint=None, detector=SimBoxDetector())
+    al = Aligner(seg, make_inpainter("telea"), max_fraction=1.0)
+    recs = streams[0][:4]
+    for i, rec in enumerate(recs):  # t = 0, 1.2, 2.4, 3.6 s: init, track, track, re-init
+        out = al(rec["frame"], {"t": 1.2 * i, "classes": rec["classes"]})
+        assert out.shape == rec["frame"].shape
+    assert seg.events == {"init": 2, "track": 2, "no_detection": 0, "lost": 0}
+    assert al.stats["frames"] == 4
+    # no arm in view: the detector finds nothing, the frame passes through, counted
+    blank = np.zeros_like(recs[0]["classes"])
+    assert al(recs[0]["frame"], {"t": 10.0, "classes": blank}) is recs[0]["frame"]
+    assert al.stats["bypass_failed"] == 1 and seg.events["no_detection"] == 1
+    with pytest.raises(FileNotFoundError, match="plumbing only"):
+        Sam2Segmenter(checkpoint="missing.pt", detector=SimBoxDetector())

@@ -1,0 +1,152 @@
+"""SAM2 segmenter (optional extra `pip install -e '.[sam2]'`): detector boxes prompt SAM2.
+
+As the paper: every `reinit_every_s` seconds (2.5) the detector's boxes initialise SAM2; in between
+the mask is tracked. Streaming tracking here re-prompts SAM2's image predictor on each new frame
+with the previous frame's result (its low-resolution mask logits and the box around it, widened by
+`track_margin`), because SAM2's video predictor needs the whole video up front; offline datasets
+could use the video predictor, which is not wired. No box (detector) or an empty result (tracker)
+raises `SegmentationFailed`: the aligner passes the frame through and counts it, and the next frame
+re-initialises.
+
+The model is built from a config file inside the sam2 package with our own OmegaConf (the package's
+`build_sam2` composes through a global Hydra that clashes with vil's), then loads `checkpoint`, a
+local file (nothing is downloaded here). `checkpoint=None` leaves random weights: masks are then
+meaningless and only the plumbing is exercised.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vil.align.segment import SegmentationFailed
+
+__all__ = ["Sam2Segmenter", "build_sam2_model"]
+
+POSTPROCESSING = {  # the package's own defaults for image prediction (build_sam2 apply_postprocessing)
+    "dynamic_multimask_via_stability": True,
+    "dynamic_multimask_stability_delta": 0.05,
+    "dynamic_multimask_stability_thresh": 0.98,
+}
+
+
+def build_sam2_model(config: str, checkpoint: str | None, device: str = "cpu"):
+    try:
+        import sam2
+    except ImportError as e:
+        raise ImportError("the SAM2 segmenter needs the optional extra: pip install -e '.[sam2]'") from e
+    import torch
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    pkg = Path(sam2.__file__).parent
+    path = pkg / config
+    if not path.is_file():
+        valid = sorted(str(p.relative_to(pkg)) for p in pkg.glob("configs/**/*.yaml"))
+        raise ValueError(f"unknown SAM2 config {config!r}; valid: {valid}")
+    cfg = OmegaConf.load(path)
+    extra = cfg.model.get("sam_mask_decoder_extra_args") or {}
+    cfg.model.sam_mask_decoder_extra_args = {**extra, **POSTPROCESSING}
+    OmegaConf.resolve(cfg)
+    model = instantiate(cfg.model, _recursive_=True)
+    if checkpoint is not None:
+        p = Path(checkpoint)
+        if not p.is_file():
+            raise FileNotFoundError(
+                f"SAM2 checkpoint {checkpoint!r} not found: download sam2.1_hiera_tiny.pt from the SAM2 "
+                "release, point segmenter.checkpoint (or VIL_SAM2_CHECKPOINT) at it, or set "
+                "segmenter.checkpoint=null for random weights (plumbing only)"
+            )
+        sd = torch.load(p, map_location="cpu", weights_only=True)
+        missing, unexpected = model.load_state_dict(sd.get("model", sd))
+        if missing or unexpected:
+            raise RuntimeError(
+                f"{p}: checkpoint does not match {config} (missing {missing[:3]}, unexpected {unexpected[:3]})"
+            )
+    return model.to(device).eval()
+
+
+class Sam2Segmenter:
+    name = "sam2"
+
+    def __init__(
+        self,
+        config: str = "configs/sam2.1/sam2.1_hiera_t.yaml",
+        checkpoint: str | None = None,
+        detector: Mapping[str, Any] | Any = None,
+        reinit_every_s: float = 2.5,
+        track_margin: float = 0.1,
+        device: str = "cpu",
+    ):
+        from sam2.sam2_image_predictor import SAM2ImagePredictor
+
+        from vil.align.detector import ArmDetector, SimBoxDetector
+
+        self.predictor = SAM2ImagePredictor(build_sam2_model(config, checkpoint, device))
+        if detector is None or isinstance(detector, Mapping):
+            d = dict(detector or {})
+            kind = d.pop("kind", "torchvision")
+            if kind not in ("torchvision", "sim"):
+                raise ValueError(f"unknown detector kind {kind!r}; valid: ['sim', 'torchvision']")
+            detector = SimBoxDetector(**d) if kind == "sim" else ArmDetector(**d, device=device)
+        self.detector = detector
+        self.needs_classes = isinstance(detector, SimBoxDetector)  # the oracle reads the class map
+        self.reinit_every_s, self.margin = float(reinit_every_s), float(track_margin)
+        self.weights = {"sam2": checkpoint, "detector": getattr(detector, "weights", None)}
+        self.events = {"init": 0, "track": 0, "no_detection": 0, "lost": 0}
+        self.reset()
+
+    def reset(self) -> None:
+        self._last_init: float | None = None
+        self._prev: list[tuple[np.ndarray, np.ndarray]] = []  # (box, low-res logits) per object
+
+    def _boxes(self, frame: np.ndarray, aux: Mapping[str, Any]) -> np.ndarray:
+        from vil.align.detector import SimBoxDetector
+
+        if isinstance(self.detector, SimBoxDetector):
+            return self.detector(frame, aux.get("classes"))[0]
+        return self.detector(frame)[0]
+
+    def __call__(self, frame: np.ndarray, aux: Mapping[str, Any]) -> np.ndarray:
+        t = float(aux.get("t", 0.0)) if aux else 0.0
+        H, W = frame.shape[:2]
+        init = not self._prev or self._last_init is None or t - self._last_init >= self.reinit_every_s
+        if init:
+            boxes = self._boxes(frame, aux)
+            if len(boxes) == 0:
+                self.events["no_detection"] += 1
+                self._prev = []
+                raise SegmentationFailed("detector found no manipulator")
+            prompts = [(b, None) for b in boxes]
+            self._last_init = t
+            self.events["init"] += 1
+        else:
+            prompts = self._prev
+            self.events["track"] += 1
+        self.predictor.set_image(frame)
+        mask = np.zeros((H, W), bool)
+        nxt = []
+        for box, logits in prompts:
+            m, _, low = self.predictor.predict(
+                box=np.asarray(box, np.float32), mask_input=logits, multimask_output=False
+            )
+            m = m[0] > 0
+            if m.any():
+                mask |= m
+                ys, xs = np.nonzero(m)
+                dx, dy = self.margin * (xs.max() - xs.min() + 1), self.margin * (ys.max() - ys.min() + 1)
+                nb = [
+                    max(0, xs.min() - dx),
+                    max(0, ys.min() - dy),
+                    min(W, xs.max() + dx),
+                    min(H, ys.max() + dy),
+                ]
+                nxt.append((np.asarray(nb, np.float32), low[:1]))
+        self._prev = nxt
+        if not mask.any():
+            self.events["lost"] += 1
+            raise SegmentationFailed("SAM2 returned an empty mask")
+        return mask
