@@ -1,7 +1,8 @@
 # Root config of `python -m vil.train experiment=vil task=transfer_cube seed=0`.
 # Defaults order: the world and its data (task, viewpoint = the training view, data), the method
 # (encoder → backbones, policy), how it runs (trainer, logger, paths), then the experiment overlay
-# (a Table I column) and last the preset (scale), so a preset's size wins over an experiment's.
+# (a Table I column), the preset (scale), so a preset's size wins over an experiment's, and last a
+# robustness mechanism overlay (none by default).
 defaults:
   - _self_
   - task: transfer_cube
@@ -16,12 +17,13 @@ defaults:
   - calibration: sim     # the rig (handheld data); `sim` is the simulation's own gripper calibration
   - experiment: act
   - preset: quick
+  - mechanism: none     # a robustness mechanism overlay (experiments/robustness/), after the preset
 
 seed: 0
 threads: 2              # torch threads per job; sweep jobs x threads <= cores
 resume: true            # an existing run folder continues from its last checkpoint
 freeze_backbones: null  # null: each experiment's own choice; true: a preset freezes all (says so in outputs)
-run_dir: ${paths.output_dir}/train/${experiment_name}/${task.name}/seed${seed}
+run_dir: ${paths.output_dir}/train/${experiment_name}${mechanism.tag}/${task.name}/seed${seed}
 
 hydra:
   job:

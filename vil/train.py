@@ -158,7 +158,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         split_seed=int(cfg.data.split_seed),
         val_slots=val_slots,
         val_frames_per_episode=int(cfg.data.val_frames_per_episode),
-        cache_features=bool(cfg.data.cache_features),
+        # augmented slots need live frames: augmentation turns the frozen-feature cache off
+        cache_features=bool(cfg.data.cache_features) and not _augment_active(cfg),
         feature_stat_frames=int(cfg.data.get("feature_stat_frames", 512)),
         seed=int(cfg.seed),
         progress=bool(tr.progress),
@@ -185,6 +186,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         ema_power=cfg.policy.get("ema_power"),
         lr_schedule=str(cfg.policy.get("lr_schedule", "constant")),
         total_steps=max_steps,
+        augment=to_dict(cfg.policy.get("augment")) or None,
     )
     ckpt_dir = run_dir / "checkpoints"
     callbacks = [
@@ -263,6 +265,11 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     return out
 
 
+def _augment_active(cfg: DictConfig) -> bool:
+    a = cfg.policy.get("augment") or {}
+    return bool(a.get("shift_px", 0)) or bool(a.get("color_jitter", 0))
+
+
 def _aligned(cfg: DictConfig, info, enc, resolved: dict[str, Any]):
     """The dataset as the policy sees it: with `preprocess` active, its aligned copy (made once)."""
     from vil.align import is_active
@@ -318,6 +325,8 @@ def _fingerprint(resolved: dict[str, Any]) -> str:
         d["data"].pop("appearance")
     if (d.get("preprocess") or {}).get("name", "none") == "none":
         d.pop("preprocess", None)
+    if (d.get("mechanism") or {}).get("name", "none") == "none":
+        d.pop("mechanism", None)
     return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 

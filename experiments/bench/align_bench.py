@@ -83,7 +83,7 @@ def main() -> None:
                 ms[n].append(1000 * (time.perf_counter() - t0))
         x = {
             "wrist": torch.rand(1, 3, *hw),
-            "exo": torch.rand(1, 3, *hw),
+            "left": torch.rand(1, 3, *hw),
         }
         q = torch.zeros(1, 14)
         with torch.no_grad():

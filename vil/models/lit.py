@@ -38,8 +38,12 @@ class LitPolicy(L.LightningModule):
         ema_power: float | None = None,
         lr_schedule: str = "constant",
         total_steps: int | None = None,
+        augment: Mapping[str, Any] | None = None,
     ):
         super().__init__()
+        from vil.models.augment import ImageAugment
+
+        self.augment = ImageAugment(**dict(augment or {}))
         self.policy, self.normalizer = policy, normalizer
         self.optimizer_factory, self.lr_backbone = optimizer, lr_backbone
         self.kinds, self.warmup_steps = dict(kinds), warmup_steps
@@ -88,6 +92,12 @@ class LitPolicy(L.LightningModule):
         return sd
 
     def training_step(self, batch, batch_idx):
+        if self.augment.active:
+            obs = dict(batch["obs"])
+            for s, k in self.kinds.items():
+                if k == "image":  # live frames only (augmentation turns the feature cache off)
+                    obs[s] = self.augment(obs[s])
+            batch = {**batch, "obs": obs}
         out = self.policy(batch, self.kinds)
         self.log_dict(
             {f"train/{k}": v.detach() for k, v in out.items()}, prog_bar=True, batch_size=len(batch["qpos"])
