@@ -46,6 +46,7 @@ def build_policy(cfg: dict[str, Any], state_dim: int, action_dim: int):
         cfg["viewpoint"]["name"],
         p["hidden"],
         p.get("crop"),
+        image_hw=(cfg["data"].get("height"), cfg["data"].get("width")) if cfg["data"].get("height") else None,
     )
     if p["name"] == "diffusion":
         from vil.models.diffusion import DiffusionPolicy
@@ -161,6 +162,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         # augmented slots need live frames: augmentation turns the frozen-feature cache off
         cache_features=bool(cfg.data.cache_features) and not _augment_active(cfg),
         feature_stat_frames=int(cfg.data.get("feature_stat_frames", 512)),
+        pose_slots=enc.pose_slots,
         seed=int(cfg.seed),
         progress=bool(tr.progress),
     )
@@ -186,7 +188,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         ema_power=cfg.policy.get("ema_power"),
         lr_schedule=str(cfg.policy.get("lr_schedule", "constant")),
         total_steps=max_steps,
-        augment=to_dict(cfg.policy.get("augment")) or None,
+        augment=to_dict(cfg.policy.augment) if cfg.policy.get("augment") else None,
     )
     ckpt_dir = run_dir / "checkpoints"
     callbacks = [

@@ -30,6 +30,7 @@ from torch.utils.data import DataLoader, IterableDataset
 from vil.data.episode import EpisodeReader
 from vil.data.normalizer import Normalizer
 from vil.models.backbones import Backbone
+from vil.models.plucker import pose_key
 
 __all__ = ["DatasetInfo", "EpisodeDataModule", "feature_cache", "load_dataset_info"]
 
@@ -149,6 +150,7 @@ class EpisodeStore:
         slots: Mapping[str, str | Sequence[str]],  # slot -> source camera, or alternatives (multi-view)
         chunk: int,
         features: Mapping[str, np.ndarray] | None = None,  # source camera -> all-frame cache
+        poses: Sequence[str] = (),  # slots that also serve their camera pose per frame (`<slot>@pose`)
     ):
         self.chunk = chunk
         spec = info.action_spec or {}
@@ -159,10 +161,14 @@ class EpisodeStore:
         self.n_views = {s: len(c) for s, c in cams.items()}
         qpos, act, lens = [], [], []
         frames: dict[str, list[list[np.ndarray]]] = {s: [[] for _ in c] for s, c in cams.items()}
+        pose_parts: dict[str, list[list[np.ndarray]]] = {s: [[] for _ in cams[s]] for s in poses}
         starts = _episode_starts(info)
         for e in episodes:
             with EpisodeReader(info.episodes[e]) as r:
                 q, a = r.qpos.astype(np.float32), r.action.astype(np.float32)
+                for s in poses:
+                    for v, cam in enumerate(cams[s]):
+                        pose_parts[s][v].append(episode_camera_poses(r, cam))
                 for s, cs in cams.items():
                     for v, cam in enumerate(cs):
                         if features is not None and cam in features:
@@ -192,6 +198,12 @@ class EpisodeStore:
             if len(v) == 1
             else torch.from_numpy(np.stack([np.concatenate(x) for x in v]))
             for s, v in frames.items()
+        }
+        self.poses = {
+            s: torch.from_numpy(np.concatenate(v[0]))
+            if len(v) == 1
+            else torch.from_numpy(np.stack([np.concatenate(x) for x in v]))
+            for s, v in pose_parts.items()
         }
         kinds = {}
         for s, cs in cams.items():
@@ -238,6 +250,12 @@ class EpisodeStore:
             else:
                 x = fr[flat]
             obs[s] = x.float().div_(255) if self.kinds[s] == "image" else x.float()
+        for s, ps in self.poses.items():
+            if self.n_views[s] > 1:
+                v = views[s] if views is not None and s in views else torch.zeros_like(flat)
+                obs[pose_key(s)] = ps[v, flat]
+            else:
+                obs[pose_key(s)] = ps[flat]
         return {
             "qpos": norm.norm_qpos(self.qpos[flat]),
             "actions": norm.norm_action(actions),
@@ -259,6 +277,26 @@ def _vec_to_pose(v: Tensor) -> Tensor:
 
 def _pose_to_vec(T: Tensor) -> Tensor:
     return torch.cat([T[..., :3, 3], T[..., :3, 0], T[..., :3, 1]], -1)
+
+
+def episode_camera_poses(reader: EpisodeReader, cam: str) -> np.ndarray:
+    """(T, 13) pose vectors (vil.models.plucker) of camera `cam` at every step of a simulated episode:
+    from its recorded camera path (moving cameras too), else its recorded static pose."""
+    from vil.models.plucker import pose_vector
+
+    a, T = reader.attrs, len(reader)
+    path_cfg = (a.get("camera_paths") or {}).get(cam)
+    if path_cfg is not None:
+        from vil.sim.viewpoints import path_from_config
+
+        path = path_from_config(path_cfg)
+        return np.stack([pose_vector(vp.position, vp.rotation, vp.fovy) for vp in map(path.at, range(T))])
+    c = (a.get("cameras") or {}).get(cam)
+    if c is None or "xmat" not in c:
+        raise ValueError(
+            f"{reader.path}: no recorded pose for camera {cam!r} (camera-pose conditioning needs one)"
+        )
+    return np.tile(pose_vector(c["position"], c["xmat"], c["fovy"]), (T, 1))
 
 
 def _episode_starts(info: DatasetInfo) -> list[int]:
@@ -342,8 +380,10 @@ class EpisodeDataModule(L.LightningDataModule):
         seed: int = 0,
         progress: bool = True,
         feature_stat_frames: int = 512,
+        pose_slots: Sequence[str] = (),
     ):
         super().__init__()
+        self.pose_slots = list(pose_slots)
         if epoch_mode not in ("steps", "episodes"):
             raise ValueError(f"unknown epoch_mode {epoch_mode!r}; valid: ['episodes', 'steps']")
 
@@ -379,8 +419,9 @@ class EpisodeDataModule(L.LightningDataModule):
                 for cam in [cams] if isinstance(cams, str) else cams:
                     if use.get(s, False) and cam not in feats:
                         feats[cam] = feature_cache(self.info, cam, self.backbones[s], progress=self.progress)
-        self.train_store = EpisodeStore(self.info, self.train_eps, self.slots, self.chunk, feats)
-        self.val_store = EpisodeStore(self.info, self.val_eps, self.val_slots, self.chunk, feats)
+        P = self.pose_slots
+        self.train_store = EpisodeStore(self.info, self.train_eps, self.slots, self.chunk, feats, P)
+        self.val_store = EpisodeStore(self.info, self.val_eps, self.val_slots, self.chunk, feats, P)
         self.norm.fit(self.train_store.raw_qpos, self.train_store.raw_actions)
         self._fit_feature_stats(feats)
         if self.epoch_mode == "episodes":

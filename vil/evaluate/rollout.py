@@ -31,8 +31,15 @@ class PolicyRunner:
         self.generator = torch.Generator().manual_seed(seed)  # diffusion sampling noise, reproducible
 
     @torch.no_grad()
-    def chunk(self, qpos: np.ndarray, frames: Mapping[str, np.ndarray]) -> np.ndarray:
+    def chunk(
+        self,
+        qpos: np.ndarray,
+        frames: Mapping[str, np.ndarray],
+        poses: Mapping[str, np.ndarray] | None = None,
+    ) -> np.ndarray:
         obs = {s: torch.from_numpy(frames[s]).permute(2, 0, 1)[None].float().div_(255) for s in self.slots}
+        for s, p in (poses or {}).items():  # camera-pose conditioning (vil.models.plucker)
+            obs[f"{s}@pose"] = torch.as_tensor(p, dtype=torch.float32)[None]
         q = self.norm.norm_qpos(torch.as_tensor(qpos, dtype=torch.float32)[None])
         a = self.policy.control_chunk(obs, q, "image", generator=self.generator)
         return self.norm.unnorm_action(a)[0].numpy()
@@ -99,7 +106,13 @@ def run_episode(
         if query:
             if aligners:
                 frames = _align(env, aligners, slot_to_camera, frames, t)
-            chunk = runner.chunk(obs["qpos"], frames)
+            poses = None
+            pose_slots = getattr(runner.policy.encoder, "pose_slots", [])
+            if pose_slots:
+                from vil.models.plucker import pose_vector
+
+                poses = {s: pose_vector(*env.camera_pose(slot_to_camera[s])) for s in pose_slots}
+            chunk = runner.chunk(obs["qpos"], frames, poses)
             K = len(chunk)
             t_q, queries = t, queries + 1
             if temporal_ensemble:

@@ -46,8 +46,16 @@ class ImageEncoder(nn.Module):
         backbones: Mapping[str, Backbone],
         hidden: int,
         shared: bool = False,
+        plucker: bool = False,
+        image_hw: Sequence[int] | None = None,
     ):
         super().__init__()
+        if plucker and (exocentric is None or image_hw is None):
+            raise ValueError("plucker conditioning needs an exocentric camera and the image size")
+        self.plucker = bool(plucker)
+        self.image_hw = tuple(int(v) for v in image_hw) if image_hw is not None else None
+        if self.plucker:  # 6 ray channels -> hidden, added to the exocentric tokens (see vil.models.plucker)
+            self.plucker_proj = nn.Conv2d(6, hidden, 1)
         self.cameras = list(cameras)
         self.exocentric = exocentric
         self.shared = shared
@@ -69,7 +77,22 @@ class ImageEncoder(nn.Module):
         """kind "image": pixels through the whole backbone; "trunk": cached trunk features."""
         bb = self.backbone_for(cam)
         k = kind if isinstance(kind, str) else kind[cam]
-        return self.proj(bb(inputs[cam]) if k == "image" else bb.from_trunk(inputs[cam]))
+        f = self.proj(bb(inputs[cam]) if k == "image" else bb.from_trunk(inputs[cam]))
+        if self.plucker and cam == self.exocentric:
+            from .plucker import plucker_grid, pose_key
+
+            if pose_key(cam) not in inputs:
+                raise KeyError(f"plucker conditioning: the inputs carry no camera pose {pose_key(cam)!r}")
+            H, W = inputs[cam].shape[-2:] if k == "image" else self.image_hw
+            f = f + self.plucker_proj(
+                plucker_grid(inputs[pose_key(cam)].float(), f.shape[2], f.shape[3], H, W)
+            )
+        return f
+
+    @property
+    def pose_slots(self) -> list[str]:
+        """Slots whose camera pose must accompany the images (`<slot>@pose`, see vil.models.plucker)."""
+        return [self.exocentric] if self.plucker else []
 
     def forward(
         self, inputs: Mapping[str, Tensor], kind: str | Mapping[str, str] = "image"
@@ -106,6 +129,7 @@ def build_encoder(
     exocentric: str | None,
     hidden: int,
     crop: Sequence[int] | None = None,
+    image_hw: Sequence[int] | None = None,
 ) -> ImageEncoder:
     """cfg: {name, egocentric: backbone cfg, exocentric: backbone cfg | null, shared: bool}.
 
@@ -134,4 +158,15 @@ def build_encoder(
         backbones = {c: _bb(ego_cfg, crop) for c in egocentric}
         if use_exo:
             backbones[exocentric] = _bb(exo_cfg, crop)
-    return ImageEncoder(cameras, exocentric if use_exo else None, backbones, hidden, shared)
+    plucker = bool(cfg.get("plucker", False))
+    if plucker and not use_exo:
+        raise ValueError(f"encoder {cfg.get('name')!r}: plucker conditioning needs an exocentric camera")
+    return ImageEncoder(
+        cameras,
+        exocentric if use_exo else None,
+        backbones,
+        hidden,
+        shared,
+        plucker=plucker,
+        image_hw=image_hw,
+    )
