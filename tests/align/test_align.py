@@ -248,3 +248,26 @@ def test_sam2_plumbing_reinitialises_every_2_5_s_and_tracks_between(streams):
     assert al.stats["bypass_failed"] == 1 and seg.events["no_detection"] == 1
     with pytest.raises(FileNotFoundError, match="plumbing only"):
         Sam2Segmenter(checkpoint="missing.pt", detector=SimBoxDetector())
+
+
+def test_view_stable_mechanism_feeds_masks_offline_and_online(train_cfg, tmp_path):
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from vil.data.episode import EpisodeReader
+    from vil.eval import run_eval
+    from vil.train import train
+
+    assert train(train_cfg("mechanism=view_stable"))["status"] == "done"
+    run = tmp_path / "out" / "train" / "act+view_stable" / "transfer_cube" / "seed0"
+    cfg = OmegaConf.load(run / "config.yaml")
+    with EpisodeReader(f"{cfg.dataset.aligned_dir}/episode_0.hdf5") as r:
+        ims = r.images("left").all()
+    assert set(np.unique(ims).tolist()) <= {0, 255}
+    assert (ims[..., 0] == 255).any() and (ims[..., 1] == 255).any()  # gripper and cube are visible
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        ecfg = compose("eval", [f"run_dir={run}", "viewpoints=[novel]", "n_trials=1", "max_steps=40",
+                                "videos=0", "progress=false"])  # fmt: skip
+    res = run_eval(ecfg)["novel"]
+    assert res["protocol"]["preprocess"] == "view_stable" and res["alignment"]["left"]["frames"] == 2

@@ -120,12 +120,53 @@ class Aligner:
         }
 
 
+class MaskImage:
+    """A frame replaced by its segmentation: one channel per class in `channels` (255 where the class
+    is), e.g. [gripper, object, table] as R, G, B. Robustness mechanism `view_stable`: the exocentric
+    input reduced to the layout of what matters, no appearance. Privileged in simulation (the
+    segmentation render); a real rig would take the masks from the SAM2 module."""
+
+    needs_classes = True
+
+    def __init__(self, channels=("gripper", "object", "table"), name: str = "view_stable"):
+        from vil.sim.env import SEG_CLASSES
+
+        bad = [c for c in channels if c not in SEG_CLASSES]
+        if bad or len(channels) != 3:
+            raise ValueError(
+                f"mask image channels {list(channels)}: need 3 of {list(SEG_CLASSES)}, unknown {bad}"
+            )
+        self.values = [SEG_CLASSES[c] for c in channels]
+        self.name = name
+        self.stats = dict.fromkeys(STAT_KEYS, 0)
+
+    def reset(self) -> None:
+        pass
+
+    def __call__(self, frame: np.ndarray, aux: Mapping[str, Any] | None = None) -> np.ndarray:
+        classes = (aux or {}).get("classes")
+        if classes is None:
+            raise ValueError("the mask image needs aux['classes'] (AlohaEnv.segment of the same frame)")
+        self.stats["frames"] += 1
+        self.stats["inpainted"] += 1
+        return np.stack([(classes == v) for v in self.values], -1).astype(np.uint8) * 255
+
+    def summary(self) -> dict[str, Any]:
+        return {"preprocess": self.name, **self.stats, "bypass_rate": 0.0}
+
+
 def is_active(cfg: Mapping[str, Any] | None) -> bool:
-    return bool(cfg) and cfg.get("segmenter") is not None and cfg.get("name", "none") != "none"
+    if not cfg or cfg.get("name", "none") == "none":
+        return False
+    return cfg.get("segmenter") is not None or cfg.get("kind") == "masks"
 
 
-def build_aligner(cfg: Mapping[str, Any]) -> Aligner:
+def build_aligner(cfg: Mapping[str, Any]) -> Aligner | MaskImage:
     """From a `conf/preprocess/*.yaml` mapping."""
+    if cfg.get("kind") == "masks":
+        return MaskImage(
+            tuple(cfg.get("channels", ("gripper", "object", "table"))), str(cfg.get("name", "masks"))
+        )
     seg = dict(cfg["segmenter"])
     inp = dict(cfg["inpainter"])
     return Aligner(
