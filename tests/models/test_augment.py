@@ -44,3 +44,44 @@ def test_augment_mechanism_trains_live_trainable_backbones(train_cfg, tmp_path):
     cfg = OmegaConf.load(run / "config.yaml")
     assert set(cfg.feature_kinds.values()) == {"image"}  # no cached features under augmentation
     assert cfg.mechanism.name == "augment" and cfg.encoder_resolved.exocentric.freeze is False
+
+
+def test_pretrain_writes_weights_the_backbone_loads_and_the_mechanism_uses(tmp_path, compose_cfg):
+    """Plumbing of `python -m vil.pretrain` at a tiny size (the quality is an experiment's question)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from vil.config import CONF_DIR
+    from vil.models.backbones import build_backbone
+    from vil.pretrain import pretrain, random_views
+    from vil.train import _encoder_cfg
+
+    out = tmp_path / "xview.pt"
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("pretrain", [f"out={out}", "render.episodes=1", "render.every=100", "pretrain.steps=2",
+                                   "pretrain.batch=4", "progress=false"])  # fmt: skip
+    meta = pretrain(cfg)
+    assert out.is_file() and meta["renders"]["states"] == 4 and len(meta["losses"]) == 2
+    bb = build_backbone("resnet18", str(out))
+    sd = torch.load(out, weights_only=True)
+    assert torch.allclose(bb.trunk[4][0].conv1.weight, sd["layer1.0.conv1.weight"])  # loaded, not random
+    # every rendered camera keeps >= 15 deg from the test views
+    from vil.data.multiview import check_separation
+
+    seps = check_separation(
+        {c["name"] + str(i): c for i, c in enumerate(meta["renders"]["cameras"])}, ["symmetric", "novel"]
+    )
+    assert min(min(v.values()) for v in seps.values()) >= 15
+    with pytest.raises(ValueError, match="cannot sample"):
+        import numpy as np
+
+        random_views(np.random.default_rng(0), 3, {"azimuth": [80, 100], "elevation": [40, 50], "distance": [0.8, 0.9],
+                     "target_jitter": [0, 0, 0]}, ["symmetric"], 60.0)  # fmt: skip
+    tcfg = compose_cfg("train", "experiment=act", "mechanism=pretrain", f"pretrain_weights={out}")
+    enc = _encoder_cfg(tcfg)
+    assert (
+        enc["shared"] is False
+        and enc["exocentric"]["weights"] == str(out)
+        and enc["exocentric"]["freeze"] is True
+    )

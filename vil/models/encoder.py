@@ -153,6 +153,12 @@ def build_encoder(
                 f"encoder {cfg.get('name')!r}: shared=true needs one backbone for every camera, "
                 f"got {ego_cfg['name']} and {exo_cfg['name']}"
             )
+        if use_exo and exo_cfg.get("weights") != ego_cfg.get("weights"):
+            raise ValueError(
+                f"encoder {cfg.get('name')!r}: shared=true runs one backbone for every camera, but the "
+                f"exocentric weights {exo_cfg.get('weights')!r} differ from the egocentric "
+                f"{ego_cfg.get('weights')!r}; set encoder.shared=false to give the exocentric camera its own"
+            )
         backbones = {"shared": _bb(ego_cfg, crop)}
     else:
         backbones = {c: _bb(ego_cfg, crop) for c in egocentric}

@@ -1,0 +1,52 @@
+# Root config of `python -m vil.pretrain`: in-domain self-supervised pretraining of the exocentric
+# backbone on simulation renders that never include a test view (robustness mechanism `pretrain`).
+#   python -m vil.pretrain                     # writes ${paths.output_dir}/pretrain/resnet18_xview.pt
+#   python -m vil.train mechanism=pretrain     # the policy with that file as its exocentric weights
+defaults:
+  - _self_
+  - paths: default
+  - override hydra/job_logging: disabled
+
+backbone: resnet18
+seed: 0
+threads: 2
+progress: true
+overwrite: false
+out: ${paths.output_dir}/pretrain/${backbone}_xview_s${seed}.pt
+render:
+  task: transfer_cube
+  episodes: 40              # scripted episodes (seeds seed_offset..): object poses vary
+  seed_offset: 5000         # far from the training (0..) and evaluation (1000..) seeds
+  every: 20                 # a scene state every 20 steps -> 20 states per episode
+  views: 2                  # cameras per state (the positives of the contrastive loss)
+  height: 96
+  width: 128
+  cameras:
+    azimuth: [-180, 180]
+    elevation: [25, 80]
+    distance: [0.6, 1.2]
+    target_jitter: [0.1, 0.1, 0.05]
+    roll: 5
+    fovy: 78
+  test_views: [symmetric, novel]   # never within min_test_separation_deg of these (right, top)
+  min_test_separation_deg: 15
+  light_scale: [0.6, 1.3]
+  light_jitter: 0.3
+  table_scale: [0.6, 1.4]
+pretrain:
+  steps: 1500
+  batch: 64                 # states per step (2 views each)
+  lr: 1.0e-3
+  weight_decay: 1.0e-4
+  warmup: 100
+  temperature: 0.2
+  proj_dim: 128
+  shift_px: 4
+  color_jitter: 0.2
+
+hydra:
+  job:
+    chdir: false
+  run:
+    dir: ${paths.output_dir}/pretrain
+  output_subdir: null

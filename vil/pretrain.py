@@ -1,0 +1,239 @@
+"""`python -m vil.pretrain [pretrain.steps=1500] [out=...]`: in-domain self-supervised pretraining of
+an exocentric backbone (robustness mechanism `pretrain`, experiments/robustness/).
+
+1. Renders: scripted episodes from seeds `render.seed_offset`.. (never evaluation seeds), a scene state
+   every `render.every` steps, each seen by `render.views` random cameras (azimuth, elevation,
+   distance, target jitter, roll) that keep at least `render.min_test_separation_deg` from every test
+   view (`right`, `top`: refused otherwise) and see the table; lighting and table colour are
+   randomised per state.
+2. Objective: cross-view InfoNCE (SimCLR's NT-Xent with a 2-layer projection head on the pooled
+   layer4 features): two cameras looking at the same state are positives, other states negatives;
+   colour jitter and shifts on top.
+3. Output: the trunk's state dict in torchvision naming (`backbone.weights=<file>` loads it), plus
+   `<file>.json` (config, renders, loss curve, wall times) and `<file>.png` (loss curve), atomically.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import hydra
+import numpy as np
+from omegaconf import DictConfig
+
+from vil.config import ensure_render_backend, to_dict
+
+__all__ = ["random_views", "render_pairs", "pretrain"]
+
+
+def random_views(
+    rng: np.random.Generator, n: int, cfg: dict[str, Any], test_views, min_sep: float
+) -> list[dict]:
+    """`n` viewpoint configs from the ranges in `cfg`, each ≥ `min_sep` deg from every test view."""
+    from vil.data.multiview import check_separation
+
+    out, tries = [], 0
+    while len(out) < n:
+        tries += 1
+        if tries > 200 * n:
+            raise ValueError(
+                f"cannot sample {n} pretraining views {min_sep} deg away from {test_views}: widen the ranges"
+            )
+        vp = {
+            "name": f"pre{len(out)}",
+            "target": [
+                float(v)
+                for v in np.array([0.0, 0.6, 0.0]) + rng.uniform(-1, 1, 3) * np.array(cfg["target_jitter"])
+            ],
+            "azimuth": float(rng.uniform(*cfg["azimuth"])),
+            "elevation": float(rng.uniform(*cfg["elevation"])),
+            "distance": float(rng.uniform(*cfg["distance"])),
+            "fovy": float(cfg.get("fovy", 78.0)),
+            "roll": float(rng.uniform(-1, 1) * cfg.get("roll", 0.0)),
+        }
+        try:
+            check_separation({vp["name"]: vp}, test_views, min_sep)
+        except ValueError:
+            continue
+        out.append(vp)
+    return out
+
+
+def render_pairs(cfg: dict[str, Any], progress: bool = True) -> tuple[np.ndarray, list[dict]]:
+    """(N, V, H, W, 3) uint8 renders of N scene states from V cameras each, and the cameras used."""
+    from tqdm import tqdm
+
+    from vil.sim import AlohaEnv, ViewpointError
+    from vil.sim.scripted import ee_joint_trajectory
+    from vil.sim.viewpoints import viewpoint_from_config
+
+    r = cfg
+    rng = np.random.default_rng(int(r["seed"]))
+    env = AlohaEnv(r["task"], height=int(r["height"]), width=int(r["width"]), viewpoints={"pre": viewpoint_from_config(
+        {"name": "pre", "position": [-0.2, 0.0, 0.6], "target": [0.0, 0.6, 0.0]})})  # fmt: skip
+    ee = AlohaEnv(r["task"], control="ee")
+    m = env.model
+    table = [i for i in range(m.ngeom) if m.geom(i).name == "table"]
+    light0 = (m.light_diffuse.copy(), m.light_pos.copy())
+    rgba0 = m.geom_rgba[table].copy()
+    states, cams = [], []
+    try:
+        for e in tqdm(range(int(r["episodes"])), desc="pretraining renders", disable=not progress):
+            actions, pose, _ = ee_joint_trajectory(ee, int(r["seed_offset"]) + e, env.task.episode_len)
+            env.reset(object_pose=pose)
+            for t in range(len(actions)):
+                if t % int(r["every"]) == 0:
+                    m.light_diffuse[:] = light0[0] * rng.uniform(*r["light_scale"])
+                    m.light_pos[:] = light0[1] + rng.uniform(-1, 1, light0[1].shape) * r["light_jitter"]
+                    m.geom_rgba[table, :3] = np.clip(
+                        rgba0[:, :3] * rng.uniform(*r["table_scale"], size=3), 0, 1
+                    )
+                    views = []
+                    while len(views) < int(r["views"]):
+                        vp_cfg = random_views(
+                            rng, 1, r["cameras"], list(r["test_views"]), float(r["min_test_separation_deg"])
+                        )[0]
+                        try:
+                            env.set_viewpoint("pre", viewpoint_from_config(vp_cfg))
+                        except ViewpointError:
+                            continue
+                        import mujoco
+
+                        mujoco.mj_forward(m, env.data)
+                        views.append(env.render(["pre"])["pre"])
+                        cams.append(vp_cfg)
+                    states.append(np.stack(views))
+                env.step(actions[t])
+    finally:
+        m.light_diffuse[:], m.light_pos[:] = light0
+        m.geom_rgba[table] = rgba0
+        env.close()
+        ee.close()
+    return np.stack(states), cams
+
+
+def nt_xent(z1, z2, temperature: float):
+    import torch
+    import torch.nn.functional as F
+
+    z = F.normalize(torch.cat([z1, z2]), dim=1)
+    n = z1.shape[0]
+    sim = z @ z.T / temperature
+    sim.fill_diagonal_(float("-inf"))
+    target = torch.cat([torch.arange(n, 2 * n), torch.arange(n)])
+    return F.cross_entropy(sim, target)
+
+
+def pretrain(cfg: DictConfig) -> dict[str, Any]:
+    ensure_render_backend()
+    import torch
+    import torchvision
+    from torch import nn
+    from tqdm import tqdm
+
+    from vil.models.augment import ImageAugment
+    from vil.models.backbones import IMAGENET_MEAN, IMAGENET_STD
+
+    c = to_dict(cfg)
+    out = Path(c["out"])
+    if out.exists() and not c.get("overwrite", False):
+        meta = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").exists() else {}
+        print(f"{out} exists (pretrained before); overwrite=true redoes it")
+        return meta
+    torch.manual_seed(int(c["seed"]))
+    torch.set_num_threads(int(c["threads"]))
+    t0 = time.perf_counter()
+    imgs, cams = render_pairs({**c["render"], "seed": c["seed"]}, progress=bool(c["progress"]))
+    render_s = time.perf_counter() - t0
+    arch = c["backbone"]
+    if arch not in ("resnet18", "resnet50"):
+        raise ValueError(f"pretraining supports backbones ['resnet18', 'resnet50'], got {arch!r}")
+    net = getattr(torchvision.models, arch)(weights=None)
+    trunk = nn.Sequential(*list(net.children())[:-2])
+    names = [n for n, _ in net.named_children()][:-2]
+    feat = 512 if arch == "resnet18" else 2048
+    head = nn.Sequential(nn.Linear(feat, 512), nn.ReLU(), nn.Linear(512, int(c["pretrain"]["proj_dim"])))
+    p = c["pretrain"]
+    opt = torch.optim.AdamW(
+        [*trunk.parameters(), *head.parameters()], lr=float(p["lr"]), weight_decay=float(p["weight_decay"])
+    )
+    steps, B = int(p["steps"]), int(p["batch"])
+    sched = torch.optim.lr_scheduler.LambdaLR(
+        opt, lambda s: min(1.0, (s + 1) / max(1, p["warmup"])) * 0.5 * (1 + math.cos(math.pi * s / steps))
+    )
+    aug = ImageAugment(int(p["shift_px"]), float(p["color_jitter"]))
+    mean, std = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
+    data = torch.from_numpy(imgs).permute(0, 1, 4, 2, 3)  # (N, V, 3, H, W) uint8
+    N, V = data.shape[:2]
+    g = torch.Generator().manual_seed(int(c["seed"]))
+    losses = []
+    trunk.train()
+    t1 = time.perf_counter()
+    for _ in tqdm(range(steps), desc="pretrain", disable=not bool(c["progress"])):
+        idx = torch.randperm(N, generator=g)[: min(B, N)]
+        va = torch.randint(V, (len(idx),), generator=g)
+        vb = (va + torch.randint(1, V, (len(idx),), generator=g)) % V if V > 1 else va
+        xa = aug(data[idx, va].float() / 255, generator=g)
+        xb = aug(data[idx, vb].float() / 255, generator=g)
+        za = head(trunk((xa - mean) / std).mean((2, 3)))
+        zb = head(trunk((xb - mean) / std).mean((2, 3)))
+        loss = nt_xent(za, zb, float(p["temperature"]))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        losses.append(float(loss.detach()))
+    train_s = time.perf_counter() - t1
+    sd = {f"{names[int(k.split('.')[0])]}.{k.split('.', 1)[1]}": v for k, v in trunk.state_dict().items()}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".partial")
+    torch.save(sd, tmp)
+    meta = {
+        "backbone": arch,
+        "objective": "cross-view NT-Xent (SimCLR) on pooled layer4 features",
+        "renders": {"states": int(N), "views_per_state": int(V), "seconds": render_s, "cameras": cams},
+        "config": c,
+        "loss_first10": float(np.mean(losses[:10])),
+        "loss_last10": float(np.mean(losses[-10:])),
+        "chance_loss": float(math.log(2 * min(B, N) - 1)),
+        "losses": losses,
+        "train_seconds": train_s,
+        "samples_per_s": 2 * min(B, N) * steps / max(train_s, 1e-9),
+    }
+    out.with_suffix(".json").write_text(json.dumps(meta, indent=1))
+    _plot(losses, meta["chance_loss"], out.with_suffix(".png"))
+    tmp.replace(out)
+    print(f"{out}: {N} states x {V} views, loss {meta['loss_first10']:.3f} -> {meta['loss_last10']:.3f} "
+          f"(chance {meta['chance_loss']:.3f}); renders {render_s:.0f} s, training {train_s:.0f} s")  # fmt: skip
+    return meta
+
+
+def _plot(losses, chance: float, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3))
+    ax.plot(losses, lw=0.8)
+    ax.axhline(chance, ls="--", c="grey", label="chance")
+    ax.set_xlabel("step")
+    ax.set_ylabel("NT-Xent")
+    ax.legend()
+    ax.set_title("cross-view contrastive pretraining", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+@hydra.main(config_path="../conf", config_name="pretrain", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    pretrain(cfg)
+
+
+if __name__ == "__main__":
+    main()
