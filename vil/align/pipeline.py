@@ -49,6 +49,7 @@ class Aligner:
         )
         self.stats = dict.fromkeys(STAT_KEYS, 0)
         self.seconds = {"segment": 0.0, "inpaint": 0.0}
+        self.last_mask: np.ndarray | None = None  # the pixels the last call replaced (None: passed through)
 
     @property
     def needs_classes(self) -> bool:
@@ -63,6 +64,7 @@ class Aligner:
         import cv2
 
         self.stats["frames"] += 1
+        self.last_mask = None
         t0 = time.perf_counter()
         try:
             mask = np.asarray(self.segmenter(frame, aux or {}), bool)
@@ -106,6 +108,7 @@ class Aligner:
             full_mask = m
         out = frame.copy()
         out[full_mask] = filled[full_mask]
+        self.last_mask = full_mask
         self.seconds["inpaint"] += time.perf_counter() - t1
         self.stats["inpainted"] += 1
         return out

@@ -108,7 +108,9 @@ def score_inpainters(
                 t0 = time.perf_counter()
                 filled = aligner(rec["frame"], {"classes": rec["classes"]})
                 ms.append(1000 * (time.perf_counter() - t0))
-                changed = aligner_mask(aligner, rec)
+                changed = aligner.last_mask
+                if changed is None:  # passed through: score the segmented pixels left unfilled
+                    changed = np.isin(rec["classes"], aligner.segmenter.values)
                 if i < skip_first or not changed.any():
                     continue
                 psnr.append(masked_psnr(filled, rec["clean"], changed))
@@ -125,14 +127,3 @@ def score_inpainters(
             "ssim": ssim,
         }
     return out
-
-
-def aligner_mask(aligner, rec: Mapping[str, np.ndarray]) -> np.ndarray:
-    """The pixels the aligner replaces for this record (segmentation, dilated as the aligner does)."""
-    import cv2
-
-    m = np.isin(rec["classes"], aligner.segmenter.values)
-    if aligner.dilate > 0:
-        k = np.ones((2 * aligner.dilate + 1,) * 2, np.uint8)
-        m = cv2.dilate(m.astype(np.uint8), k) > 0
-    return m
