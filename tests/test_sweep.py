@@ -41,7 +41,8 @@ def sweep_root(smoke_data_root, tmp_path_factory) -> Path:
         cfg = compose("collect", [f"paths.root_dir={root}", "preset=smoke", "task=insertion"])
     GlobalHydra.instance().clear()
     run_collect(cfg)
-    return root
+    yield root
+    shutil.rmtree(root, ignore_errors=True)  # sweeps write every cell's run folder: free the disk
 
 
 def _table(root: Path) -> dict:

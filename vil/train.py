@@ -1,7 +1,8 @@
 """`python -m vil.train experiment=vil task=transfer_cube seed=0 [preset=quick]`
 
 Trains a policy on a recorded dataset and writes a self-contained run folder:
-    config.yaml (resolved), policy.pt (config + state dict incl. normaliser and feature statistics),
+    config.yaml (resolved), policy.pt (config + state dict incl. normaliser and feature statistics;
+    frozen trunks as a digest only, see vil/models/frozen.py),
     normalizer.json, checkpoints/{last,best}.ckpt, logs/metrics.csv, metrics.json
 Rerunning the same command resumes an interrupted run from its last checkpoint (`resume=true`).
 """
@@ -233,10 +234,14 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     trainer.fit(lit, datamodule=dm, ckpt_path=ckpt_path)
     fit_s = time.perf_counter() - t0
     trainer.save_checkpoint(last)  # final state, also when max_steps is not a multiple of ckpt_every
-    torch.save(
+    from vil.models.frozen import frozen_keys, strip_frozen
+
+    state, frozen = strip_frozen(lit.eval_state_dict(), frozen_keys(policy))
+    atomic_torch_save(
         {
             "config": resolved,
-            "state_dict": lit.eval_state_dict(),
+            "state_dict": state,
+            "frozen": frozen,
             "normalizer": normalizer.state_dict(),
             "global_step": trainer.global_step,
         },
@@ -373,6 +378,14 @@ def _wandb_key_configured() -> bool:
         return False
 
 
+def atomic_torch_save(obj: Any, path: Path) -> None:
+    import torch
+
+    tmp = path.with_name(path.name + f".partial-{os.getpid()}")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
 def load_policy(run_dir: str | Path, checkpoint: str = "final"):
     """(policy in eval mode, normaliser, run config) from a run folder alone.
 
@@ -387,8 +400,11 @@ def load_policy(run_dir: str | Path, checkpoint: str = "final"):
     blob = torch.load(f, map_location="cpu", weights_only=False)
     cfg = blob["config"]
     policy, norm = build_policy(cfg, cfg["dataset"]["state_dim"], cfg["dataset"]["action_dim"])
+    from vil.models.frozen import fill_frozen, frozen_keys
+
+    keys = frozen_keys(policy)
     if checkpoint == "final":
-        policy.load_state_dict(blob["state_dict"])
+        policy.load_state_dict(fill_frozen(blob["state_dict"], policy.state_dict(), keys, blob.get("frozen")))
         norm.load_state_dict(blob["normalizer"])
     else:
         f = run_dir / "checkpoints" / (checkpoint if checkpoint.endswith(".ckpt") else f"{checkpoint}.ckpt")
@@ -397,7 +413,8 @@ def load_policy(run_dir: str | Path, checkpoint: str = "final"):
             raise ValueError(f"unknown checkpoint {checkpoint!r} in {run_dir}; valid: {valid}")
         ck = torch.load(f, map_location="cpu", weights_only=False)
         sd = ck["state_dict"]
-        policy.load_state_dict({k[len("policy.") :]: v for k, v in sd.items() if k.startswith("policy.")})
+        sd_policy = {k[len("policy.") :]: v for k, v in sd.items() if k.startswith("policy.")}
+        policy.load_state_dict(fill_frozen(sd_policy, policy.state_dict(), keys, ck.get("frozen")))
         norm.load_state_dict(
             {k[len("normalizer.") :]: v for k, v in sd.items() if k.startswith("normalizer.")}
         )

@@ -193,3 +193,33 @@ def test_leaky_validation_is_opt_in_and_reads_the_other_view(tmp_path):
     assert "val_cameras:\n    wrist: wrist\n    left: right" in saved
     assert len(list((Path(ccfg.data.dir) / "features").glob("left-*.npy"))) == 1
     assert len(list((Path(ccfg.data.dir) / "features").glob("right-*.npy"))) == 1
+
+
+def test_checkpoints_store_trained_weights_and_check_rebuilt_frozen_trunks(train_cfg):
+    """Frozen trunks are rebuilt from the config and checked by digest, not stored (vil/models/frozen.py)."""
+    from vil.models.frozen import FrozenMismatch
+
+    cfg = train_cfg("experiment=vil", "trainer.max_steps=4")
+    train(cfg)
+    run = Path(cfg.run_dir)
+    policy, _, _ = load_policy(run)
+    n_all = sum(p.numel() for p in policy.parameters())
+    n_trained = sum(p.numel() for p in policy.parameters() if p.requires_grad)
+    assert n_trained < 0.2 * n_all  # the smoke `vil` is mostly frozen trunks
+    for f in (run / "policy.pt", run / "checkpoints" / "last.ckpt"):
+        assert f.stat().st_size < 4 * (3 * n_trained + 0.05 * n_all), f  # weights + Adam moments, no trunks
+    obs = {c: torch.rand(1, 3, 48, 64) for c in policy.encoder.cameras}
+    q = torch.randn(1, 14)
+    ref = policy.predict(obs, q)
+
+    # a file that still holds the frozen tensors (the old format) loads as before
+    blob = torch.load(run / "policy.pt", weights_only=False)
+    full = {**blob, "state_dict": policy.state_dict()}
+    full.pop("frozen")
+    torch.save(full, run / "policy.pt")
+    assert torch.equal(load_policy(run)[0].predict(obs, q), ref)
+
+    # a rebuilt trunk that differs from the trained one is refused, not silently used
+    torch.save({**blob, "frozen": {**blob["frozen"], "digest": "0" * 32}}, run / "policy.pt")
+    with pytest.raises(FrozenMismatch, match="differ"):
+        load_policy(run)

@@ -10,6 +10,8 @@ import lightning as L
 import torch
 from torch import nn
 
+from vil.models.frozen import fill_frozen, frozen_keys, strip_frozen
+
 __all__ = ["LitPolicy", "param_groups"]
 
 
@@ -75,10 +77,17 @@ class LitPolicy(L.LightningModule):
     def on_save_checkpoint(self, checkpoint):
         if self.ema is not None:
             checkpoint["ema"] = self.ema.state_dict()
+        # frozen trunks are rebuilt from the config on load (vil/models/frozen.py), not stored
+        keys = frozen_keys(self.policy, prefix="policy.")
+        checkpoint["state_dict"], checkpoint["frozen"] = strip_frozen(checkpoint["state_dict"], keys)
 
     def on_load_checkpoint(self, checkpoint):
         if self.ema is not None and "ema" in checkpoint:
             self.ema.load_state_dict(checkpoint["ema"])
+        keys = frozen_keys(self.policy, prefix="policy.")
+        checkpoint["state_dict"] = fill_frozen(
+            checkpoint["state_dict"], self.state_dict(), keys, checkpoint.get("frozen")
+        )
 
     def eval_state_dict(self) -> dict:
         """The policy's weights for evaluation: the EMA average where one is kept."""
