@@ -42,7 +42,8 @@ def test_plucker_mechanism_trains_and_evaluates_with_the_camera_pose(train_cfg, 
     from vil.eval import run_eval
     from vil.train import load_policy, train
 
-    assert train(train_cfg("mechanism=plucker"))["status"] == "done"
+    # bf16-mixed as the quick preset trains: the rays stay float32 under autocast
+    assert train(train_cfg("mechanism=plucker", "trainer.precision=bf16-mixed"))["status"] == "done"
     run = tmp_path / "out" / "train" / "act+plucker" / "transfer_cube" / "seed0"
     policy, norm, cfg = load_policy(run)
     assert policy.encoder.pose_slots == ["left"]

@@ -36,7 +36,13 @@ def pose_vector(position, rotation, fovy: float) -> np.ndarray:
 
 
 def plucker_grid(pose: Tensor, h: int, w: int, H: int, W: int) -> Tensor:
-    """(B, 13) poses → (B, 6, h, w) Plücker rays of the feature cells' centres."""
+    """(B, 13) poses → (B, 6, h, w) Plücker rays of the feature cells' centres (float32, also under
+    autocast: the quick preset trains in bf16-mixed, and rays are geometry, not activations)."""
+    with torch.autocast(device_type=pose.device.type, enabled=False):
+        return _plucker_grid(pose if pose.dtype == torch.float64 else pose.float(), h, w, H, W)
+
+
+def _plucker_grid(pose: Tensor, h: int, w: int, H: int, W: int) -> Tensor:
     B = pose.shape[0]
     o, R, fovy = pose[:, :3], pose[:, 3:12].reshape(B, 3, 3), pose[:, 12]
     f = (H / 2) / torch.tan(fovy * math.pi / 360)  # (B,) focal length in pixels

@@ -1,0 +1,215 @@
+"""Cost of each robustness mechanism (issue 8) on this CPU → experiments/bench/mechanism.json
+
+    python -m experiments.bench.mechanism_bench [--steps 5] [--pretrain-steps 6]   (part of `make bench`)
+
+Figures, all at the quick preset (96x128, random-init backbones, 2 threads), side by side in one run:
+- training samples/s per mechanism with what it really trains on: cached frozen trunk features for
+  `act`, `vil`, `plucker` (plus the ray projection), `view_stable`, `pretrain` and `multiview` (their
+  policies are `act`'s; the difference is data), live frames through trainable trunks with the shift +
+  colour-jitter augmentation for `augment`; and each one's ratio to `act`;
+- inference latency of one query at batch 1 (median ms): the chunk, plus the per-query extra work
+  the mechanism needs (the Plücker rays; for `view_stable` the segmentation render and the mask image);
+- `python -m vil.pretrain`: wall time of the render stage per scene state and of one optimisation step,
+  measured on a short run, and the full default run's wall time extrapolated from them (the
+  extrapolation is labelled as such);
+- `multiview`: the extra data cost is one more recorded camera stream per extra training view (the
+  collection figures in sim.json), nothing at training or inference time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from experiments.bench.train_bench import _batch, _cfg, _policy, samples_per_s
+
+OUT = Path(__file__).resolve().parent / "mechanism.json"
+EXO = "left"  # the training view's exocentric camera
+# name -> (experiment, overrides, what training consumes)
+MECHANISMS = {
+    "act (none)": ("act", [], "trunk"),
+    "vil (none)": ("vil", [], "trunk"),
+    "augment": ("act", ["mechanism=augment"], "image"),
+    "plucker": ("act", ["mechanism=plucker"], "trunk"),
+    "view_stable": ("act", ["mechanism=view_stable"], "trunk"),
+    "pretrain": ("act", ["mechanism=pretrain", "pretrain_weights=null"], "trunk"),
+    "multiview": ("act", ["mechanism=multiview"], "trunk"),
+}
+
+
+def _with_poses(policy, batch: dict, env) -> dict:
+    """`batch` plus the exocentric camera's pose (`<slot>@pose`) where the policy is pose-conditioned."""
+    from vil.models.plucker import pose_key, pose_vector
+
+    slots = policy.encoder.pose_slots
+    if not slots:
+        return batch
+    v = torch.from_numpy(pose_vector(*env.camera_pose(EXO)))
+    B = len(batch["qpos"])
+    return {**batch, "obs": {**batch["obs"], **{pose_key(s): v.expand(B, -1).clone() for s in slots}}}
+
+
+def _augmented_samples_per_s(policy, batch, steps: int, augment: dict) -> float:
+    """samples_per_s with the training-time augmentation applied to every live frame of the batch."""
+    from vil.models.augment import ImageAugment
+
+    aug = ImageAugment(**augment)
+    obs = {k: aug(v) if v.dim() == 4 and v.shape[1] == 3 else v for k, v in batch["obs"].items()}
+    t = time.perf_counter()
+    for _ in range(steps):
+        {k: aug(v) if v.dim() == 4 and v.shape[1] == 3 else v for k, v in batch["obs"].items()}
+    aug_s = (time.perf_counter() - t) / max(steps, 1)
+    per_sample = 1.0 / samples_per_s(policy, {**batch, "obs": obs}, "image", steps, True)
+    return 1.0 / (per_sample + aug_s / len(batch["qpos"]))
+
+
+def mechanisms(steps: int) -> dict:
+    from vil.sim import AlohaEnv
+
+    env = AlohaEnv("transfer_cube", height=96, width=128)  # the quick preset's size
+    env.reset(seed=0)
+    try:
+        return _mechanisms(steps, env)
+    finally:
+        env.close()
+
+
+def _mechanisms(steps: int, env) -> dict:
+    out = {}
+    for name, (exp, extra, kind) in MECHANISMS.items():
+        r = _cfg(exp, "quick", *extra)
+        p = _policy(r)
+        hw = (int(r["data"]["height"]), int(r["data"]["width"]))
+        B, K = int(r["trainer"]["batch_size"]), int(r["policy"]["chunk_size"])
+        batch = _with_poses(p, _batch(p, B, K, hw, kind), env)
+        if r["policy"].get("augment"):
+            sps = _augmented_samples_per_s(p, batch, max(2, steps // 2), dict(r["policy"]["augment"]))
+        else:
+            sps = samples_per_s(p, batch, kind, steps, True)
+        p.eval()
+        row = {
+            "trains_on": "live frames, trainable trunks"
+            if kind == "image"
+            else "cached frozen trunk features",
+            "batch": B,
+            "samples_per_s": sps,
+            "trainable": sum(x.numel() for x in p.parameters() if x.requires_grad),
+            "query_ms": _query_ms(p, hw, name, env),
+        }
+        out[name] = row
+        print(name, {k: round(v, 2) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
+    base = out["act (none)"]
+    for row in out.values():
+        row["samples_per_s_over_act"] = row["samples_per_s"] / base["samples_per_s"]
+        row["query_ms_over_act"] = row["query_ms"] / base["query_ms"]
+    return out
+
+
+def _query_ms(policy, hw, name: str, env, repeats: int = 7) -> float:
+    """One query at batch 1: the chunk plus the mechanism's own per-query work (live trunks)."""
+    from vil.align.pipeline import MaskImage
+
+    mask = MaskImage() if name == "view_stable" else None
+
+    def query():
+        obs = {c: torch.rand(1, 3, *hw) for c in policy.encoder.cameras}
+        if mask is not None:  # the segmentation render of the exocentric camera, as a mask image
+            img = mask(None, {"classes": env.segment([EXO])[EXO]})
+            obs[EXO] = torch.from_numpy(img).permute(2, 0, 1)[None].float() / 255
+        batch = _with_poses(policy, {"qpos": torch.randn(1, 14), "obs": obs}, env)
+        policy.predict(batch["obs"], batch["qpos"])
+
+    return _median_ms(query, repeats)
+
+
+def _median_ms(fn, repeats: int) -> float:
+    fn()
+    ts = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return 1e3 * statistics.median(ts)
+
+
+def pretraining(steps: int) -> dict:
+    """A short `vil.pretrain` run through its real entry point; the full default run extrapolated."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from vil.config import CONF_DIR
+    from vil.pretrain import pretrain
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        full = compose(config_name="pretrain")
+    with tempfile.TemporaryDirectory() as d:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose(
+                config_name="pretrain",
+                overrides=[
+                    f"out={d}/bench.pt",
+                    "render.episodes=4",  # 80 states: a full batch of 64
+                    f"pretrain.steps={steps}",
+                    "pretrain.warmup=1",
+                    "progress=false",
+                ],
+            )
+        GlobalHydra.instance().clear()
+        rep = pretrain(cfg)
+    states = int(rep["renders"]["states"])
+    render_per_state = rep["renders"]["seconds"] / states
+    step_s = rep["train_seconds"] / steps
+    full_states = int(full.render.episodes) * (400 // int(full.render.every))
+    est = render_per_state * full_states + step_s * int(full.pretrain.steps)
+    return {
+        "measured": {
+            "episodes": 4,
+            "states": states,
+            "steps": steps,
+            "batch": min(int(cfg.pretrain.batch), states),
+            "render_seconds": rep["renders"]["seconds"],
+            "train_seconds": rep["train_seconds"],
+        },  # fmt: skip
+        "render_seconds_per_state": render_per_state,
+        "seconds_per_step": step_s,
+        "full_default_run": {
+            "episodes": int(full.render.episodes),
+            "states": full_states,
+            "steps": int(full.pretrain.steps),
+            "estimated_hours": est / 3600,
+            "note": "extrapolated from the measured per-state render and per-step times",
+        },
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--pretrain-steps", type=int, default=6)
+    ap.add_argument("--out", type=Path, default=OUT)
+    args = ap.parse_args()
+    torch.set_num_threads(2)
+    res = {
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "threads": 2,
+        "weights": "random-init",
+        "preset": "quick",
+        "mechanisms": mechanisms(args.steps),
+        "pretrain": pretraining(args.pretrain_steps),
+    }
+    print(json.dumps(res["pretrain"], indent=1))
+    tmp = args.out.with_suffix(".json.partial")
+    tmp.write_text(json.dumps(res, indent=2))
+    os.replace(tmp, args.out)
+
+
+if __name__ == "__main__":
+    main()
