@@ -69,6 +69,12 @@ def test_full_smoke_sweep_on_joblib_fills_table_one(sweep_root):
         assert (sweep / f).stat().st_size > 200
     md = (sweep / "table1.md").read_text()
     assert "VIL res&swin" in md and "93.3" in md and "random-init" in md
+    # the whole-sweep wall time (make bench) sums what every cell timed of itself
+    from experiments.bench.sweep_bench import summarise
+
+    summary = summarise(sweep)
+    assert summary["complete"] and summary["cells_done"] == summary["cells_expected"] == 14
+    assert all(c["train_s"] > 0 and c["eval_s"] > 0 for c in summary["cells"])
 
 
 def test_two_cells_on_submitit_local(sweep_root, tmp_path):
