@@ -230,6 +230,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     )
     last = ckpt_dir / "last.ckpt"
     ckpt_path = str(last) if cfg.resume and last.exists() else None
+    start = _start_step(ckpt_path)  # before fit: training overwrites last.ckpt
     t0 = time.perf_counter()
     trainer.fit(lit, datamodule=dm, ckpt_path=ckpt_path)
     fit_s = time.perf_counter() - t0
@@ -249,7 +250,6 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     )
     normalizer.to_json(run_dir / "normalizer.json")
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
-    start = _start_step(ckpt_path)
     old = json.loads((run_dir / "metrics.json").read_text()) if (run_dir / "metrics.json").exists() else {}
     out = {
         "status": "done",
