@@ -2,8 +2,8 @@
 
 A frozen backbone trunk never changes during training (no gradients, kept in eval mode), and it is
 rebuilt exactly from the run's own config: random init is seeded by `init_seed`, pretrained weights
-come from their enum or file. Storing it in every checkpoint wastes most of the file (a `vil` policy
-is ~40 M parameters, of which ~1 M train), so checkpoints and `policy.pt` keep only a digest of the
+come from their enum or file. Storing it in every checkpoint wastes most of the file (a quick-preset
+`act` policy has 27.5 M parameters, of which 5.2 M train; a smoke `vil` file shrinks 157 MB → 1.8 MB), so checkpoints and `policy.pt` keep only a digest of the
 frozen tensors; loading rebuilds the policy from its config, checks the digest and fills them in.
 A digest mismatch (a changed weights file, a torchvision whose init differs) is an error, never a
 silently different policy. Older files that still hold the frozen tensors load as before.
@@ -51,7 +51,8 @@ def frozen_digest(state: Mapping[str, torch.Tensor], keys: list[str]) -> str:
 def strip_frozen(state: dict, keys: list[str]) -> tuple[dict, dict]:
     """(state without `keys`, record {"keys": n, "digest": d}) for a checkpoint."""
     record = {"keys": len(keys), "digest": frozen_digest(state, keys)}
-    return {k: v for k, v in state.items() if k not in set(keys)}, record
+    drop = set(keys)
+    return {k: v for k, v in state.items() if k not in drop}, record
 
 
 def fill_frozen(
