@@ -61,10 +61,9 @@ def _augmented_samples_per_s(policy, batch, steps: int, augment: dict) -> float:
     from vil.models.augment import ImageAugment
 
     aug = ImageAugment(**augment)
-    obs = {k: aug(v) if v.dim() == 4 and v.shape[1] == 3 else v for k, v in batch["obs"].items()}
     t = time.perf_counter()
-    for _ in range(steps):
-        {k: aug(v) if v.dim() == 4 and v.shape[1] == 3 else v for k, v in batch["obs"].items()}
+    for _ in range(max(steps, 1)):  # images only: the pose vectors and the state pass through
+        obs = {k: aug(v) if v.dim() == 4 and v.shape[1] == 3 else v for k, v in batch["obs"].items()}
     aug_s = (time.perf_counter() - t) / max(steps, 1)
     per_sample = 1.0 / samples_per_s(policy, {**batch, "obs": obs}, "image", steps, True)
     return 1.0 / (per_sample + aug_s / len(batch["qpos"]))
