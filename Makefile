@@ -13,7 +13,7 @@ ARGS ?=
 PRESET ?= quick
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-all lint collect train eval bench reproduce-table clean
+.PHONY: help install test test-all lint collect train eval bench reproduce-table robustness clean
 
 help:  ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  \033[36m%-16s\033[0m %s\n", $$1, $$2}'
@@ -60,6 +60,13 @@ reproduce-table: $(STAMP)  ## the main job: collect (reused) -> Table I sweep ->
 	$(BIN)/python -m vil.collect -m task=transfer_cube,insertion preset=$(PRESET)
 	$(BIN)/python -m vil.train -m +sweep=table1 preset=$(PRESET) $(ARGS)
 	$(BIN)/python -m vil.table outputs/sweeps/table1_$(PRESET) --out experiments/table1/$(PRESET)
+
+robustness: $(STAMP)  ## the robustness study: data (reused) -> pretrain -> sweep -> experiments/robustness/results/
+	$(BIN)/python -m vil.collect -m task=transfer_cube data=scripted,multiview preset=$(PRESET)
+	$(BIN)/python -m vil.pretrain
+	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) $(ARGS)
+	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) experiment=vil mechanism=none $(ARGS)
+	$(BIN)/python -m experiments.robustness.report outputs/sweeps/robustness_$(PRESET) outputs/sweeps/table1_$(PRESET)
 
 clean:  ## remove caches and outputs (keeps .venv and data/)
 	rm -rf outputs multirun .pytest_cache .ruff_cache

@@ -16,9 +16,9 @@ from vil.table import METHODS, TASKS, VIEWS, build_table
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _cli(*args: str, root: Path, timeout: int = 900) -> subprocess.CompletedProcess:
+def _cli(*args: str, root: Path, timeout: int = 900, sweep: str = "table1") -> subprocess.CompletedProcess:
     env = {**os.environ, "MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl", "HYDRA_FULL_ERROR": "1"}
-    cmd = [sys.executable, "-m", "vil.train", "-m", "+sweep=table1", "preset=smoke",
+    cmd = [sys.executable, "-m", "vil.train", "-m", f"+sweep={sweep}", "preset=smoke",
            f"paths.root_dir={root}", "trainer.progress=false", *args]  # fmt: skip
     p = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
@@ -115,3 +115,40 @@ def test_failed_cell_keeps_the_sweep_going_and_a_rerun_completes_only_it(sweep_r
     assert {r["status"] for r in table["rows"] if r["method"] == "act_ego_only" and r["view"] == "same"} == {
         "ok"
     }
+
+
+def test_robustness_sweep_labels_mechanisms_and_reports_verdicts(sweep_root, tmp_path):
+    """conf/sweep/robustness.yaml through the CLI: each mechanism overlay is its own cell and table
+    row (`act+plucker`), a mechanism that cannot start fails with the command that fixes it, and the
+    report answers the hypotheses it has data for."""
+    from experiments.robustness.report import report
+
+    out = tmp_path / "out"
+    _cli("mechanism=none,plucker,pretrain", "seed=0", f"paths.output_dir={out}", sweep="robustness",
+         root=sweep_root)  # fmt: skip
+    sweep = out / "sweeps" / "robustness_smoke"
+    res = {c.parent.name: json.loads(c.read_text()) for c in sweep.glob("*/result.json")}
+    assert set(res) == {
+        f"experiment=act,mechanism={m},seed=0,task=transfer_cube" for m in ("none", "plucker", "pretrain")
+    }
+    plucker = res["experiment=act,mechanism=plucker,seed=0,task=transfer_cube"]
+    assert (
+        plucker["status"] == "done"
+        and plucker["method"] == "act+plucker"
+        and plucker["mechanism"] == "plucker"
+    )
+    failed = res["experiment=act,mechanism=pretrain,seed=0,task=transfer_cube"]
+    assert failed["status"] == "failed" and "python -m vil.pretrain" in failed["error"]
+    # the sweep's callback wrote the robustness layout; the report adds the verdicts
+    rows = {(r["method"], r["view"]): r for r in json.loads((sweep / "robustness.json").read_text())["rows"]}
+    assert rows[("act+plucker", "novel")]["status"] == "ok" and rows[("act+plucker", "novel")]["trials"] == 2
+    assert rows[("act+pretrain", "same")]["status"] == "failed"
+    assert (
+        rows[("act+augment", "same")]["status"] == "missing" and rows[("vil", "same")]["status"] == "missing"
+    )
+    rep = report([sweep], tmp_path / "report")
+    v = {x["hypothesis"]: x for x in rep["verdicts"]}
+    assert v["R4"]["verdict"] in {"supported", "refuted", "neither"} and v["R4"]["provisional"]
+    assert v["R6"]["verdict"] == "not measured"
+    assert "act+plucker" in (tmp_path / "report" / "robustness.md").read_text()
+    assert (tmp_path / "report" / "robustness.png").stat().st_size > 1000

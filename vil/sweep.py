@@ -32,6 +32,7 @@ SUMMARY_KEYS = (
     "stage_rates",
     "mean_max_reward",
     "wall_seconds",
+    "grid",  # {axis, offset} of a viewpoint-grid point, else None
 )
 
 
@@ -43,8 +44,12 @@ def _identity(cfg: DictConfig) -> dict[str, Any]:
         overrides = list(HydraConfig.get().overrides.task)
     except ValueError:  # not inside a Hydra job (called as a function)
         pass
+    mechanism = cfg.get("mechanism") or {}
     return {
         "experiment": str(cfg.experiment_name),
+        # a robustness mechanism overlay changes the method: `act+plucker` is its own table row
+        "mechanism": str(mechanism.get("name", "none")),
+        "method": f"{cfg.experiment_name}{mechanism.get('tag', '')}",
         "task": str(cfg.task.name),
         "seed": int(cfg.seed),
         "preset": str(cfg.get("preset_name", "?")),

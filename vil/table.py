@@ -1,4 +1,6 @@
-"""`python -m vil.table <sweep dir> [--out DIR]`: Table I as a pure function of a sweep folder.
+"""`python -m vil.table <sweep dir>... [--out DIR] [--layout table1|robustness]`: a sweep's table.
+
+A pure function of one or more sweep folders.
 
 Reads every cell's `result.json` (see vil.sweep), reduces over training seeds and writes
 table1.md / table1.csv / table1.tex / table1.png (and table1.json with every number) into the sweep
@@ -6,6 +8,11 @@ folder or `--out`. Per (task, method, view): mean ± std over seeds of the per-s
 its trials, the Wilson 95 % interval of all trials pooled, and the paper's number (REFERENCE.md §6).
 Missing cells print as `missing`, failed ones as `failed`; ego-only cells under symmetric / novel
 print `n/a` as in the paper. Also the Hydra callback that runs it at the end of a multirun.
+
+Layouts: `table1` (the paper's seven methods x both tasks, files table1.*) and `robustness`
+(conf/sweep/robustness.yaml: the random-init baselines and each robustness mechanism overlay as its
+own method, e.g. `act+plucker`, on the tasks present, files robustness.*). A method is the
+experiment plus its mechanism tag; results written before mechanisms existed are plain experiments.
 """
 
 from __future__ import annotations
@@ -50,12 +57,46 @@ PAPER: dict[tuple[str, str], list[float | None]] = {
 }
 
 
+# Robustness layout (experiments/robustness/): baselines first, then each mechanism on `act`, in
+# the order of the pre-registration; arm removal (added post hoc) last.
+MECHANISMS = ("augment", "plucker", "view_stable", "pretrain", "multiview", "arm_removal")
+ROBUSTNESS: dict[str, str] = {
+    "act": "ACT (random init)",
+    "vil": "VIL res&swin (random init)",
+    **{f"act+{m}": f"ACT + {m}" for m in MECHANISMS},
+}
+LAYOUTS: dict[str, dict[str, Any]] = {
+    "table1": {"methods": METHODS, "tasks": TASKS, "stem": "table1", "title": "Table I (reproduction)"},
+    "robustness": {
+        "methods": ROBUSTNESS,
+        "tasks": None,  # the tasks the folders hold (the cube; insertion for the best mechanism)
+        "stem": "robustness",
+        "title": "Viewpoint robustness without ImageNet weights (experiments/robustness/)",
+    },
+}
+
+
+def method_of(cell: dict[str, Any]) -> str:
+    """The table row of a cell: its experiment plus its mechanism tag (`act+plucker`)."""
+    return str(cell.get("method") or cell["experiment"])
+
+
 def paper_value(task: str, method: str, view: str) -> float | None:
     row = PAPER.get((task, view))
     return None if row is None or method not in METHODS else row[list(METHODS).index(method)]
 
 
-def load_cells(sweep_dir: Path) -> list[dict[str, Any]]:
+def load_cells(sweep_dir: Path | Sequence[Path]) -> list[dict[str, Any]]:
+    """Every cell's result of one folder, or of several: a (method, task, seed) found in more than
+    one folder is taken from the first that finished it (so baselines can come from another sweep)."""
+    if isinstance(sweep_dir, (list, tuple)):
+        seen: dict[tuple, dict[str, Any]] = {}
+        for d in sweep_dir:
+            for c in load_cells(Path(d)):
+                key = (method_of(c), c["task"], c["seed"])
+                if key not in seen or (seen[key]["status"] != "done" and c["status"] == "done"):
+                    seen[key] = {**c, "cell_dir": f"{Path(d).name}/{c['cell_dir']}"}
+        return list(seen.values())
     cells = []
     for f in sorted(Path(sweep_dir).rglob(RESULT)):
         try:
@@ -78,18 +119,18 @@ def reduce(
 ) -> list[dict[str, Any]]:
     """One row per (task, method, view) of the expected grid, plus any other method found."""
     methods = list(methods or METHODS)
-    methods += sorted({c["experiment"] for c in cells} - set(methods))
+    methods += sorted({method_of(c) for c in cells} - set(methods))
     tasks = list(tasks or TASKS)
     rows = []
     for task in tasks:
         for m in methods:
-            mine = [c for c in cells if c["task"] == task and c["experiment"] == m]
+            mine = [c for c in cells if c["task"] == task and method_of(c) == m]
             done = [c for c in mine if c["status"] == "done"]
             for v in views:
                 row: dict[str, Any] = {
                     "task": task,
                     "method": m,
-                    "label": METHODS.get(m, m),
+                    "label": METHODS.get(m) or ROBUSTNESS.get(m, m),
                     "view": v,
                     "paper": paper_value(task, m, v),
                     "seeds": sorted(c["seed"] for c in done if v in c["eval"]),
@@ -177,9 +218,9 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
     )
 
 
-def to_markdown(rows, cap: str) -> str:
+def to_markdown(rows, cap: str, title: str = "Table I (reproduction)") -> str:
     out = io.StringIO()
-    out.write("# Table I (reproduction)\n\n")
+    out.write(f"# {title}\n\n")
     for task in dict.fromkeys(r["task"] for r in rows):
         out.write(
             f"## {task}\n\n| method | " + " | ".join(f"{v} (ours) | {v} (paper)" for v in VIEWS) + " |\n"
@@ -245,7 +286,9 @@ def to_latex(rows, cap: str) -> str:
         "\\begin{table}[t]\\centering\\small",
         "\\begin{tabular}{ll" + "c" * len(methods) + "}",
         "\\toprule",
-        "task & view & " + " & ".join(METHODS.get(m, m).replace("&", "\\&") for m in methods) + " \\\\",
+        "task & view & "
+        + " & ".join((METHODS.get(m) or ROBUSTNESS.get(m, m)).replace("&", "\\&") for m in methods)
+        + " \\\\",
         "\\midrule",
     ]
     for task in tasks:
@@ -272,44 +315,74 @@ def _atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def build_table(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str, Any]:
+def build_table(
+    sweep_dir: str | Path | Sequence[str | Path], out: str | Path | None = None, layout: str = "table1"
+) -> dict[str, Any]:
+    """Write <stem>.md / .csv / .tex / .json / .png of the layout into `out` (default: the first
+    sweep folder). Several folders are merged (see load_cells)."""
     from vil.plots import plot_table
 
-    sweep_dir = Path(sweep_dir)
-    if not sweep_dir.is_dir():
-        raise FileNotFoundError(f"sweep folder {sweep_dir} does not exist")
-    cells = load_cells(sweep_dir)
-    rows = reduce(cells)
+    if layout not in LAYOUTS:
+        raise ValueError(f"layout {layout!r} is not one of {sorted(LAYOUTS)}")
+    lay = LAYOUTS[layout]
+    dirs = [Path(d) for d in ([sweep_dir] if isinstance(sweep_dir, (str, Path)) else sweep_dir)]
+    if not dirs:
+        raise ValueError("no sweep folder given")
+    for d in dirs:
+        if not d.is_dir():
+            raise FileNotFoundError(f"sweep folder {d} does not exist")
+    cells = load_cells(dirs[0] if len(dirs) == 1 else dirs)
+    if layout == "robustness":  # merged folders may hold other methods: keep baselines and mechanisms
+        cells = [c for c in cells if method_of(c) in lay["methods"] or c.get("mechanism", "none") != "none"]
+    tasks = lay["tasks"] or [t for t in TASKS if any(c["task"] == t for c in cells)] or list(TASKS[:1])
+    rows = reduce(cells, methods=list(lay["methods"]), tasks=tasks)
     cap = caption(cells, rows)
-    out = Path(out or sweep_dir)
+    out = Path(out or dirs[0])
     out.mkdir(parents=True, exist_ok=True)
-    _atomic(out / "table1.md", to_markdown(rows, cap))
-    _atomic(out / "table1.csv", to_csv(rows))
-    _atomic(out / "table1.tex", to_latex(rows, cap))
-    _atomic(out / "table1.json", json.dumps({"caption": cap, "rows": rows, "cells": [
-        {k: c.get(k) for k in ("cell_dir", "experiment", "task", "seed", "status", "error", "wall_seconds")}
-        for c in cells]}, indent=1))  # fmt: skip
-    tasks = [t for t in TASKS if any(r["task"] == t for r in rows)]
+    stem = lay["stem"]
+    _atomic(out / f"{stem}.md", to_markdown(rows, cap, lay["title"]))
+    _atomic(out / f"{stem}.csv", to_csv(rows))
+    _atomic(out / f"{stem}.tex", to_latex(rows, cap))
+    keep = (
+        "cell_dir",
+        "experiment",
+        "mechanism",
+        "method",
+        "task",
+        "seed",
+        "status",
+        "error",
+        "wall_seconds",
+    )
+    _atomic(out / f"{stem}.json", json.dumps(
+        {"layout": layout, "caption": cap, "rows": rows, "cells": [{k: c.get(k) for k in keep} for c in cells]},
+        indent=1))  # fmt: skip
     methods = list(dict.fromkeys(r["method"] for r in rows))
-    plot_table(rows, methods, VIEWS, tasks, out / "table1.png", cap)
-    return {"rows": rows, "caption": cap, "out": str(out), "n_cells": len(cells)}
+    plot_table(rows, methods, VIEWS, tasks, out / f"{stem}.png", cap)
+    return {"rows": rows, "caption": cap, "out": str(out), "n_cells": len(cells), "stem": stem}
 
 
 class TableCallback(Callback):
     """Hydra callback (conf/sweep/table1.yaml): the table of the sweep folder when a multirun ends."""
 
+    def __init__(self, layout: str = "table1") -> None:
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout {layout!r} is not one of {sorted(LAYOUTS)}")
+        self.layout = layout
+
     def on_multirun_end(self, config, **kwargs) -> None:
-        res = build_table(config.hydra.sweep.dir)
-        print(f"table of {res['n_cells']} cells -> {res['out']}/table1.md")
+        res = build_table(config.hydra.sweep.dir, layout=self.layout)
+        print(f"table of {res['n_cells']} cells -> {res['out']}/{res['stem']}.md")
 
 
 def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(prog="python -m vil.table", description=__doc__.splitlines()[0])
-    ap.add_argument("sweep_dir")
-    ap.add_argument("--out", default=None, help="folder for table1.* (default: the sweep folder)")
+    ap.add_argument("sweep_dir", nargs="+", help="one sweep folder, or several to merge")
+    ap.add_argument("--out", default=None, help="folder for the files (default: the first sweep folder)")
+    ap.add_argument("--layout", default="table1", choices=sorted(LAYOUTS))
     a = ap.parse_args(argv)
-    res = build_table(a.sweep_dir, a.out)
-    print(Path(res["out"], "table1.md").read_text())
+    res = build_table(a.sweep_dir, a.out, a.layout)
+    print(Path(res["out"], f"{res['stem']}.md").read_text())
 
 
 if __name__ == "__main__":

@@ -104,6 +104,12 @@ def train(cfg: DictConfig) -> dict[str, Any]:
 
     if cfg.task.get("sim", True):
         get_task(cfg.task.name)  # a simulated task must exist (real data, e.g. handheld, need not)
+    weights = cfg.get("pretrain_weights")
+    if (cfg.get("mechanism") or {}).get("name") == "pretrain" and weights and not Path(weights).exists():
+        raise FileNotFoundError(
+            f"mechanism=pretrain: pretrained weights {weights} do not exist; run `python -m vil.pretrain` "
+            "with the same paths first, or set pretrain_weights=<file>"
+        )
     torch.set_num_threads(int(cfg.threads))
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     run_dir = Path(cfg.run_dir)

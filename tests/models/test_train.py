@@ -98,7 +98,8 @@ def test_resume_continues_at_the_same_step(train_cfg):
     cfg = train_cfg("experiment=vil", "trainer.max_steps=20", "trainer.ckpt_every=5")
     second = train(cfg)
     assert second["resumed_from"].endswith("last.ckpt") and second["global_step"] == 20
-    assert second["samples_per_second"] > 0  # the resumed steps only (read before training overwrote last.ckpt)
+    # the resumed steps only (read before training overwrote last.ckpt)
+    assert second["samples_per_second"] > 0
     ck = Path(cfg.run_dir) / "checkpoints"
     assert (ck / "last.ckpt").exists() and (ck / "best.ckpt").exists()
     assert torch.load(ck / "last.ckpt", weights_only=False)["global_step"] == 20

@@ -1,0 +1,31 @@
+# @package _global_
+# The robustness study (experiments/robustness/README.md) as a Hydra multirun: each mechanism overlay
+# on `act`, x training seed, on the cube; the random-init baselines `act` (mechanism=none) and `vil`
+# are cells of the same folder. Every cell trains, evaluates same / symmetric / novel (20 trials from
+# evaluation seed 1000, the protocol of Table I) and records result.json; at the end a callback writes
+# robustness.md / .csv / .tex / .json / .png into the sweep folder.
+#   python -m vil.train -m +sweep=robustness                                 # all mechanisms, seeds 0-2
+#   python -m vil.train -m +sweep=robustness mechanism=plucker,multiview seed=0
+#   python -m vil.train -m +sweep=robustness experiment=vil mechanism=none   # the second baseline
+#   python -m vil.train -m +sweep=robustness mechanism=plucker sweep.conditions=[same,symmetric,novel,grid]
+# `pretrain` needs `python -m vil.pretrain` first (its cell fails with that message otherwise, and a
+# rerun completes it). Cells are named by their overrides, so reruns skip finished cells; the report
+# with the pre-registered verdicts: python -m experiments.robustness.report.
+defaults:
+  - table1   # the same cell protocol and naming
+  - _self_
+
+sweep:
+  name: robustness
+
+hydra:
+  sweeper:
+    params:
+      experiment: act
+      mechanism: none,augment,plucker,view_stable,pretrain,multiview,arm_removal
+      task: transfer_cube
+      seed: 0,1,2
+  callbacks:
+    table1:
+      _target_: vil.table.TableCallback
+      layout: robustness

@@ -1,0 +1,243 @@
+"""`python -m experiments.robustness.report [SWEEP ...] [--out DIR]`: the robustness study's results.
+
+A pure function of sweep folders (default: the robustness sweep and, for the baselines' cells
+already trained there, the Table I sweep of the same preset). Writes into `--out`
+(default experiments/robustness/results/):
+- robustness.md / .csv / .tex / .json / .png: every method (`act`, `vil`, `act+<mechanism>`) x
+  same / symmetric / novel, mean ± std over training seeds, Wilson 95 % interval of pooled trials
+  (vil.table's robustness layout);
+- grid.png / grid.json: the pooled success-vs-azimuth curves of the methods whose cells were
+  evaluated on the viewpoint grid (`sweep.conditions=[same,symmetric,novel,grid]`);
+- verdicts.md / verdicts.json: the pre-registered hypotheses R1-R6 of README.md answered from the
+  pooled cube trials, each `supported`, `refuted`, `neither` (between the two thresholds) or
+  `not measured`, and `provisional` while a cell has fewer than the protocol's 60 trials.
+
+The thresholds are the README's, written for 60 trials (3 seeds x 20) and applied here as fractions
+of the trials present, so a one-seed reading uses the same rule on 20 trials.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from vil.table import MECHANISMS, build_table, load_cells, method_of
+
+PROTOCOL_TRIALS = 60  # 3 training seeds x 20 trials per view
+ZERO_SHOT = tuple(f"act+{m}" for m in MECHANISMS if m != "multiview")  # multiview sees more views
+DIVERSITY = ("act+multiview", "act+pretrain")  # R2: view diversity in training
+NO_DIVERSITY = ("act+augment", "act+plucker", "act+view_stable")
+SHIFTED = ("symmetric", "novel")
+
+
+def _k(n: float) -> float:
+    """A threshold written as k of 60 trials, as a fraction (rounded like the rates, so that 2 of 20
+    meets a threshold of 6 of 60 exactly)."""
+    return round(n / PROTOCOL_TRIALS, 9)
+
+
+def pooled(rows: Sequence[Mapping[str, Any]], task: str = "transfer_cube") -> dict[str, dict[str, Any]]:
+    """method -> view -> {successes, trials, rate} of the rows that were measured."""
+    out: dict[str, dict[str, Any]] = {}
+    for r in rows:
+        if r["task"] == task and r["status"] == "ok":
+            out.setdefault(r["method"], {})[r["view"]] = {
+                "successes": r["successes"],
+                "trials": r["trials"],
+                "rate": r["successes"] / r["trials"],
+            }
+    return out
+
+
+def _shifted_mean(p: Mapping[str, Any], m: str) -> float | None:
+    v = p.get(m, {})
+    return sum(v[s]["rate"] for s in SHIFTED) / 2 if all(s in v for s in SHIFTED) else None
+
+
+def verdicts(p: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> list[dict[str, Any]]:
+    """The README's hypotheses R1-R6 against pooled cube results `p` (see `pooled`)."""
+
+    def has(*methods: str) -> bool:
+        return all(all(s in p.get(m, {}) for s in SHIFTED) for m in methods)
+
+    def rate(m: str, view: str) -> float:
+        return round(p[m][view]["rate"], 9)
+
+    def gain(m: str, view: str) -> float:
+        return round(rate(m, view) - rate("act", view), 9)
+
+    def few(*methods: str) -> bool:
+        return any(p[m][s]["trials"] < PROTOCOL_TRIALS for m in methods for s in SHIFTED if s in p.get(m, {}))
+
+    def pct(x: float) -> str:
+        return f"{100 * x:+.0f} pp"
+
+    out: list[dict[str, Any]] = []
+
+    def add(key: str, verdict: str, evidence: str, methods: Sequence[str]) -> None:
+        out.append({"hypothesis": key, "verdict": verdict, "evidence": evidence,
+                    "provisional": verdict != "not measured" and few(*methods)})  # fmt: skip
+
+    # R1: no zero-shot mechanism keeps >= 48/60 on both shifted views
+    measured = [m for m in ZERO_SHOT if has(m)]
+    if not measured:
+        add("R1", "not measured", "no zero-shot mechanism measured", [])
+    else:
+        best = max(measured, key=lambda m: min(rate(m, s) for s in SHIFTED))
+        worst_view = min(rate(best, s) for s in SHIFTED)
+        ok = worst_view >= _k(48)
+        add("R1", "refuted" if ok else ("supported" if len(measured) == len(ZERO_SHOT) else "supported so far"),
+            f"best worse-of-two-views: {best} {100 * worst_view:.0f} % (threshold 80 %); "
+            f"{len(measured)} of {len(ZERO_SHOT)} zero-shot mechanisms measured", measured)  # fmt: skip
+    # R2: view diversity (multiview, pretrain) beats augment / plucker / view_stable
+    div, nodiv = [m for m in DIVERSITY if has(m)], [m for m in NO_DIVERSITY if has(m)]
+    if not div or not nodiv:
+        add("R2", "not measured", f"needs one of {DIVERSITY} and one of {NO_DIVERSITY}", div + nodiv)
+    else:
+        best = max(div + nodiv, key=lambda m: _shifted_mean(p, m))
+        add("R2", "supported" if best in div else "refuted",
+            "mean of symmetric + novel: " + ", ".join(f"{m} {100 * _shifted_mean(p, m):.0f} %" for m in div + nodiv),
+            div + nodiv)  # fmt: skip
+    # R3: augment gains >= +6/60 on symmetric, stays <= 10/60 on novel; refuted by novel >= 20/60
+    if not has("act", "act+augment"):
+        add("R3", "not measured", "needs act and act+augment", [])
+    else:
+        g, nov = gain("act+augment", "symmetric"), rate("act+augment", "novel")
+        v = "refuted" if nov >= _k(20) else ("supported" if g >= _k(6) and nov <= _k(10) else "neither")
+        add("R3", v, f"symmetric gain over act {pct(g)} (>= +10 pp), novel {100 * nov:.0f} % (<= 17 %; "
+            "refuted at >= 33 %)", ["act", "act+augment"])  # fmt: skip
+    # R4: plucker gains <= 6/60 on each shifted view; refuted by >= +12/60 on either
+    if not has("act", "act+plucker"):
+        add("R4", "not measured", "needs act and act+plucker", [])
+    else:
+        gs = {s: gain("act+plucker", s) for s in SHIFTED}
+        v = (
+            "refuted"
+            if max(gs.values()) >= _k(12)
+            else ("supported" if max(gs.values()) <= _k(6) else "neither")
+        )
+        add("R4", v, ", ".join(f"{s} gain {pct(x)}" for s, x in gs.items()) + " (supported <= +10 pp, "
+            "refuted >= +20 pp)", ["act", "act+plucker"])  # fmt: skip
+    # R5: view_stable beats act on symmetric by >= 6/60 but not on novel; refuted if no symmetric gain
+    if not has("act", "act+view_stable"):
+        add("R5", "not measured", "needs act and act+view_stable", [])
+    else:
+        gs, gn = gain("act+view_stable", "symmetric"), gain("act+view_stable", "novel")
+        v = "refuted" if gs <= 0 else ("supported" if gs >= _k(6) and gn < _k(6) else "neither")
+        add("R5", v, f"symmetric gain {pct(gs)} (>= +10 pp), novel gain {pct(gn)} (< +10 pp)",
+            ["act", "act+view_stable"])  # fmt: skip
+    # R6: multiview >= 30/60 on both shifted views; refuted below 30/60 on either
+    if not has("act+multiview"):
+        add("R6", "not measured", "needs act+multiview", [])
+    else:
+        low = min(rate("act+multiview", s) for s in SHIFTED)
+        add("R6", "supported" if low >= _k(30) else "refuted",
+            ", ".join(f"{s} {100 * rate('act+multiview', s):.0f} %" for s in SHIFTED) + " (both >= 50 %)",
+            ["act+multiview"])  # fmt: skip
+    return out
+
+
+def best_two(p: Mapping[str, Any]) -> list[str]:
+    """The two mechanisms with the highest mean success over symmetric + novel (the grid's subjects)."""
+    cands = [m for m in p if "+" in m and _shifted_mean(p, m) is not None]
+    return sorted(cands, key=lambda m: -_shifted_mean(p, m))[:2]
+
+
+def grid_curves(cells: Sequence[Mapping[str, Any]], task: str = "transfer_cube") -> dict[str, Any]:
+    """method -> (grid summary, pooled grid points) over the done cells evaluated on the grid."""
+    from vil.evaluate.conditions import grid_summary
+    from vil.evaluate.metrics import wilson
+
+    out: dict[str, Any] = {}
+    for m in dict.fromkeys(method_of(c) for c in cells):
+        pts: dict[str, dict[str, Any]] = {}
+        for c in cells:
+            if method_of(c) != m or c["task"] != task or c["status"] != "done":
+                continue
+            for label, e in c["eval"].items():
+                if not label.startswith("grid/") or not e.get("grid") or e.get("n") is None:
+                    continue
+                q = pts.setdefault(label, {"grid": e["grid"], "successes": 0, "n": 0})
+                q["successes"] += e["successes"]
+                q["n"] += e["n"]
+        for q in pts.values():
+            q["success_rate"] = q["successes"] / q["n"]
+            q["wilson95"] = list(wilson(q["successes"], q["n"]))
+        if pts:
+            out[m] = (grid_summary(pts), pts)
+    return out
+
+
+def _verdicts_md(
+    vs: Sequence[Mapping[str, Any]], p: Mapping[str, Any], two: Sequence[str], grid: Mapping
+) -> str:
+    lines = ["# Robustness: the pre-registered hypotheses, answered", "",
+             "Rules and thresholds: `README.md` (written before any mechanism ran). Pooled cube trials; "
+             "thresholds written for 60 trials are applied as fractions. *Provisional*: fewer than 60 "
+             "trials behind a figure (fewer than 3 training seeds).", "",
+             "| hypothesis | verdict | evidence |", "|---|---|---|"]  # fmt: skip
+    for v in vs:
+        tag = f"{v['verdict']}" + (" (provisional)" if v["provisional"] else "")
+        lines.append(f"| {v['hypothesis']} | {tag} | {v['evidence']} |")
+    lines += ["", "## Pooled cube trials", "", "| method | same | symmetric | novel |", "|---|---|---|---|"]
+    for m, views in p.items():
+        cells = [f"{views[s]['successes']}/{views[s]['trials']}" if s in views else "—"
+                 for s in ("same", *SHIFTED)]  # fmt: skip
+        lines.append(f"| `{m}` | " + " | ".join(cells) + " |")
+    lines += ["", f"Best two mechanisms by mean of symmetric + novel: {', '.join(two) or 'none measured'}."]
+    for m in two:
+        if m in grid:
+            s = grid[m][0]
+            lines.append(f"- `{m}` grid: AUC {s.get('auc', float('nan')):.2f}, first below 50 %: "
+                         f"{s['first_below_negative']} / +{s['first_below_positive']} deg")  # fmt: skip
+        else:
+            lines.append(
+                f"- `{m}`: not evaluated on the grid yet: `python -m vil.train -m +sweep=robustness "
+                f"mechanism={m.split('+', 1)[1]} seed=0,1,2 'sweep.conditions=[same,symmetric,novel,grid]'`"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def report(sweeps: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
+    from vil.plots import plot_grid
+    from vil.table import _atomic
+
+    dirs = [Path(d) for d in sweeps if Path(d).is_dir()]
+    if not dirs:
+        raise FileNotFoundError(
+            f"none of the sweep folders {[str(d) for d in sweeps]} exists; run "
+            "`python -m vil.train -m +sweep=robustness` first"
+        )
+    out = Path(out)
+    table = build_table(dirs, out, layout="robustness")
+    cells = [c for c in load_cells(dirs) if method_of(c) in {r["method"] for r in table["rows"]}]
+    p = pooled(table["rows"])
+    vs = verdicts(p)
+    two = best_two(p)
+    grid = grid_curves(cells)
+    if grid:
+        plot_grid({m: grid[m] for m in grid}, out / "grid.png")
+        _atomic(out / "grid.json", json.dumps({m: {"summary": s, "points": pts} for m, (s, pts) in grid.items()},
+                                              indent=1))  # fmt: skip
+    _atomic(out / "verdicts.md", _verdicts_md(vs, p, two, grid))
+    _atomic(out / "verdicts.json", json.dumps({"verdicts": vs, "pooled": p, "best_two": two}, indent=1))
+    return {"table": table, "verdicts": vs, "pooled": p, "best_two": two, "grid": grid, "out": str(out)}
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.robustness.report", description=__doc__.splitlines()[0]
+    )
+    ap.add_argument("sweeps", nargs="*", default=["outputs/sweeps/robustness_quick", "outputs/sweeps/table1_quick"],
+                    help="sweep folders, merged; earlier ones win for a cell found twice")  # fmt: skip
+    ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    a = ap.parse_args(argv)
+    res = report(a.sweeps, a.out)
+    print(Path(res["out"], "verdicts.md").read_text())
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,80 @@
+"""The robustness report's pre-registered verdicts and pooled grid curves (experiments/robustness/)."""
+
+from __future__ import annotations
+
+import pytest
+
+from experiments.robustness.report import best_two, grid_curves, pooled, verdicts
+
+
+def _p(**methods: tuple[int, int, int]) -> dict:
+    """method (underscores for '+') -> (same, symmetric, novel) successes of 60."""
+    rows = []
+    for m, ks in methods.items():
+        for v, k in zip(("same", "symmetric", "novel"), ks, strict=True):
+            rows.append({"task": "transfer_cube", "method": m.replace("__", "+"), "view": v, "status": "ok",
+                         "successes": k, "trials": 60})  # fmt: skip
+    return pooled(rows)
+
+
+def _v(p: dict) -> dict:
+    return {x["hypothesis"]: x for x in verdicts(p)}
+
+
+def test_thresholds_follow_the_preregistration_at_their_edges():
+    act = (60, 27, 0)
+    # R4 supported at exactly +6 of 60 on each shifted view, neither at +7, refuted at +12
+    assert _v(_p(act=act, act__plucker=(60, 33, 6)))["R4"]["verdict"] == "supported"
+    assert _v(_p(act=act, act__plucker=(60, 34, 0)))["R4"]["verdict"] == "neither"
+    assert _v(_p(act=act, act__plucker=(60, 27, 12)))["R4"]["verdict"] == "refuted"
+    # R3: a symmetric gain with a novel view still <= 10/60 supports it; novel >= 20/60 refutes it
+    assert _v(_p(act=act, act__augment=(60, 33, 10)))["R3"]["verdict"] == "supported"
+    assert _v(_p(act=act, act__augment=(60, 27, 5)))["R3"]["verdict"] == "neither"
+    assert _v(_p(act=act, act__augment=(60, 60, 20)))["R3"]["verdict"] == "refuted"
+    # R5: no symmetric gain refutes it
+    assert _v(_p(act=act, act__view_stable=(60, 27, 0)))["R5"]["verdict"] == "refuted"
+    assert _v(_p(act=act, act__view_stable=(60, 40, 2)))["R5"]["verdict"] == "supported"
+    assert _v(_p(act=act, act__view_stable=(60, 40, 30)))["R5"]["verdict"] == "neither"
+    # R6 needs 30/60 on both shifted views
+    assert _v(_p(act__multiview=(60, 30, 30)))["R6"]["verdict"] == "supported"
+    assert _v(_p(act__multiview=(60, 60, 29)))["R6"]["verdict"] == "refuted"
+
+
+def test_r1_counts_only_zero_shot_mechanisms_and_r2_compares_groups():
+    # multiview at 60/60 does not refute R1: it is not zero-shot
+    v = _v(_p(act=(60, 27, 0), act__multiview=(60, 60, 60), act__plucker=(60, 47, 60)))
+    assert v["R1"]["verdict"] == "supported so far" and "1 of 5" in v["R1"]["evidence"]
+    assert v["R2"]["verdict"] == "supported"  # multiview (diversity) beats plucker
+    v = _v(_p(act__plucker=(60, 48, 50), act__pretrain=(60, 10, 10)))
+    assert v["R1"]["verdict"] == "refuted" and v["R2"]["verdict"] == "refuted"
+    assert _v(_p(act=(60, 27, 0)))["R2"]["verdict"] == "not measured"
+
+
+def test_one_seed_reading_is_provisional_and_scales_the_thresholds():
+    rows = [{"task": "transfer_cube", "method": m, "view": v, "status": "ok", "successes": k, "trials": 20}
+            for m, ks in (("act", (20, 9, 0)), ("act+plucker", (20, 11, 2)))
+            for v, k in zip(("same", "symmetric", "novel"), ks, strict=True)]  # fmt: skip
+    v = _v(pooled(rows))["R4"]
+    assert v["verdict"] == "supported" and v["provisional"]  # +2/20 = +6/60 scaled
+    assert best_two(pooled(rows)) == ["act+plucker"]
+
+
+def test_grid_curves_pool_trials_over_seeds():
+    def cell(seed: int, k0: int, k30: int) -> dict:
+        g = lambda off, k: {"n": 10, "successes": k, "grid": {"axis": "azimuth", "offset": off}}  # noqa: E731
+        return {"experiment": "act", "method": "act+plucker", "task": "transfer_cube", "seed": seed,
+                "status": "done", "eval": {"same": {"n": 10, "successes": k0, "grid": None},
+                                           "grid/az+0": g(0.0, k0), "grid/az+30": g(30.0, k30)}}  # fmt: skip
+
+    ((summary, pts),) = grid_curves([cell(0, 10, 2), cell(1, 8, 6)]).values()
+    assert pts["grid/az+30"]["n"] == 20 and pts["grid/az+30"]["success_rate"] == pytest.approx(0.4)
+    assert summary["first_below_positive"] == 30.0
+    assert summary["auc"] == pytest.approx((0.9 + 0.4) / 2)
+
+
+def test_arm_removal_overlay_selects_the_sim_inpainting_and_labels_the_run(compose_cfg):
+    cfg = compose_cfg("train", "experiment=act", "mechanism=arm_removal")
+    assert cfg.preprocess.name == "inpaint_sim" and cfg.preprocess.segmenter.remove == ["arm"]
+    assert cfg.run_dir.split("/")[-3] == "act+arm_removal"
+    # without the overlay the experiment keeps its raw exocentric frames
+    assert compose_cfg("train", "mechanism=none").preprocess.name == "none"
