@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 
+import pytest
+
 from vil.evaluate.metrics import wilson
 from vil.table import build_table, paper_value
 
@@ -88,3 +90,55 @@ def test_robustness_layout_merges_folders_and_keeps_mechanisms_apart(tmp_path):
     assert rows[("act+augment", "same")]["status"] == "missing"
     assert (tmp_path / "out" / "robustness.md").read_text().startswith("# Viewpoint robustness")
     assert not (tmp_path / "out" / "table1.md").exists()
+
+
+def test_a_table_json_is_an_archive_that_merges_with_new_cells(tmp_path):
+    old, new = tmp_path / "old", tmp_path / "new"
+    _cell(old, "act", "transfer_cube", 0, [1.0, 0.5, 0.0])
+    _cell(old, "act", "transfer_cube", 1, [0.9, 0.3, 0.1])
+    _cell(old, "vil", "transfer_cube", 0, [0.95, 0.0, 0.05])
+    first = build_table(old, tmp_path / "t_old")
+    archive = tmp_path / "t_old" / "table1.json"
+    # the sweep folder is gone: the JSON alone rebuilds the same rows and merges with a new cell
+    _cell(new, "dp", "transfer_cube", 0, [0.2, 0.1, 0.0])
+    merged = build_table([archive, new], tmp_path / "t_new")
+    rows = {(r["task"], r["method"], r["view"]): r for r in merged["rows"]}
+    for r in first["rows"]:
+        if r["method"] != "dp":
+            assert rows[(r["task"], r["method"], r["view"])] == r
+    assert (
+        rows[("transfer_cube", "dp", "same")]["successes"] == 4
+        and rows[("transfer_cube", "dp", "same")]["status"] == "ok"
+    )
+    assert "Cells: 4 done" in merged["caption"] and "restored" not in merged["caption"]
+    # a new cell of a (method, task, seed) the archive lacks fills it; one it has does not replace it
+    _cell(new, "vil", "transfer_cube", 0, [0.0, 0.0, 0.0])
+    again = build_table([archive, new], tmp_path / "t_new")
+    assert {(r["task"], r["method"], r["view"]): r for r in again["rows"]}[("transfer_cube", "vil", "same")][
+        "successes"
+    ] == 19
+
+    # an older table JSON kept only each cell's status: single-seed rows are restored exactly
+    legacy = json.loads(archive.read_text())
+    legacy["cells"] = [{k: c.get(k) for k in ("cell_dir", "experiment", "task", "seed", "status", "wall_seconds")}
+                       for c in legacy["cells"] if c["experiment"] == "vil"]  # fmt: skip
+    legacy["rows"] = [r for r in legacy["rows"] if r["method"] == "vil" or r["status"] != "ok"]
+    (tmp_path / "legacy.json").write_text(json.dumps(legacy))
+    t = build_table([tmp_path / "legacy.json", new], tmp_path / "t_legacy")
+    rows = {(r["task"], r["method"], r["view"]): r for r in t["rows"]}
+    for v in ("same", "symmetric", "novel"):
+        key = ("transfer_cube", "vil", v)
+        assert rows[key] == {(r["task"], r["method"], r["view"]): r for r in first["rows"]}[key]
+    assert "1 done cells restored from an older table file" in t["caption"]
+    # ... but a pooled multi-seed row cannot be split back into its cells
+    legacy = json.loads(archive.read_text())
+    for c in legacy["cells"]:
+        c.pop("eval")
+    (tmp_path / "pooled.json").write_text(json.dumps(legacy))
+    with pytest.raises(ValueError, match="pools seeds \\[0, 1\\]"):
+        build_table(tmp_path / "pooled.json", tmp_path / "t_pooled")
+    with pytest.raises(ValueError, match="not a table JSON"):
+        (tmp_path / "junk.json").write_text("[1, 2]")
+        build_table(tmp_path / "junk.json", tmp_path / "t_junk")
+    with pytest.raises(FileNotFoundError, match="neither a sweep folder nor a table JSON"):
+        build_table(tmp_path / "nowhere", tmp_path / "t_none")

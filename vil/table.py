@@ -1,6 +1,6 @@
-"""`python -m vil.table <sweep dir>... [--out DIR] [--layout table1|robustness]`: a sweep's table.
+"""`python -m vil.table <sweep dir | table.json>... [--out DIR] [--layout table1|robustness]`: a sweep's table.
 
-A pure function of one or more sweep folders.
+A pure function of one or more sweep folders, or of table JSON files written earlier.
 
 Reads every cell's `result.json` (see vil.sweep), reduces over training seeds and writes
 table1.md / table1.csv / table1.tex / table1.png (and table1.json with every number) into the sweep
@@ -13,6 +13,11 @@ Layouts: `table1` (the paper's seven methods x both tasks, files table1.*) and `
 (conf/sweep/robustness.yaml: the random-init baselines and each robustness mechanism overlay as its
 own method, e.g. `act+plucker`, on the tasks present, files robustness.*). A method is the
 experiment plus its mechanism tag; results written before mechanisms existed are plain experiments.
+
+A table's JSON keeps every cell's record (without tracebacks), so it is itself an archive: pass it
+where a sweep folder goes to merge cells whose folders are gone (a purged cluster scratch, another
+machine). JSON files written before they kept records are read back from their rows, exactly where
+a row holds a single seed; their cells carry no timings, and the caption says how many.
 """
 
 from __future__ import annotations
@@ -86,17 +91,60 @@ def paper_value(task: str, method: str, view: str) -> float | None:
     return None if row is None or method not in METHODS else row[list(METHODS).index(method)]
 
 
+def _cells_of_table_json(path: Path) -> list[dict[str, Any]]:
+    """The cells a table JSON holds: its records, or (older files) what its rows say of each cell."""
+    try:
+        t = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path} is not a table JSON written by vil.table: {e}") from None
+    if not isinstance(t, dict) or not {"rows", "cells"} <= set(t):
+        raise ValueError(f"{path} is not a table JSON written by vil.table (needs 'rows' and 'cells')")
+    cells = []
+    for c in t["cells"]:
+        c = dict(c)
+        if c["status"] == "done" and "eval" not in c:  # written before tables kept the records
+            m = method_of(c)
+            mine = [
+                r for r in t["rows"] if r["task"] == c["task"] and r["method"] == m and r["status"] == "ok"
+            ]
+            if any(r["seeds"] != [c["seed"]] for r in mine):
+                raise ValueError(
+                    f"{path}: the row of {m} / {c['task']} pools seeds {mine[0]['seeds']}; a table JSON "
+                    "written before tables kept cell records restores only single-seed rows"
+                )
+            c["eval"] = {
+                r["view"]: {
+                    "n": r["trials"],
+                    "successes": r["successes"],
+                    "success_rate": r["successes"] / r["trials"],
+                    "wilson95": [w / 100 for w in r["wilson95"]],
+                    "stage_rates": {k: v / 100 for k, v in r["stage_rates"].items()},
+                }
+                for r in mine
+            }
+            c["protocol"] = {"conditions": list(c["eval"]), "n_trials": mine[0]["trials"] if mine else None}
+            c["untimed"] = True
+        c["cell_dir"] = f"{path.name}/{c['cell_dir']}"
+        cells.append(c)
+    return cells
+
+
 def load_cells(sweep_dir: Path | Sequence[Path]) -> list[dict[str, Any]]:
-    """Every cell's result of one folder, or of several: a (method, task, seed) found in more than
-    one folder is taken from the first that finished it (so baselines can come from another sweep)."""
+    """Every cell's result of one folder (or table JSON), or of several: a (method, task, seed) found
+    in more than one is taken from the first that finished it (so baselines can come from another
+    sweep)."""
     if isinstance(sweep_dir, (list, tuple)):
         seen: dict[tuple, dict[str, Any]] = {}
         for d in sweep_dir:
             for c in load_cells(Path(d)):
                 key = (method_of(c), c["task"], c["seed"])
                 if key not in seen or (seen[key]["status"] != "done" and c["status"] == "done"):
-                    seen[key] = {**c, "cell_dir": f"{Path(d).name}/{c['cell_dir']}"}
+                    seen[key] = (
+                        c if Path(d).is_file() else {**c, "cell_dir": f"{Path(d).name}/{c['cell_dir']}"}
+                    )
         return list(seen.values())
+    if Path(sweep_dir).is_file():
+        return _cells_of_table_json(Path(sweep_dir))
     cells = []
     for f in sorted(Path(sweep_dir).rglob(RESULT)):
         try:
@@ -192,11 +240,11 @@ def _paper_text(r: dict[str, Any]) -> str:
 
 def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> str:
     done = [c for c in cells if c["status"] == "done"]
-    presets = sorted({c.get("preset", "?") for c in cells}) or ["?"]
+    presets = sorted({c.get("preset", "?") for c in cells if "preset" in c or not c.get("untimed")}) or ["?"]
     sizes = sorted({"x".join(map(str, c["image_hw"])) for c in done if c.get("image_hw")})
     steps = sorted({c["max_steps"] for c in done if c.get("max_steps")})
-    weights = sorted({c.get("weights") or "?" for c in done})
-    trials = sorted({c["protocol"]["n_trials"] for c in done})
+    weights = sorted({c.get("weights") or "?" for c in done if "weights" in c or not c.get("untimed")})
+    trials = sorted({c["protocol"]["n_trials"] for c in done if c["protocol"].get("n_trials")})
     seeds = sorted({c["seed"] for c in done})
     wall = sum(c.get("wall_seconds", 0) for c in cells)
     fit = sum((c.get("train") or {}).get("fit_seconds") or 0 for c in done)
@@ -204,6 +252,13 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
     ev = sum(e.get("wall_seconds") or 0 for c in done for e in c.get("eval", {}).values())
     n_fail = sum(c["status"] == "failed" for c in cells)
     n_missing = sum(r["status"] == "missing" for r in rows)
+    untimed = sum(bool(c.get("untimed")) for c in done)
+    untimed_text = (
+        f" ({untimed} done cells restored from an older table file, which kept neither their timings nor their "
+        "preset, image size and weights, are not counted in these figures)"
+        if untimed
+        else ""
+    )
     return (
         f"Success rate (%) per task and viewpoint: mean ± std over training seeds {seeds} of each seed's "
         f"success over its trials, [Wilson 95 % interval of all trials pooled]; 'paper' = Table I of the "
@@ -214,7 +269,7 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
         f"{n_missing} view cells missing. Compute recorded by the done cells: {fit / 3600:.2f} h training, "
         f"{setup / 3600:.2f} h data set-up and feature caches, {ev / 3600:.2f} h evaluation (2 CPU cores "
         f"where run here); sweep wall time {wall / 3600:.2f} h (cells trained before the sweep count only "
-        "their skip)."
+        f"their skip){untimed_text}."
     )
 
 
@@ -329,34 +384,25 @@ def build_table(
     if not dirs:
         raise ValueError("no sweep folder given")
     for d in dirs:
-        if not d.is_dir():
-            raise FileNotFoundError(f"sweep folder {d} does not exist")
+        if not (d.is_dir() or (d.is_file() and d.suffix == ".json")):
+            raise FileNotFoundError(f"{d} is neither a sweep folder nor a table JSON file")
     cells = load_cells(dirs[0] if len(dirs) == 1 else dirs)
     if layout == "robustness":  # merged folders may hold other methods: keep baselines and mechanisms
         cells = [c for c in cells if method_of(c) in lay["methods"] or c.get("mechanism", "none") != "none"]
     tasks = lay["tasks"] or [t for t in TASKS if any(c["task"] == t for c in cells)] or list(TASKS[:1])
     rows = reduce(cells, methods=list(lay["methods"]), tasks=tasks)
     cap = caption(cells, rows)
-    out = Path(out or dirs[0])
+    out = Path(out or (dirs[0] if dirs[0].is_dir() else dirs[0].parent))
     out.mkdir(parents=True, exist_ok=True)
     stem = lay["stem"]
     _atomic(out / f"{stem}.md", to_markdown(rows, cap, lay["title"]))
     _atomic(out / f"{stem}.csv", to_csv(rows))
     _atomic(out / f"{stem}.tex", to_latex(rows, cap))
-    keep = (
-        "cell_dir",
-        "experiment",
-        "mechanism",
-        "method",
-        "task",
-        "seed",
-        "status",
-        "error",
-        "wall_seconds",
+    records = [{k: v for k, v in c.items() if k != "traceback"} for c in cells]  # the archive (see above)
+    _atomic(
+        out / f"{stem}.json",
+        json.dumps({"layout": layout, "caption": cap, "rows": rows, "cells": records}, indent=1),
     )
-    _atomic(out / f"{stem}.json", json.dumps(
-        {"layout": layout, "caption": cap, "rows": rows, "cells": [{k: c.get(k) for k in keep} for c in cells]},
-        indent=1))  # fmt: skip
     methods = list(dict.fromkeys(r["method"] for r in rows))
     plot_table(rows, methods, VIEWS, tasks, out / f"{stem}.png", cap)
     return {"rows": rows, "caption": cap, "out": str(out), "n_cells": len(cells), "stem": stem}
@@ -377,7 +423,7 @@ class TableCallback(Callback):
 
 def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(prog="python -m vil.table", description=__doc__.splitlines()[0])
-    ap.add_argument("sweep_dir", nargs="+", help="one sweep folder, or several to merge")
+    ap.add_argument("sweep_dir", nargs="+", help="sweep folders or table JSON files; several are merged")
     ap.add_argument("--out", default=None, help="folder for the files (default: the first sweep folder)")
     ap.add_argument("--layout", default="table1", choices=sorted(LAYOUTS))
     a = ap.parse_args(argv)
