@@ -130,6 +130,17 @@ def test_a_table_json_is_an_archive_that_merges_with_new_cells(tmp_path):
         key = ("transfer_cube", "vil", v)
         assert rows[key] == {(r["task"], r["method"], r["view"]): r for r in first["rows"]}[key]
     assert "1 done cells restored from an older table file" in t["caption"]
+    alone = build_table(tmp_path / "legacy.json", tmp_path / "t_alone")  # its caption's facts carry over
+    assert "preset quick, images 96x128, 2000 training steps" in alone["caption"]
+    assert "backbone weights: random-init." in alone["caption"] and "Cells: 1 done" in alone["caption"]
+    # the sweep bench lists restored cells as untimed and takes their table's recorded totals instead
+    from experiments.bench.sweep_bench import summarise
+
+    bench = summarise([tmp_path / "legacy.json", new])
+    assert bench["cells_untimed"] == ["vil/transfer_cube/seed0"] and bench["cells_done"] == 2
+    assert bench["archived_caption_hours"] == {
+        str(tmp_path / "legacy.json"): {"train": 0.0, "setup": 0.0, "eval": 0.0}
+    }
     # ... but a pooled multi-seed row cannot be split back into its cells
     legacy = json.loads(archive.read_text())
     for c in legacy["cells"]:

@@ -28,6 +28,7 @@ import io
 import json
 import math
 import os
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -99,6 +100,12 @@ def _cells_of_table_json(path: Path) -> list[dict[str, Any]]:
         raise ValueError(f"{path} is not a table JSON written by vil.table: {e}") from None
     if not isinstance(t, dict) or not {"rows", "cells"} <= set(t):
         raise ValueError(f"{path} is not a table JSON written by vil.table (needs 'rows' and 'cells')")
+    # what an older file's caption says of all its cells (one preset, size and step count; weights)
+    said = re.search(
+        r"preset (?P<preset>[^,]+), images (?P<h>\d+)x(?P<w>\d+), (?P<steps>\d+) training steps, .*?"
+        r"backbone weights: (?P<weights>.*?)\. Cells:",
+        t.get("caption", ""),
+    )
     cells = []
     for c in t["cells"]:
         c = dict(c)
@@ -124,6 +131,13 @@ def _cells_of_table_json(path: Path) -> list[dict[str, Any]]:
             }
             c["protocol"] = {"conditions": list(c["eval"]), "n_trials": mine[0]["trials"] if mine else None}
             c["untimed"] = True
+            if said:
+                c.update(
+                    preset=said["preset"],
+                    image_hw=[int(said["h"]), int(said["w"])],
+                    max_steps=int(said["steps"]),
+                    weights_in_table=said["weights"].split("; "),
+                )
         c["cell_dir"] = f"{path.name}/{c['cell_dir']}"
         cells.append(c)
     return cells
@@ -243,7 +257,10 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
     presets = sorted({c.get("preset", "?") for c in cells if "preset" in c or not c.get("untimed")}) or ["?"]
     sizes = sorted({"x".join(map(str, c["image_hw"])) for c in done if c.get("image_hw")})
     steps = sorted({c["max_steps"] for c in done if c.get("max_steps")})
-    weights = sorted({c.get("weights") or "?" for c in done if "weights" in c or not c.get("untimed")})
+    weights = sorted(
+        {c.get("weights") or "?" for c in done if "weights" in c or not c.get("untimed")}
+        | {w for c in done for w in c.get("weights_in_table", [])}
+    )
     trials = sorted({c["protocol"]["n_trials"] for c in done if c["protocol"].get("n_trials")})
     seeds = sorted({c["seed"] for c in done})
     wall = sum(c.get("wall_seconds", 0) for c in cells)
@@ -254,8 +271,8 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
     n_missing = sum(r["status"] == "missing" for r in rows)
     untimed = sum(bool(c.get("untimed")) for c in done)
     untimed_text = (
-        f" ({untimed} done cells restored from an older table file, which kept neither their timings nor their "
-        "preset, image size and weights, are not counted in these figures)"
+        f"; {untimed} done cells restored from an older table file, which kept no timings, are not counted "
+        "in these compute figures"
         if untimed
         else ""
     )
@@ -269,7 +286,7 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
         f"{n_missing} view cells missing. Compute recorded by the done cells: {fit / 3600:.2f} h training, "
         f"{setup / 3600:.2f} h data set-up and feature caches, {ev / 3600:.2f} h evaluation (2 CPU cores "
         f"where run here); sweep wall time {wall / 3600:.2f} h (cells trained before the sweep count only "
-        f"their skip){untimed_text}."
+        f"their skip{untimed_text})."
     )
 
 

@@ -17,10 +17,22 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import time
 from pathlib import Path
 
 OUT = Path(__file__).resolve().parent / "sweep.json"
+
+
+def archived_hours(table_json: Path) -> dict[str, float] | None:
+    """The compute an older table JSON's caption recorded for its cells (it kept no per-cell timings)."""
+    cap = json.loads(table_json.read_text()).get("caption", "")
+    m = re.search(
+        r"Compute recorded by the done cells: ([\d.]+) h training, ([\d.]+) h data set-up and feature "
+        r"caches, ([\d.]+) h evaluation",
+        cap,
+    )
+    return dict(zip(("train", "setup", "eval"), map(float, m.groups()), strict=True)) if m else None
 
 
 def summarise(sweep: Path | list[Path]) -> dict:
@@ -57,6 +69,8 @@ def summarise(sweep: Path | list[Path]) -> dict:
     untimed = [
         f"{r['experiment']}/{r['task']}/seed{r['seed']}" for r in rows if r.get("timing") == "not recorded"
     ]
+    archived = {str(f): archived_hours(f) for f in sources if f.is_file()} if untimed else {}
+    serial = sum(total.values()) / 3600
     return {
         "sweep": [str(s) for s in sources] if len(sources) > 1 else str(sources[0]),
         "cells_done": len(have),
@@ -65,7 +79,10 @@ def summarise(sweep: Path | list[Path]) -> dict:
         "missing": [f"{m}/{t}/seed{s}" for m, t, s in missing],
         "cells": rows,
         "hours": {k: v / 3600 for k, v in total.items()},
-        "serial_wall_hours_of_done_cells": sum(total.values()) / 3600,
+        "serial_wall_hours_of_done_cells": serial,
+        # untimed cells: the totals their own table's caption recorded (not split per cell)
+        "archived_caption_hours": archived,
+        "serial_wall_hours_with_archived": serial + sum(sum(h.values()) for h in archived.values() if h),
         "complete": not missing,
     }
 
@@ -83,7 +100,12 @@ def main() -> None:
     print(
         f"{res['cells_done']}/{res['cells_expected']} cells: {res['serial_wall_hours_of_done_cells']:.2f} h "
         f"serial ({', '.join(f'{k} {v:.2f} h' for k, v in res['hours'].items())}); missing {res['missing']}"
-        + (f"; untimed (restored) {len(res['cells_untimed'])}" if res["cells_untimed"] else "")
+        + (
+            f"; untimed (restored) {len(res['cells_untimed'])}, with their tables' recorded compute "
+            f"{res['serial_wall_hours_with_archived']:.2f} h in all"
+            if res["cells_untimed"]
+            else ""
+        )
     )
     tmp = args.out.with_suffix(".json.partial")
     tmp.write_text(json.dumps(res, indent=2))
