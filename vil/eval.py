@@ -151,9 +151,14 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
         from vil.plots import plot_grid
 
         plot_grid({f"{summary['experiment']} seed{run_cfg.get('seed')}": (summary, grid)}, gdir / "grid.png")
+
+        def _side(v):
+            return "never (within the grid)" if v is None else f"{v:+g} deg"
+
         print(
-            f"grid: AUC {summary.get('auc', float('nan')):.3f}, first below 50 %: "
-            f"{summary['first_below_negative']} / +{summary['first_below_positive']}"
+            f"grid: AUC {summary.get('auc', float('nan')):.3f}; azimuth offset where success first falls below "
+            f"50 %: negative side {_side(summary['first_below_negative'])}, positive side "
+            f"{_side(summary['first_below_positive'])}"
         )
     return results
 

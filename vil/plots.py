@@ -59,7 +59,11 @@ def plot_grid(series: Mapping[str, tuple[dict[str, Any], Mapping[str, dict[str, 
         axes, (("azimuth", "deg"), ("elevation", "deg"), ("distance", "%")), strict=True
     ):
         ax.axhline(50, color="grey", lw=0.8, ls="--")
-        ax.set_xlabel(f"{axis} offset from the training view ({unit})")
+        ax.set_xlabel(
+            f"{axis} offset from the training view ({unit})"
+            if axis == "azimuth"
+            else f"{axis} offset ({unit})"
+        )
         ax.set_ylim(-3, 103)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("success (%)")
