@@ -90,6 +90,15 @@ def test_robustness_layout_merges_folders_and_keeps_mechanisms_apart(tmp_path):
     assert rows[("act+augment", "same")]["status"] == "missing"
     assert (tmp_path / "out" / "robustness.md").read_text().startswith("# Viewpoint robustness")
     assert not (tmp_path / "out" / "table1.md").exists()
+    # the baselines may come from a table JSON instead of the folder: still no dp row, same act row
+    build_table(t1, tmp_path / "t1_table")
+    arch = json.loads((tmp_path / "t1_table" / "table1.json").read_text())
+    for c in arch["cells"]:
+        c["mechanism"] = None  # what older table files wrote for cells from before mechanisms
+    (tmp_path / "t1.json").write_text(json.dumps(arch))
+    again = build_table([rob, tmp_path / "t1.json"], tmp_path / "out2", layout="robustness")
+    rows2 = {(r["method"], r["view"]): r for r in again["rows"]}
+    assert {m for m, _ in rows2} == {m for m, _ in rows} and rows2[("act", "symmetric")]["successes"] == 9
 
 
 def test_a_table_json_is_an_archive_that_merges_with_new_cells(tmp_path):

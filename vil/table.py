@@ -405,7 +405,9 @@ def build_table(
             raise FileNotFoundError(f"{d} is neither a sweep folder nor a table JSON file")
     cells = load_cells(dirs[0] if len(dirs) == 1 else dirs)
     if layout == "robustness":  # merged folders may hold other methods: keep baselines and mechanisms
-        cells = [c for c in cells if method_of(c) in lay["methods"] or c.get("mechanism", "none") != "none"]
+        cells = [
+            c for c in cells if method_of(c) in lay["methods"] or (c.get("mechanism") or "none") != "none"
+        ]
     tasks = lay["tasks"] or [t for t in TASKS if any(c["task"] == t for c in cells)] or list(TASKS[:1])
     rows = reduce(cells, methods=list(lay["methods"]), tasks=tasks)
     cap = caption(cells, rows)

@@ -205,7 +205,7 @@ def report(sweeps: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
     from vil.plots import plot_grid
     from vil.table import _atomic
 
-    dirs = [Path(d) for d in sweeps if Path(d).is_dir()]
+    dirs = [Path(d) for d in sweeps if Path(d).is_dir() or (Path(d).suffix == ".json" and Path(d).is_file())]
     if not dirs:
         raise FileNotFoundError(
             f"none of the sweep folders {[str(d) for d in sweeps]} exists; run "
