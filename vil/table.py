@@ -143,6 +143,18 @@ def _cells_of_table_json(path: Path) -> list[dict[str, Any]]:
     return cells
 
 
+def archived_hours(table_json: Path) -> dict[str, float] | None:
+    """The compute an older table JSON's caption recorded for its cells (it kept no per-cell timings);
+    parsed beside `caption`, which writes that sentence."""
+    cap = json.loads(table_json.read_text()).get("caption", "")
+    m = re.search(
+        r"Compute recorded by the done cells: ([\d.]+) h training, ([\d.]+) h data set-up and feature "
+        r"caches, ([\d.]+) h evaluation",
+        cap,
+    )
+    return dict(zip(("train", "setup", "eval"), map(float, m.groups()), strict=True)) if m else None
+
+
 def load_cells(sweep_dir: Path | Sequence[Path]) -> list[dict[str, Any]]:
     """Every cell's result of one folder (or table JSON), or of several: a (method, task, seed) found
     in more than one is taken from the first that finished it (so baselines can come from another

@@ -17,26 +17,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
 import time
 from pathlib import Path
 
 OUT = Path(__file__).resolve().parent / "sweep.json"
 
 
-def archived_hours(table_json: Path) -> dict[str, float] | None:
-    """The compute an older table JSON's caption recorded for its cells (it kept no per-cell timings)."""
-    cap = json.loads(table_json.read_text()).get("caption", "")
-    m = re.search(
-        r"Compute recorded by the done cells: ([\d.]+) h training, ([\d.]+) h data set-up and feature "
-        r"caches, ([\d.]+) h evaluation",
-        cap,
-    )
-    return dict(zip(("train", "setup", "eval"), map(float, m.groups()), strict=True)) if m else None
-
-
 def summarise(sweep: Path | list[Path]) -> dict:
-    from vil.table import METHODS, TASKS, load_cells
+    from vil.table import METHODS, TASKS, archived_hours, load_cells
 
     sources = sweep if isinstance(sweep, list) else [sweep]
     cells = load_cells(sources[0] if len(sources) == 1 else sources)
