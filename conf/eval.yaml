@@ -24,6 +24,8 @@ grid:                    # offsets from the training view (the evaluation issue'
   elevation: [-15, 15]
   distance: [-0.2, 0.2]  # fractions of the training view's distance
 appearance: robot        # how the arms look at test time (robot | handheld); not robot: eval/<look>-look/...
+ablate: []               # feature ablation: camera slots (or `exocentric`) whose frozen trunk features are
+                         # replaced by their training mean at every query; results under eval/ablate-<slots>/
 overwrite: false
 threads: 2
 progress: true

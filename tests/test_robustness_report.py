@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from experiments.robustness.report import best_two, grid_curves, pooled, verdicts
@@ -78,3 +80,27 @@ def test_arm_removal_overlay_selects_the_sim_inpainting_and_labels_the_run(compo
     assert cfg.run_dir.split("/")[-3] == "act+arm_removal"
     # without the overlay the experiment keeps its raw exocentric frames
     assert compose_cfg("train", "mechanism=none").preprocess.name == "none"
+
+
+def test_ablation_rows_pair_each_cells_plain_and_ablated_figures(tmp_path):
+    from experiments.robustness.report import _ablation_md, ablations
+
+    def put(path, k):
+        path.mkdir(parents=True)
+        (path / "metrics.json").write_text(json.dumps({"successes": k, "n": 20}))
+
+    for seed, ablated in ((0, True), (1, False)):
+        cell = tmp_path / "sweep" / f"experiment=act,mechanism=view_stable,seed={seed},task=transfer_cube"
+        for view, k in (("same", 20), ("symmetric", 18), ("novel", 20)):
+            put(cell / "eval" / view, k)
+            if ablated:
+                put(cell / "eval" / "ablate-left" / view, 1)
+        (cell / "result.json").write_text(json.dumps(
+            {"status": "done", "experiment": "act", "mechanism": "view_stable", "method": "act+view_stable",
+             "task": "transfer_cube", "seed": seed}))  # fmt: skip
+    (row,) = ablations([tmp_path / "sweep", tmp_path / "table.json"])  # seed 1 has no ablation: no row
+    assert row["method"] == "act+view_stable" and row["seed"] == 0 and row["ablate"] == "left"
+    assert row["plain"]["symmetric"] == [18, 20] and row["ablated"]["novel"] == [1, 20]
+    assert "| `act+view_stable` | 0 | left | 20/20 → 1/20 | 18/20 → 1/20 | 20/20 → 1/20 |" in _ablation_md(
+        [row]
+    )

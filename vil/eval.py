@@ -1,5 +1,8 @@
 """`python -m vil.eval run_dir=<run> viewpoints=[same,symmetric,novel,grid,orbit,wobble]`
 
+`ablate=[exocentric]` (or any camera slot) is the feature-ablation probe: that camera's frozen trunk
+features are replaced by their training mean at every query, results under eval/ablate-<slots>/.
+
 Writes <run>/eval/<condition>/metrics.json per condition (see conf/eval.yaml), videos of the first
 trials, and for the grid a summary (area under the success-vs-azimuth curve, first offset below 50 %)
 with its plot. Finished conditions with the same protocol are skipped, so an interrupted evaluation
@@ -20,10 +23,13 @@ from vil.config import ensure_render_backend, to_dict
 __all__ = ["run_eval", "eval_dir"]
 
 
-def eval_dir(run_dir: str | Path, checkpoint: str = "final", appearance: str = "robot") -> Path:
+def eval_dir(
+    run_dir: str | Path, checkpoint: str = "final", appearance: str = "robot", ablate: list[str] | None = None
+) -> Path:
     base = Path(run_dir) / "eval"
     base = base if checkpoint == "final" else base / checkpoint
-    return base if appearance == "robot" else base / f"{appearance}-look"
+    base = base if appearance == "robot" else base / f"{appearance}-look"
+    return base / ("ablate-" + "+".join(sorted(ablate))) if ablate else base
 
 
 def _write_json(path: Path, obj: Any) -> None:
@@ -44,6 +50,7 @@ def _protocol_key(res: dict[str, Any]) -> dict[str, Any]:
         "viewpoint_path": res.get("viewpoint_path"),
         "appearance": p.get("appearance", "robot"),
         "preprocess": p.get("preprocess", "none"),
+        "ablate": p.get("ablate", []),
     }
 
 
@@ -66,11 +73,12 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     grid = to_dict(cfg.grid) if cfg.get("grid") else None
     conditions = expand_conditions(list(cfg.viewpoints), run_cfg["viewpoint"], grid)
     ckpt_step = run_cfg.get("checkpoint_step", run_cfg["trainer"].get("max_steps_resolved"))
+    ablate = policy.encoder.set_ablation([str(s) for s in cfg.get("ablate") or []])
     n, seed = int(cfg.n_trials), int(cfg.seed)
     results: dict[str, Any] = {}
     for cond in conditions:
         look = str(cfg.get("appearance", "robot"))
-        out = eval_dir(run_dir, ck, look) / cond.label
+        out = eval_dir(run_dir, ck, look, ablate) / cond.label
         path = path_from_config(cond.viewpoint)
         if (out / "metrics.json").exists() and not cfg.overwrite:
             old = json.loads((out / "metrics.json").read_text())
@@ -89,6 +97,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
                 "preprocess": (run_cfg.get("preprocess") or {}).get("name", "none")
                 if is_active(run_cfg.get("preprocess"))
                 else "none",
+                "ablate": ablate,
             }
             if _protocol_key(old) == want:
                 print(f"{cond.label}: done before ({old['successes']}/{old['n']}), skipped")
@@ -111,6 +120,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
                 video_dir=out / "videos",
                 video_stride=int(cfg.video_stride),
                 appearance=look,
+                ablate=ablate,
             )
         except ViewpointError as e:
             if cond.group != "grid":
@@ -146,7 +156,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     if grid:
         summary = grid_summary(grid)
         summary.update(experiment=run_cfg.get("experiment_name"), task=run_cfg["task"]["name"], n_trials=n)
-        gdir = eval_dir(run_dir, ck, str(cfg.get("appearance", "robot"))) / "grid"
+        gdir = eval_dir(run_dir, ck, str(cfg.get("appearance", "robot")), ablate) / "grid"
         _write_json(gdir / "summary.json", summary)
         from vil.plots import plot_grid
 

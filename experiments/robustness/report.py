@@ -8,6 +8,9 @@ already trained there, the Table I sweep of the same preset). Writes into `--out
   (vil.table's robustness layout);
 - grid.png / grid.json: the pooled success-vs-azimuth curves of the methods whose cells were
   evaluated on the viewpoint grid (`sweep.conditions=[same,symmetric,novel,grid]`);
+- ablation.json (and a section of verdicts.md): cells also evaluated with their exocentric features
+  replaced by the training mean (`python -m vil.eval run_dir=<cell> ablate=[exocentric]`), beside the
+  same cells' plain figures: does the policy use the exocentric camera at all?
 - verdicts.md / verdicts.json: the pre-registered hypotheses R1-R6 of README.md answered from the
   pooled cube trials, each `supported`, `refuted`, `neither` (between the two thresholds) or
   `not measured`, and `provisional` while a cell has fewer than the protocol's 60 trials.
@@ -171,8 +174,61 @@ def grid_curves(cells: Sequence[Mapping[str, Any]], task: str = "transfer_cube")
     return out
 
 
+def ablations(dirs: Sequence[Path], task: str = "transfer_cube") -> list[dict[str, Any]]:
+    """One row per (method, training seed, ablated cameras) of the cells of sweep folders `dirs` that
+    were also evaluated under feature ablation: {view: [successes, n]} plain and ablated."""
+    rows = []
+    for d in dirs:
+        if not d.is_dir():
+            continue  # a table JSON keeps no evaluation folders
+        for f in sorted(d.rglob("result.json")):
+            try:
+                c = json.loads(f.read_text())
+            except json.JSONDecodeError:
+                continue
+            if c.get("status") != "done" or c.get("task") != task:
+                continue
+            for ab in sorted((f.parent / "eval").glob("ablate-*")):
+                row = {"method": method_of(c), "seed": c.get("seed"), "ablate": ab.name[len("ablate-"):],
+                       "plain": {}, "ablated": {}}  # fmt: skip
+                for view in ("same", *SHIFTED):
+                    for key, base in (("plain", f.parent / "eval"), ("ablated", ab)):
+                        m = base / view / "metrics.json"
+                        if m.is_file():
+                            r = json.loads(m.read_text())
+                            row[key][view] = [r["successes"], r["n"]]
+                if row["ablated"]:
+                    rows.append(row)
+    return sorted(rows, key=lambda r: (r["method"], r["seed"], r["ablate"]))
+
+
+def _ablation_md(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    if not rows:
+        return []
+    out = ["", "## Feature ablation: does the policy use its exocentric camera?", "",
+           "The cell's exocentric trunk features replaced by their training mean at every query "
+           "(`python -m vil.eval run_dir=<cell> viewpoints=[same,symmetric,novel] ablate=[exocentric]`), "
+           "successes of the same evaluation seeds, plain → ablated. A policy that ignores the camera "
+           "keeps its figures; one that relies on it drops.", "",
+           "| method | training seed | ablated | same | symmetric | novel |", "|---|---|---|---|---|---|"]  # fmt: skip
+
+    def cell(r, v):
+        a, b = r["plain"].get(v), r["ablated"].get(v)
+        fmt = lambda x: f"{x[0]}/{x[1]}" if x else "—"  # noqa: E731
+        return f"{fmt(a)} → {fmt(b)}"
+
+    for r in rows:
+        out.append(f"| `{r['method']}` | {r['seed']} | {r['ablate']} | "
+                   + " | ".join(cell(r, v) for v in ("same", *SHIFTED)) + " |")  # fmt: skip
+    return out
+
+
 def _verdicts_md(
-    vs: Sequence[Mapping[str, Any]], p: Mapping[str, Any], two: Sequence[str], grid: Mapping
+    vs: Sequence[Mapping[str, Any]],
+    p: Mapping[str, Any],
+    two: Sequence[str],
+    grid: Mapping,
+    ablation: Sequence[Mapping[str, Any]] = (),
 ) -> str:
     lines = ["# Robustness: the pre-registered hypotheses, answered", "",
              "Rules and thresholds: `README.md` (written before any mechanism ran). Pooled cube trials; "
@@ -198,6 +254,7 @@ def _verdicts_md(
                 f"- `{m}`: not evaluated on the grid yet: `python -m vil.train -m +sweep=robustness "
                 f"mechanism={m.split('+', 1)[1]} seed=0,1,2 'sweep.conditions=[same,symmetric,novel,grid]'`"
             )
+    lines += _ablation_md(ablation)
     return "\n".join(lines) + "\n"
 
 
@@ -222,9 +279,12 @@ def report(sweeps: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
         plot_grid({m: grid[m] for m in grid}, out / "grid.png")
         _atomic(out / "grid.json", json.dumps({m: {"summary": s, "points": pts} for m, (s, pts) in grid.items()},
                                               indent=1))  # fmt: skip
-    _atomic(out / "verdicts.md", _verdicts_md(vs, p, two, grid))
+    abl = ablations(dirs)
+    _atomic(out / "ablation.json", json.dumps(abl, indent=1))
+    _atomic(out / "verdicts.md", _verdicts_md(vs, p, two, grid, abl))
     _atomic(out / "verdicts.json", json.dumps({"verdicts": vs, "pooled": p, "best_two": two}, indent=1))
-    return {"table": table, "verdicts": vs, "pooled": p, "best_two": two, "grid": grid, "out": str(out)}
+    return {"table": table, "verdicts": vs, "pooled": p, "best_two": two, "grid": grid, "ablation": abl,
+            "out": str(out)}  # fmt: skip
 
 
 def main(argv: Sequence[str] | None = None) -> None:

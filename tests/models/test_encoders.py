@@ -40,3 +40,42 @@ def test_mapping_that_does_not_match_the_cameras_fails_clearly():
     bad = {"name": "x", "shared": True, "egocentric": {"name": "resnet18"}, "exocentric": {"name": "swin_t"}}
     with pytest.raises(ValueError, match="shared=true needs one backbone"):
         build_encoder(bad, ["wrist"], "left", 32)
+
+
+def test_feature_ablation_removes_exactly_the_ablated_camera():
+    cfg = {"name": "resnet18", "egocentric": {"name": "resnet18"}, "exocentric": {"name": "resnet18"}}
+    enc = build_encoder(cfg, ["wrist"], "left", hidden=32).eval()
+    bb = enc.backbone_for("left")
+    with torch.no_grad():  # a fitted, non-trivial training mean (as vil.train leaves it)
+        raw = bb.trunk_forward(torch.rand(8, 3, 48, 64))
+        bb.feat_mean.copy_(raw.mean((0, 2, 3)))
+        bb.feat_std.copy_(raw.std((0, 2, 3)).clamp_min(1e-3))
+    wrist = torch.rand(1, 3, 48, 64)
+    a, b = ({"wrist": wrist, "left": torch.rand(1, 3, 48, 64)} for _ in range(2))
+    with torch.no_grad():
+        assert not torch.allclose(enc(a)[0], enc(b)[0])  # the exocentric image matters
+        assert enc.set_ablation(["exocentric"]) == ["left"]
+        ta, tb = enc(a)[0], enc(b)[0]
+        torch.testing.assert_close(ta, tb)  # ... and no longer does
+        n_wrist = bb.output_hw(48, 64)[0] * bb.output_hw(48, 64)[1]
+        wrist_only = {"wrist": wrist, "left": a["left"]}
+        enc.set_ablation([])
+        t_full = enc(wrist_only)[0]
+        # the wrist tokens are untouched; the exocentric ones are the mean image's tokens, constant in space
+        torch.testing.assert_close(ta[:, :n_wrist], t_full[:, :n_wrist])
+        assert not torch.allclose(ta[:, n_wrist:], t_full[:, n_wrist:])
+        assert torch.allclose(ta[:, n_wrist:], ta[:, n_wrist:][:, :1].expand_as(ta[:, n_wrist:]))
+    with pytest.raises(ValueError, match=r"cannot ablate camera 'top'.*\['wrist', 'left'\]"):
+        enc.set_ablation(["top"])
+    trainable = build_encoder(
+        {
+            "name": "t",
+            "egocentric": {"name": "resnet18", "freeze": False},
+            "exocentric": {"name": "resnet18"},
+        },
+        ["wrist"],
+        "left",
+        hidden=32,
+    )
+    with pytest.raises(ValueError, match="'wrist': its backbone is trainable"):
+        trainable.set_ablation(["wrist"])

@@ -146,6 +146,18 @@ def test_eval_writes_metrics(train_cfg, tmp_path):
     assert m["protocol"]["query_every"] == 35 and m["episodes"][0]["queries"] == 2  # steps 0 and 35
     assert 0 <= m["wilson95"][0] <= m["success_rate"] <= m["wilson95"][1] <= 1
     assert res["same"]["episodes"][0]["steps"] == 40
+    # the feature-ablation probe: its own folder and protocol, not mistaken for the finished plain run
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        ecfg = compose("eval", [f"run_dir={cfg.run_dir}", "n_trials=1", "max_steps=40", "viewpoints=[same]",
+                                "ablate=[exocentric]", "videos=0", "progress=false"])  # fmt: skip
+    ab = run_eval(ecfg)["same"]
+    assert ab["protocol"]["ablate"] == ["left"] and ab["n"] == 1
+    assert (Path(cfg.run_dir) / "eval" / "ablate-left" / "same" / "metrics.json").is_file()
+    assert (
+        "ablate"
+        not in json.loads((Path(cfg.run_dir) / "eval" / "same" / "metrics.json").read_text())["protocol"]
+    )
 
 
 def test_wandb_logger_runs_offline_without_a_key(train_cfg, monkeypatch):

@@ -171,6 +171,7 @@ def evaluate_policy(
     record_every: int | None = None,
     appearance: str = "robot",
     preprocess: Mapping[str, Any] | None = None,
+    ablate: list[str] | None = None,
 ) -> dict[str, Any]:
     """Roll out `n_trials` episodes (seeds seed, seed+1, ...) under one viewpoint; metrics dict.
 
@@ -179,7 +180,8 @@ def evaluate_policy(
     renders every that many steps in *all* trials without keeping the frames (the rendering-cost
     benchmark). `appearance`: how the arms look at evaluation (robot by default, whatever the
     training data looked like). `preprocess`: the alignment config applied at every query (default:
-    the run's own `preprocess`)."""
+    the run's own `preprocess`). `ablate`: camera slots whose frozen features are replaced by their
+    training mean for these trials (`ImageEncoder.set_ablation`)."""
     from vil.align import build_aligner, is_active
 
     data = run_cfg["data"]
@@ -202,6 +204,8 @@ def evaluate_policy(
         which = pre.get("cameras", "exocentric")
         aligners = {s: build_aligner(pre) for s in slots if which == "all" or s == exo}
     runner = PolicyRunner(policy, normalizer, slots, seed)
+    before = sorted(policy.encoder.ablated)
+    ablate = policy.encoder.set_ablation(ablate if ablate is not None else before)
     pcfg = run_cfg["policy"]
     query_every = int(query_every or pcfg.get("query_every") or 35)
     gf = None
@@ -247,6 +251,7 @@ def evaluate_policy(
             )
     wall = time.perf_counter() - t0
     env.close()
+    policy.encoder.set_ablation(before)
     return {
         "viewpoint": viewpoint_name,
         "viewpoint_path": viewpoint.describe(),
@@ -259,6 +264,7 @@ def evaluate_policy(
             "gripper_filter": pcfg.get("gripper_filter"),
             **({"appearance": appearance} if appearance != "robot" else {}),
             **({"preprocess": pre.get("name")} if aligners else {}),
+            **({"ablate": ablate} if ablate else {}),
         },
         **({"alignment": {s: al.summary() for s, al in aligners.items()}} if aligners else {}),
         "episodes": episodes,

@@ -63,6 +63,28 @@ class ImageEncoder(nn.Module):
         self.proj = nn.Conv2d(ADAPTER_CHANNELS, hidden, 1)
         self.hidden = hidden
         self._pos_cache: dict[tuple[int, int], Tensor] = {}
+        self.ablated: frozenset[str] = frozenset()  # see set_ablation
+
+    def set_ablation(self, slots: Sequence[str]) -> list[str]:
+        """Feature ablation (an evaluation probe, never trained with): the frozen trunk features of
+        `slots` are replaced by their per-channel training mean, so those cameras carry no information
+        while the policy's token layout stays the same. `exocentric` names the exocentric slot. Only
+        frozen trunks have a training mean (`Backbone.feat_mean`, fitted on the training split); a
+        trainable trunk drifted from the statistics fitted at its initialisation and is refused.
+        Returns the slots, resolved; `set_ablation([])` restores the policy."""
+        out = []
+        for s in slots:
+            s = self.exocentric if s == "exocentric" and self.exocentric else s
+            if s not in self.cameras:
+                raise ValueError(f"cannot ablate camera {s!r}: the policy's cameras are {self.cameras}")
+            if not self.backbone_for(s).freeze:
+                raise ValueError(
+                    f"cannot ablate camera {s!r}: its backbone is trainable, so the feature statistics "
+                    "fitted before training are not its training mean"
+                )
+            out.append(s)
+        self.ablated = frozenset(out)
+        return sorted(self.ablated)
 
     def backbone_for(self, cam: str) -> Backbone:
         return self.backbones["shared" if self.shared else cam]
@@ -77,7 +99,11 @@ class ImageEncoder(nn.Module):
         """kind "image": pixels through the whole backbone; "trunk": cached trunk features."""
         bb = self.backbone_for(cam)
         k = kind if isinstance(kind, str) else kind[cam]
-        f = self.proj(bb(inputs[cam]) if k == "image" else bb.from_trunk(inputs[cam]))
+        if cam in self.ablated:  # the training mean in place of what the camera sees
+            raw = bb.trunk_forward(inputs[cam]) if k == "image" else inputs[cam].float()
+            f = self.proj(bb.from_trunk(bb.feat_mean[None, :, None, None].expand_as(raw)))
+        else:
+            f = self.proj(bb(inputs[cam]) if k == "image" else bb.from_trunk(inputs[cam]))
         if self.plucker and cam == self.exocentric:
             from .plucker import plucker_grid, pose_key
 
