@@ -247,8 +247,10 @@ def _verdicts_md(
     for m in two:
         if m in grid:
             s = grid[m][0]
-            lines.append(f"- `{m}` grid: AUC {s.get('auc', float('nan')):.2f}, first below 50 %: "
-                         f"{s['first_below_negative']} / +{s['first_below_positive']} deg")  # fmt: skip
+            side = lambda v: "never (within the grid)" if v is None else f"{v:+g} deg"  # noqa: E731
+            lines.append(f"- `{m}` grid: AUC {s.get('auc', float('nan')):.2f}, azimuth offset where pooled "
+                         f"success first falls below 50 %: {side(s['first_below_negative'])} / "
+                         f"{side(s['first_below_positive'])}")  # fmt: skip
         else:
             lines.append(
                 f"- `{m}`: not evaluated on the grid yet: `python -m vil.train -m +sweep=robustness "
