@@ -64,6 +64,7 @@ class ImageEncoder(nn.Module):
         self.hidden = hidden
         self._pos_cache: dict[tuple[int, int], Tensor] = {}
         self.ablated: frozenset[str] = frozenset()  # see set_ablation
+        self._trunk_hw: dict[tuple, tuple[int, int]] = {}  # (camera, H, W) -> trunk output size
 
     def set_ablation(self, slots: Sequence[str]) -> list[str]:
         """Feature ablation (an evaluation probe, never trained with): the frozen trunk features of
@@ -99,9 +100,18 @@ class ImageEncoder(nn.Module):
         """kind "image": pixels through the whole backbone; "trunk": cached trunk features."""
         bb = self.backbone_for(cam)
         k = kind if isinstance(kind, str) else kind[cam]
-        if cam in self.ablated:  # the training mean in place of what the camera sees
-            raw = bb.trunk_forward(inputs[cam]) if k == "image" else inputs[cam].float()
-            f = self.proj(bb.from_trunk(bb.feat_mean[None, :, None, None].expand_as(raw)))
+        if cam in self.ablated:  # the training mean in place of what the camera sees (no trunk pass)
+            x = inputs[cam]
+            if k == "image":
+                key = (cam, *x.shape[-2:])
+                if key not in self._trunk_hw:
+                    with torch.no_grad():
+                        self._trunk_hw[key] = tuple(bb.trunk_forward(x[:1]).shape[-2:])
+                h, w = self._trunk_hw[key]
+            else:
+                h, w = x.shape[-2:]
+            mean = bb.feat_mean[None, :, None, None].expand(x.shape[0], -1, h, w)
+            f = self.proj(bb.from_trunk(mean))
         else:
             f = self.proj(bb(inputs[cam]) if k == "image" else bb.from_trunk(inputs[cam]))
         if self.plucker and cam == self.exocentric:
