@@ -181,18 +181,15 @@ def ablations(dirs: Sequence[Path], task: str = "transfer_cube") -> list[dict[st
     for d in dirs:
         if not d.is_dir():
             continue  # a table JSON keeps no evaluation folders
-        for f in sorted(d.rglob("result.json")):
-            try:
-                c = json.loads(f.read_text())
-            except json.JSONDecodeError:
-                continue
+        for c in load_cells(d):
             if c.get("status") != "done" or c.get("task") != task:
                 continue
-            for ab in sorted((f.parent / "eval").glob("ablate-*")):
+            ev = d / c["cell_dir"] / "eval"
+            for ab in sorted(ev.glob("ablate-*")):
                 row = {"method": method_of(c), "seed": c.get("seed"), "ablate": ab.name[len("ablate-"):],
                        "plain": {}, "ablated": {}}  # fmt: skip
                 for view in ("same", *SHIFTED):
-                    for key, base in (("plain", f.parent / "eval"), ("ablated", ab)):
+                    for key, base in (("plain", ev), ("ablated", ab)):
                         m = base / view / "metrics.json"
                         if m.is_file():
                             r = json.loads(m.read_text())
