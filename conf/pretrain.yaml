@@ -43,6 +43,7 @@ pretrain:
   proj_dim: 128
   shift_px: 4
   color_jitter: 0.2
+  checkpoint_every: 100     # steps between resume checkpoints (<out>.ckpt, removed when done)
 
 hydra:
   job:

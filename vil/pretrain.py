@@ -11,6 +11,9 @@ an exocentric backbone (robustness mechanism `pretrain`, experiments/robustness/
    colour jitter and shifts on top.
 3. Output: the trunk's state dict in torchvision naming (`backbone.weights=<file>` loads it), plus
    `<file>.json` (config, renders, loss curve, wall times) and `<file>.png` (loss curve), atomically.
+4. Interrupted runs resume: the renders (`<file>.renders.npz`) and a checkpoint every
+   `pretrain.checkpoint_every` steps (`<file>.ckpt`: weights, optimiser, schedule, sampler state) are
+   kept beside the output until it is written; a rerun with the same settings continues from them.
 """
 
 from __future__ import annotations
@@ -144,14 +147,31 @@ def pretrain(cfg: DictConfig) -> dict[str, Any]:
         meta = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").exists() else {}
         print(f"{out} exists (pretrained before); overwrite=true redoes it")
         return meta
+    ckpt_path, renders_path = _work_files(out)
+    if c.get("overwrite", False):
+        for f in (ckpt_path, renders_path):
+            f.unlink(missing_ok=True)
     torch.manual_seed(int(c["seed"]))
     torch.set_num_threads(int(c["threads"]))
-    t0 = time.perf_counter()
-    imgs, cams = render_pairs({**c["render"], "seed": c["seed"]}, progress=bool(c["progress"]))
-    render_s = time.perf_counter() - t0
     arch = c["backbone"]
     if arch not in ("resnet18", "resnet50"):
         raise ValueError(f"pretraining supports backbones ['resnet18', 'resnet50'], got {arch!r}")
+    # what a resumed run must share with the interrupted one (how often it checkpoints may change)
+    key = {"backbone": arch, "seed": c["seed"], "render": c["render"],
+           "pretrain": {k: v for k, v in c["pretrain"].items() if k != "checkpoint_every"}}  # fmt: skip
+    t0 = time.perf_counter()
+    if renders_path.exists():  # an interrupted run rendered these already
+        with np.load(renders_path, allow_pickle=False) as z:
+            saved = json.loads(str(z["key"]))
+            _check_resumable(saved, key, renders_path)
+            imgs, cams, render_s = z["imgs"], json.loads(str(z["cams"])), float(z["render_s"])
+    else:
+        imgs, cams = render_pairs({**c["render"], "seed": c["seed"]}, progress=bool(c["progress"]))
+        render_s = time.perf_counter() - t0
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = renders_path.with_name(renders_path.name + ".partial.npz")
+        np.savez(tmp, imgs=imgs, cams=json.dumps(cams), key=json.dumps(key), render_s=render_s)
+        tmp.replace(renders_path)
     net = getattr(torchvision.models, arch)(weights=None)
     trunk = nn.Sequential(*list(net.children())[:-2])
     names = [n for n, _ in net.named_children()][:-2]
@@ -170,10 +190,23 @@ def pretrain(cfg: DictConfig) -> dict[str, Any]:
     data = torch.from_numpy(imgs).permute(0, 1, 4, 2, 3)  # (N, V, 3, H, W) uint8
     N, V = data.shape[:2]
     g = torch.Generator().manual_seed(int(c["seed"]))
-    losses = []
+    losses, start, train_s0 = [], 0, 0.0
+    if ckpt_path.exists():
+        ck = torch.load(ckpt_path, weights_only=False)
+        _check_resumable(ck["key"], key, ckpt_path)
+        trunk.load_state_dict(ck["trunk"])
+        head.load_state_dict(ck["head"])
+        opt.load_state_dict(ck["opt"])
+        sched.load_state_dict(ck["sched"])
+        g.set_state(ck["generator"])
+        losses, start, train_s0 = list(ck["losses"]), int(ck["step"]), float(ck["train_s"])
+        print(f"resuming pretraining at step {start}/{steps} from {ckpt_path}")
+    every = max(1, int(p.get("checkpoint_every", 100)))
     trunk.train()
     t1 = time.perf_counter()
-    for _ in tqdm(range(steps), desc="pretrain", disable=not bool(c["progress"])):
+    for step in tqdm(
+        range(start, steps), desc="pretrain", disable=not bool(c["progress"]), initial=start, total=steps
+    ):
         idx = torch.randperm(N, generator=g)[: min(B, N)]
         va = torch.randint(V, (len(idx),), generator=g)
         vb = (va + torch.randint(1, V, (len(idx),), generator=g)) % V if V > 1 else va
@@ -187,7 +220,14 @@ def pretrain(cfg: DictConfig) -> dict[str, Any]:
         opt.step()
         sched.step()
         losses.append(float(loss.detach()))
-    train_s = time.perf_counter() - t1
+        if (step + 1) % every == 0 and step + 1 < steps:
+            ck = {"key": key, "step": step + 1, "losses": losses, "train_s": train_s0 + time.perf_counter() - t1,
+                  "trunk": trunk.state_dict(), "head": head.state_dict(), "opt": opt.state_dict(),
+                  "sched": sched.state_dict(), "generator": g.get_state()}  # fmt: skip
+            tmp = ckpt_path.with_name(ckpt_path.name + ".partial")
+            torch.save(ck, tmp)
+            tmp.replace(ckpt_path)
+    train_s = train_s0 + time.perf_counter() - t1
     sd = {f"{names[int(k.split('.')[0])]}.{k.split('.', 1)[1]}": v for k, v in trunk.state_dict().items()}
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".partial")
@@ -203,13 +243,31 @@ def pretrain(cfg: DictConfig) -> dict[str, Any]:
         "losses": losses,
         "train_seconds": train_s,
         "samples_per_s": 2 * min(B, N) * steps / max(train_s, 1e-9),
+        "resumed_at_step": start or None,
     }
     out.with_suffix(".json").write_text(json.dumps(meta, indent=1))
     _plot(losses, meta["chance_loss"], out.with_suffix(".png"))
     tmp.replace(out)
+    for f in (ckpt_path, renders_path):  # the run is complete: its resume state is not needed any more
+        f.unlink(missing_ok=True)
     print(f"{out}: {N} states x {V} views, loss {meta['loss_first10']:.3f} -> {meta['loss_last10']:.3f} "
           f"(chance {meta['chance_loss']:.3f}); renders {render_s:.0f} s, training {train_s:.0f} s")  # fmt: skip
     return meta
+
+
+def _work_files(out: Path) -> tuple[Path, Path]:
+    """Where an unfinished run keeps its resume state: the training checkpoint and the renders."""
+    return out.with_name(out.name + ".ckpt"), out.with_name(out.name + ".renders.npz")
+
+
+def _check_resumable(saved: dict, now: dict, path: Path) -> None:
+    """Refuse to resume work started with other settings (the result would be neither run)."""
+    diff = [k for k in now if saved.get(k) != now[k]]
+    if diff:
+        raise ValueError(
+            f"{path} belongs to an unfinished pretraining run with different {diff}: rerun with the same "
+            "settings to resume it, or overwrite=true to start over"
+        )
 
 
 def _plot(losses, chance: float, path: Path) -> None:

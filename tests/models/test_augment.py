@@ -85,3 +85,47 @@ def test_pretrain_writes_weights_the_backbone_loads_and_the_mechanism_uses(tmp_p
         and enc["exocentric"]["weights"] == str(out)
         and enc["exocentric"]["freeze"] is True
     )
+
+
+def test_interrupted_pretraining_resumes_to_the_uninterrupted_weights(tmp_path, monkeypatch):
+    """A crash mid-run loses at most `checkpoint_every` steps: the rerun reuses the renders, continues
+    from the checkpoint and ends with the weights of a run that was never interrupted."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    import vil.pretrain as vp
+    from vil.config import CONF_DIR
+
+    def cfg(out, *extra):
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            return compose("pretrain", [f"out={out}", "render.episodes=1", "render.every=100", "pretrain.steps=4",
+                                        "pretrain.batch=4", "pretrain.checkpoint_every=2", "progress=false",
+                                        "threads=1", *extra])  # fmt: skip
+
+    whole = vp.pretrain(cfg(tmp_path / "whole.pt"))
+    out = tmp_path / "cut.pt"
+    real, calls = vp.nt_xent, []
+
+    def crash_at_step_3(*a, **k):
+        calls.append(1)
+        if len(calls) == 4:
+            raise KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(vp, "nt_xent", crash_at_step_3)
+    with pytest.raises(KeyboardInterrupt):
+        vp.pretrain(cfg(out))
+    ckpt, renders = vp._work_files(out)
+    assert not out.exists() and ckpt.is_file() and renders.is_file()
+    assert torch.load(ckpt, weights_only=False)["step"] == 2
+    monkeypatch.setattr(vp, "nt_xent", real)
+    # other settings are refused, naming what differs, and the resume state is kept
+    with pytest.raises(ValueError, match=r"different \['pretrain'\]"):
+        vp.pretrain(cfg(out, "pretrain.lr=0.01"))
+    monkeypatch.setattr(vp, "render_pairs", lambda *a, **k: pytest.fail("renders were not reused"))
+    cut = vp.pretrain(cfg(out))
+    assert cut["resumed_at_step"] == 2 and cut["losses"] == pytest.approx(whole["losses"], abs=1e-6)
+    a, b = torch.load(tmp_path / "whole.pt", weights_only=True), torch.load(out, weights_only=True)
+    assert a.keys() == b.keys() and all(torch.allclose(a[k].float(), b[k].float(), atol=1e-6) for k in a)
+    assert not ckpt.exists() and not renders.exists()  # cleaned up once the weights are written
