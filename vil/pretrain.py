@@ -1,4 +1,4 @@
-"""`python -m vil.pretrain [pretrain.steps=1500] [out=...]`: in-domain self-supervised pretraining of
+"""`python -m vil.pretrain [pretrain.steps=1000] [out=...]`: in-domain self-supervised pretraining of
 an exocentric backbone (robustness mechanism `pretrain`, experiments/robustness/).
 
 1. Renders: scripted episodes from seeds `render.seed_offset`.. (never evaluation seeds), a scene state
