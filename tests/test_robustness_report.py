@@ -50,6 +50,9 @@ def test_r1_counts_only_zero_shot_mechanisms_and_r2_compares_groups():
     v = _v(_p(act__plucker=(60, 48, 50), act__pretrain=(60, 10, 10)))
     assert v["R1"]["verdict"] == "refuted" and v["R2"]["verdict"] == "refuted"
     assert _v(_p(act=(60, 27, 0)))["R2"]["verdict"] == "not measured"
+    # the best is a diversity mechanism but the other one is below a no-diversity mechanism: partly
+    v = _v(_p(act__multiview=(60, 54, 48), act__pretrain=(60, 9, 0), act__view_stable=(60, 48, 42)))
+    assert v["R2"]["verdict"] == "partly: not act+pretrain"
 
 
 def test_one_seed_reading_is_provisional_and_scales_the_thresholds():

@@ -101,7 +101,15 @@ def verdicts(p: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> list[dict[str,
         add("R2", "not measured", f"needs one of {DIVERSITY} and one of {NO_DIVERSITY}", div + nodiv)
     else:
         best = max(div + nodiv, key=lambda m: _shifted_mean(p, m))
-        add("R2", "supported" if best in div else "refuted",
+        # the rule refutes only when a no-diversity mechanism is best; "supported" also needs every
+        # diversity mechanism measured to beat every no-diversity one, else only some of them carry it
+        below = [m for m in div if _shifted_mean(p, m) <= max(_shifted_mean(p, n) for n in nodiv)]
+        verdict = (
+            "refuted"
+            if best not in div
+            else ("supported" if not below else f"partly: not {', '.join(below)}")
+        )
+        add("R2", verdict,
             "mean of symmetric + novel: " + ", ".join(f"{m} {100 * _shifted_mean(p, m):.0f} %" for m in div + nodiv),
             div + nodiv)  # fmt: skip
     # R3: augment gains >= +6/60 on symmetric, stays <= 10/60 on novel; refuted by novel >= 20/60
