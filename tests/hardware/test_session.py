@@ -54,17 +54,23 @@ def test_session_to_demo_to_episode(tmp_path, monkeypatch):
     stop = threading.Event()
     t0 = time.time()
 
-    def firmware():  # 40 Hz; the jaw closes after 1 s; device clock starts at an arbitrary 5 s
-        i = 0
+    def firmware():
+        # 40 Hz on the device's own clock (it starts at an arbitrary 5 s); the jaw closes after 1 s. A
+        # microcontroller keeps its sample grid whatever the host's load: when this thread is scheduled
+        # late it sends every sample that fell due meanwhile (late delivery is what the host sees, and
+        # what the clock fit's lower envelope is for), so the stream has no gaps in device time.
+        k = 0
         while not stop.is_set():
-            el = time.time() - t0
-            raw = 212 + (655 - 212) * min(1.0, max(0.0, el - 1.0))
-            try:
-                port.write(f"{5_000_000 + int(el * 1e6)},{int(raw)}\n".encode())
-            except serial.PortNotOpenError:  # the recorder closed its port: the session is over
-                break
-            i += 1
-            time.sleep(0.025)
+            now = time.time() - t0
+            while k / 40 <= now:
+                el = k / 40
+                raw = 212 + (655 - 212) * min(1.0, max(0.0, el - 1.0))
+                try:
+                    port.write(f"{5_000_000 + int(el * 1e6)},{int(raw)}\n".encode())
+                except serial.PortNotOpenError:  # the recorder closed its port: the session is over
+                    return
+                k += 1
+            time.sleep(0.005)
 
     th = threading.Thread(target=firmware, daemon=True)
     th.start()
