@@ -107,3 +107,29 @@ def test_ablation_rows_pair_each_cells_plain_and_ablated_figures(tmp_path):
     assert "| `act+view_stable` | 0 | left | 20/20 → 1/20 | 18/20 → 1/20 | 20/20 → 1/20 |" in _ablation_md(
         [row]
     )
+
+
+def test_cell_costs_take_medians_per_method_and_ratios_to_act_of_the_same_task():
+    from experiments.robustness.report import _costs_md, cell_costs
+
+    def cell(method: str, seed: int, sps: float, setup: float, task: str = "transfer_cube", **kw) -> dict:
+        exp, _, mech = method.partition("+")
+        return {"experiment": exp, "mechanism": mech or "none", "method": method, "task": task, "seed": seed,
+                "status": "done", "wall_seconds": 64000 / sps + setup,
+                "train": {"samples_per_second": sps, "setup_seconds": setup, "fit_seconds": 64000 / sps}, **kw}  # fmt: skip
+
+    cells = [cell("act", 0, 80, 120), cell("act", 1, 40, 2), cell("act", 2, 90, 2),  # seed 1 shared the CPU
+             cell("act+augment", 0, 32, 10), cell("act+augment", 1, 34, 10),
+             cell("act+view_stable", 0, 79, 300, task="insertion"),
+             cell("act+plucker", 0, 99, 1, status="failed"),  # unfinished cells cost nothing here
+             {**cell("vil", 0, 90, 1), "train": None}]  # a table-JSON cell: no training record  # fmt: skip
+    c = cell_costs(cells)
+    assert set(c) == {"transfer_cube/act", "transfer_cube/act+augment", "insertion/act+view_stable"}
+    act = c["transfer_cube/act"]
+    assert act["cells"] == 3 and act["seeds"] == [0, 1, 2]
+    assert act["samples_per_s"] == {"median": 80, "min": 40, "max": 90}  # the median ignores the slow cell
+    assert c["transfer_cube/act+augment"]["samples_per_s_over_act"] == pytest.approx(33 / 80)
+    assert "samples_per_s_over_act" not in c["insertion/act+view_stable"]  # no act cell on insertion
+    md = _costs_md(c)
+    assert "| transfer_cube | `act` | 3 | 80 (40-90) | 1.00 | 0.0 (0.0-2.0) |" in md
+    assert "| transfer_cube | `act+augment` | 2 | 33 (32-34) | 0.41 |" in md

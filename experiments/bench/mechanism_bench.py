@@ -13,7 +13,12 @@ Figures, all at the quick preset (96x128, random-init backbones, 2 threads), sid
   measured on a short run, and the full default run's wall time extrapolated from them (the
   extrapolation is labelled as such);
 - `multiview`: the extra data cost is one more recorded camera stream per extra training view (the
-  collection figures in sim.json), nothing at training or inference time.
+  collection figures in sim.json), nothing at training or inference time;
+- beside these short synthetic figures, what the robustness sweep's cells really cost where they have
+  been trained (`--cells`, default outputs/sweeps/robustness_quick: training samples/s, feature
+  set-up and wall time per cell, from each cell's result.json) and the bench-to-cell ratio of each
+  mechanism's samples/s. A 5-step median has read low against full runs; plan with the cells' figures
+  where they exist.
 """
 
 from __future__ import annotations
@@ -189,11 +194,38 @@ def pretraining(steps: int) -> dict:
     }
 
 
+def _name_of(method: str) -> str:
+    """The bench's row name of a table method (`act` -> `act (none)`, `act+plucker` -> `plucker`)."""
+    return f"{method} (none)" if "+" not in method else method.split("+", 1)[1]
+
+
+def measured_in_cells(sweep: Path, bench: dict) -> dict:
+    """The cells' own training figures (experiments.robustness.report.cell_costs) for the cube, each
+    with the ratio of this run's synthetic samples/s to the cells' median."""
+    from experiments.robustness.report import cell_costs
+    from vil.table import load_cells
+
+    if not sweep.is_dir():
+        return {"note": f"no trained cells in {sweep}: run the robustness sweep to measure them"}
+    out = {}
+    for key, row in cell_costs(load_cells(sweep)).items():
+        task, method = key.split("/", 1)
+        if task != "transfer_cube":
+            continue
+        b = bench.get(_name_of(method))
+        if b is not None:
+            row = {**row, "bench_over_cells": b["samples_per_s"] / row["samples_per_s"]["median"]}
+        out[_name_of(method)] = row
+    return {"sweep": str(sweep), "task": "transfer_cube", "mechanisms": out}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--pretrain-steps", type=int, default=6)
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--cells", type=Path, default=Path("outputs/sweeps/robustness_quick"),
+                    help="the robustness sweep whose trained cells are reported beside the bench")  # fmt: skip
     args = ap.parse_args()
     torch.set_num_threads(2)
     res = {
@@ -204,6 +236,10 @@ def main() -> None:
         "mechanisms": mechanisms(args.steps),
         "pretrain": pretraining(args.pretrain_steps),
     }
+    res["measured_in_cells"] = measured_in_cells(args.cells, res["mechanisms"])
+    for name, row in res["measured_in_cells"].get("mechanisms", {}).items():
+        print(f"{name}: cells {row['samples_per_s']['median']:.1f} samples/s (n={row['cells']}), "
+              f"bench/cells {row.get('bench_over_cells', float('nan')):.2f}", flush=True)  # fmt: skip
     print(json.dumps(res["pretrain"], indent=1))
     tmp = args.out.with_suffix(".json.partial")
     tmp.write_text(json.dumps(res, indent=2))

@@ -11,6 +11,10 @@ already trained there, the Table I sweep of the same preset). Writes into `--out
 - ablation.json (and a section of verdicts.md): cells also evaluated with their exocentric features
   replaced by the training mean (`python -m vil.eval run_dir=<cell> ablate=[exocentric]`), beside the
   same cells' plain figures: does the policy use the exocentric camera at all?
+- costs.md / costs.json: what each method's cells really cost on the machine that trained them
+  (training samples/s, feature set-up and wall time per cell: medians and ranges over cells, and the
+  samples/s ratio to `act`'s cells of the same task); `make bench` reports the same beside its
+  synthetic figures;
 - verdicts.md / verdicts.json: the pre-registered hypotheses R1-R6 of README.md answered from the
   pooled cube trials, each `supported`, `refuted`, `neither` (between the two thresholds) or
   `not measured`, and `provisional` while a cell has fewer than the protocol's 60 trials.
@@ -151,6 +155,73 @@ def verdicts(p: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> list[dict[str,
     return out
 
 
+def cell_costs(cells: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
+    """`task/method` -> training cost measured in its finished cells: n, and median / min / max of
+    samples/s, set-up s (frozen-feature caching), fit s and wall s; `samples_per_s_over_act` is the
+    ratio of medians to `act`'s cells of the same task (absent without them). Cells from a table JSON
+    (no training record) are skipped."""
+    import statistics
+
+    groups: dict[str, list[Mapping[str, Any]]] = {}
+    for c in cells:
+        t = c.get("train") or {}
+        if c.get("status") == "done" and t.get("samples_per_second"):
+            groups.setdefault(f"{c['task']}/{method_of(c)}", []).append(c)
+    out: dict[str, dict[str, Any]] = {}
+    for key in sorted(groups):
+        cs = groups[key]
+        figs = {
+            "samples_per_s": [c["train"]["samples_per_second"] for c in cs],
+            "setup_s": [c["train"].get("setup_seconds") for c in cs],
+            "fit_s": [c["train"].get("fit_seconds") for c in cs],
+            "wall_s": [c.get("wall_seconds") for c in cs],
+        }
+        row: dict[str, Any] = {"cells": len(cs), "seeds": sorted(int(c["seed"]) for c in cs)}
+        for name, xs in figs.items():
+            xs = [float(x) for x in xs if x is not None]
+            if xs:
+                row[name] = {"median": statistics.median(xs), "min": min(xs), "max": max(xs)}
+        out[key] = row
+    for key, row in out.items():
+        base = out.get(f"{key.split('/')[0]}/act")
+        if base is not None:
+            row["samples_per_s_over_act"] = row["samples_per_s"]["median"] / base["samples_per_s"]["median"]
+    return out
+
+
+def _costs_md(costs: Mapping[str, Mapping[str, Any]]) -> str:
+    lines = [
+        "# Cost of each method's cells, as trained (medians over cells; min-max in brackets)",
+        "",
+        "| task | method | cells | training samples/s | × act | set-up (min) | wall per cell (min) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+
+    def rng(f: Mapping[str, float] | None, scale: float = 1.0, fmt: str = ".0f") -> str:
+        if f is None:
+            return "-"
+        if f["min"] == f["max"]:
+            return f"{f['median'] / scale:{fmt}}"
+        return f"{f['median'] / scale:{fmt}} ({f['min'] / scale:{fmt}}-{f['max'] / scale:{fmt}})"
+
+    for key, r in costs.items():
+        task, method = key.split("/", 1)
+        ratio = r.get("samples_per_s_over_act")
+        lines.append(
+            f"| {task} | `{method}` | {r['cells']} | {rng(r.get('samples_per_s'))} | "
+            f"{'-' if ratio is None else f'{ratio:.2f}'} | {rng(r.get('setup_s'), 60, '.1f')} | "
+            f"{rng(r.get('wall_s'), 60, '.1f')} |"
+        )
+    lines += [
+        "",
+        "Measured by each cell on its own run (`result.json`'s `train` and `wall_seconds`); a cell that",
+        "shared the CPU with another job reads slow, so the ranges show the machine's noise, the medians",
+        "what to plan with. Set-up is building the frozen trunks' feature cache: the first cell of a",
+        "dataset and trunk pays it, later seeds reuse it (near 0).",
+    ]
+    return "\n".join(lines) + "\n"
+
+
 def best_two(p: Mapping[str, Any]) -> list[str]:
     """The two mechanisms with the highest mean success over symmetric + novel (the grid's subjects)."""
     cands = [m for m in p if "+" in m and _shifted_mean(p, m) is not None]
@@ -288,10 +359,13 @@ def report(sweeps: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
                                               indent=1))  # fmt: skip
     abl = ablations(dirs)
     _atomic(out / "ablation.json", json.dumps(abl, indent=1))
+    costs = cell_costs(cells)
+    _atomic(out / "costs.json", json.dumps(costs, indent=1))
+    _atomic(out / "costs.md", _costs_md(costs))
     _atomic(out / "verdicts.md", _verdicts_md(vs, p, two, grid, abl))
     _atomic(out / "verdicts.json", json.dumps({"verdicts": vs, "pooled": p, "best_two": two}, indent=1))
     return {"table": table, "verdicts": vs, "pooled": p, "best_two": two, "grid": grid, "ablation": abl,
-            "out": str(out)}  # fmt: skip
+            "costs": costs, "out": str(out)}  # fmt: skip
 
 
 def main(argv: Sequence[str] | None = None) -> None:
