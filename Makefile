@@ -67,6 +67,7 @@ robustness: $(STAMP)  ## the robustness study: data (reused) -> pretrain -> swee
 	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) $(ARGS)
 	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) experiment=vil mechanism=none $(ARGS)
 	$(BIN)/python -m experiments.robustness.report outputs/sweeps/robustness_$(PRESET) outputs/sweeps/table1_$(PRESET)
+	$(BIN)/python -m experiments.robustness.invariance
 
 clean:  ## remove caches and outputs (keeps .venv and data/)
 	rm -rf outputs multirun .pytest_cache .ruff_cache

@@ -1,0 +1,252 @@
+"""`python -m experiments.robustness.invariance [--episodes 30] [--weights FILE ...]`: do a frozen
+trunk's features carry over from the training view to the test views? A diagnostic for the
+`pretrain` reading (README, R2): its objective makes the *pooled* layer4 vector view-invariant, the
+policy reads the *spatial* layer4 tokens.
+
+Scene states of scripted cube episodes from seeds 8000.. (used by no training, evaluation or
+pretraining run) are rendered from the training view (`left`), the two test views (`right` =
+symmetric, `top` = novel) and, as a control, a fresh random camera per state drawn from the
+pretraining's own camera distribution (`in_range`: conf/pretrain.yaml's ranges, ≥ 15° from the test
+views) at the quick preset's 96x128. For each trunk (the random-init ResNet18 every
+cell uses, and each `--weights` file) and each feature form, the policy's own tokens (the layer4 map
+flattened, 512 x 3 x 4) and their spatial mean (the pooled vector the pretraining objective acts on):
+
+- retrieval: top-1 accuracy of finding a state's training-view features from its test-view features
+  among all held-out states (cosine, after per-channel standardisation fitted on the training view
+  only); chance is 1/N;
+- probe: a ridge regression from training-view features to the cube's position, fitted on the first
+  episodes' states and scored (median error, cm) on the held-out episodes' states seen from each view,
+  beside the error of predicting the mean.
+
+Test-view renders are only measured, never fitted on. Writes results/invariance.{json,md}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+OUT = Path(__file__).resolve().parent / "results"
+VIEWS = {"same": "left", "symmetric": "right", "novel": "top", "in_range": "pre"}
+SEED0 = 8000
+
+
+def render_states(episodes: int, every: int, hw: tuple[int, int], progress: bool = True) -> dict[str, Any]:
+    """Frames (N, H, W, 3) per camera of VIEWS, the cube's position (N, 3) and each state's episode."""
+    from tqdm import tqdm
+
+    import mujoco
+    from omegaconf import OmegaConf
+
+    from vil.config import CONF_DIR
+    from vil.pretrain import random_views
+    from vil.sim import AlohaEnv, ViewpointError
+    from vil.sim.scripted import ee_joint_trajectory
+    from vil.sim.viewpoints import viewpoint_from_config
+
+    r = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "pretrain.yaml").render)
+    rng = np.random.default_rng(SEED0)
+    env = AlohaEnv("transfer_cube", height=hw[0], width=hw[1], viewpoints={"pre": viewpoint_from_config(
+        {"name": "pre", "position": [-0.2, 0.0, 0.6], "target": [0.0, 0.6, 0.0]})})  # fmt: skip
+    ee = AlohaEnv("transfer_cube", control="ee")
+    frames: dict[str, list[np.ndarray]] = {c: [] for c in VIEWS.values()}
+    cube, episode = [], []
+    try:
+        for e in tqdm(range(episodes), desc="invariance renders", disable=not progress):
+            actions, pose, _ = ee_joint_trajectory(ee, SEED0 + e, env.task.episode_len)
+            env.reset(object_pose=pose)
+            for t in range(len(actions)):
+                if t % every == 0:
+                    while True:  # a camera of the pretraining distribution that sees the table
+                        vp = random_views(rng, 1, r["cameras"], r["test_views"], r["min_test_separation_deg"])[0]
+                        try:
+                            env.set_viewpoint("pre", viewpoint_from_config(vp))
+                            break
+                        except ViewpointError:
+                            continue
+                    mujoco.mj_forward(env.model, env.data)
+                    for c, img in env.render(list(frames)).items():
+                        frames[c].append(img)
+                    cube.append(env.data.qpos[16:19].copy())
+                    episode.append(e)
+                env.step(actions[t])
+    finally:
+        env.close()
+        ee.close()
+    return {"frames": {c: np.stack(v) for c, v in frames.items()}, "cube": np.stack(cube),
+            "episode": np.asarray(episode)}  # fmt: skip
+
+
+def trunk_features(weights: str | None, frames: np.ndarray, batch: int = 64) -> np.ndarray:
+    """(N, 512, h, w) raw layer4 features of the frozen ResNet18 trunk the policies use (init seed 0)."""
+    import torch
+
+    from vil.models.backbones import build_backbone
+
+    bb = build_backbone("resnet18", weights=weights, freeze=True, init_seed=0).eval()
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(frames), batch):
+            x = torch.from_numpy(frames[i : i + batch]).permute(0, 3, 1, 2).float() / 255
+            out.append(bb.trunk_forward(x).float().numpy())
+    return np.concatenate(out)
+
+
+def _standardise(train: np.ndarray, *others: np.ndarray) -> list[np.ndarray]:
+    """Per-channel standardisation (axis 1) fitted on `train` only, applied to all."""
+    axes = (0, *range(2, train.ndim))
+    mu, sd = train.mean(axis=axes, keepdims=True), train.std(axis=axes, keepdims=True) + 1e-6
+    return [(a - mu) / sd for a in (train, *others)]
+
+
+def retrieval_top1(gallery: np.ndarray, queries: np.ndarray) -> float:
+    """Fraction of queries i whose most cosine-similar gallery row is row i."""
+    g = gallery.reshape(len(gallery), -1)
+    q = queries.reshape(len(queries), -1)
+    g = g / (np.linalg.norm(g, axis=1, keepdims=True) + 1e-12)
+    q = q / (np.linalg.norm(q, axis=1, keepdims=True) + 1e-12)
+    return float(np.mean(np.argmax(q @ g.T, axis=1) == np.arange(len(q))))
+
+
+def ridge_probe(x_fit: np.ndarray, y_fit: np.ndarray, alpha: float = 1.0):
+    """Ridge regression (dual form: fine with more features than samples) → a predict function."""
+    X = x_fit.reshape(len(x_fit), -1).astype(np.float64)
+    mx, my = X.mean(0), y_fit.mean(0)
+    Xc = X - mx
+    K = Xc @ Xc.T
+    a = np.linalg.solve(K + alpha * len(X) * np.eye(len(X)), y_fit - my)
+    W = Xc.T @ a
+    return lambda x: (x.reshape(len(x), -1) - mx) @ W + my
+
+
+ALPHAS = (0.01, 0.1, 1.0, 10.0, 100.0)
+
+
+def choose_alpha(x: np.ndarray, y: np.ndarray, groups: np.ndarray) -> float:
+    """The ridge strength with the lowest error on held-out groups (episodes) of the fit split, two
+    folds: chosen on the training view only."""
+    g = np.unique(groups)
+    if len(g) < 2:
+        return 1.0
+    half = np.isin(groups, g[: len(g) // 2])
+    err = []
+    for alpha in ALPHAS:
+        e = 0.0
+        for a, b in ((half, ~half), (~half, half)):
+            xa, xb = _standardise(x[a], x[b])
+            e += float(np.median(np.linalg.norm(ridge_probe(xa, y[a], alpha)(xb) - y[b], axis=1)))
+        err.append(e)
+    return ALPHAS[int(np.argmin(err))]
+
+
+def measure(states: dict[str, Any], trunks: dict[str, str | None], fit_fraction: float = 2 / 3) -> dict:
+    eps = np.unique(states["episode"])
+    fit_eps = eps[: max(1, int(round(fit_fraction * len(eps))))]
+    fit = np.isin(states["episode"], fit_eps)
+    held = ~fit
+    y = states["cube"]
+    mean_err = 100 * float(np.median(np.linalg.norm(y[held] - y[fit].mean(0), axis=1)))
+    out: dict[str, Any] = {}
+    for tname, weights in trunks.items():
+        raw = {v: trunk_features(weights, states["frames"][c]) for v, c in VIEWS.items()}
+        forms = {"tokens": raw, "pooled": {v: f.mean(axis=(2, 3)) for v, f in raw.items()}}
+        for form, feats in forms.items():
+            names = list(feats)
+            std = dict(zip(names, _standardise(feats["same"], *(feats[v] for v in names[1:])), strict=True))
+            # the standardisation of the `same` entry is refitted on the fit split for the probe
+            fit_std = _standardise(feats["same"][fit], *(feats[v][held] for v in names))
+            alpha = choose_alpha(feats["same"][fit], y[fit], states["episode"][fit])
+            probe = ridge_probe(fit_std[0], y[fit], alpha)
+            row: dict[str, Any] = {"ridge_alpha": alpha}
+            for v, z in zip(names, fit_std[1:], strict=True):  # test views: measured, never fitted
+                err = 100 * float(np.median(np.linalg.norm(probe(z) - y[held], axis=1)))
+                row[v] = {
+                    "retrieval_top1": retrieval_top1(std["same"][held], std[v][held]),
+                    "probe_cm": err,
+                }
+            out[f"{tname}/{form}"] = row
+    return {"states": int(len(y)), "held_out_states": int(held.sum()), "chance_top1": 1 / int(held.sum()),
+            "mean_predictor_cm": mean_err, "results": out}  # fmt: skip
+
+
+def to_markdown(res: dict) -> str:
+    lines = [
+        "# Do frozen trunk features carry over from the training view? (`python -m experiments.robustness.invariance`)",
+        "",
+        f"{res['date']}; {res['states']} cube states ({res['episodes']} scripted episodes, seeds {SEED0}..), "
+        f"{res['held_out_states']} held out; 96x128; every trunk frozen, init seed 0 where random.",
+        f"Retrieval chance {100 * res['chance_top1']:.1f} %; predicting the mean cube position errs "
+        f"{res['mean_predictor_cm']:.1f} cm.",
+        "",
+        "| trunk / features | retrieval top-1 same→symmetric | same→novel | same→in_range | probe cm: same | symmetric | novel | in_range |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for key, r in res["results"].items():
+        lines.append(
+            "| " + key + " | " + " | ".join(f"{100 * r[v]['retrieval_top1']:.0f} %" for v in ("symmetric", "novel", "in_range"))
+            + " | " + " | ".join(f"{r[v]['probe_cm']:.1f}" for v in ("same", "symmetric", "novel", "in_range")) + " |"
+        )
+    lines += [
+        "",
+        "`tokens`: the layer4 map the policy reads (flattened); `pooled`: its spatial mean, what the",
+        "pretraining objective acts on. `in_range`: a new random camera per state from the pretraining's",
+        "distribution (the views the objective was trained to match, on unseen states). The same→same",
+        "retrieval is 100 % by construction and not listed.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _describe(weights: str | None) -> str:
+    """How a trunk was initialised, without this machine's paths: a file by name and content hash."""
+    if weights is None:
+        return "random-init (torchvision, weights=None), init seed 0"
+    import hashlib
+
+    return f"{Path(weights).name} (sha256 {hashlib.sha256(Path(weights).read_bytes()).hexdigest()[:12]})"
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="python -m experiments.robustness.invariance",
+                                 description=__doc__.splitlines()[0])  # fmt: skip
+    ap.add_argument("--episodes", type=int, default=30)
+    ap.add_argument("--every", type=int, default=50, help="a state every this many control steps")
+    ap.add_argument("--weights", nargs="*", default=["outputs/pretrain/resnet18_xview_s0.pt"],
+                    help="trunk weight files compared with the random-init trunk (missing ones are skipped)")  # fmt: skip
+    ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
+    a = ap.parse_args(argv)
+    import torch
+
+    from vil.config import ensure_render_backend
+
+    ensure_render_backend()
+    torch.set_num_threads(2)
+    trunks: dict[str, str | None] = {"random-init": None}
+    for w in a.weights:
+        if Path(w).is_file():
+            trunks[Path(w).stem] = w
+        else:
+            print(f"skipping {w}: no such file (run `python -m vil.pretrain` first)")
+    t = time.perf_counter()
+    states = render_states(a.episodes, a.every, (96, 128), a.progress)
+    res = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "episodes": a.episodes, "every": a.every,
+           "weights": {k: _describe(v) for k, v in trunks.items()},
+           **measure(states, trunks)}  # fmt: skip
+    res["seconds"] = time.perf_counter() - t
+    a.out.mkdir(parents=True, exist_ok=True)
+    for name, text in (("invariance.json", json.dumps(res, indent=1)), ("invariance.md", to_markdown(res))):
+        tmp = a.out / f"{name}.partial"
+        tmp.write_text(text)
+        os.replace(tmp, a.out / name)
+    print(to_markdown(res))
+
+
+if __name__ == "__main__":
+    main()
