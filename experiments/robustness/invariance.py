@@ -40,10 +40,9 @@ SEED0 = 8000
 
 def render_states(episodes: int, every: int, hw: tuple[int, int], progress: bool = True) -> dict[str, Any]:
     """Frames (N, H, W, 3) per camera of VIEWS, the cube's position (N, 3) and each state's episode."""
-    from tqdm import tqdm
-
     import mujoco
     from omegaconf import OmegaConf
+    from tqdm import tqdm
 
     from vil.config import CONF_DIR
     from vil.pretrain import random_views
