@@ -25,7 +25,9 @@ def test_ridge_probe_recovers_a_linear_map_and_the_alpha_is_chosen_on_the_fit_sp
     alpha = choose_alpha(x, y, np.repeat(np.arange(6), 20))
     assert alpha <= 0.1  # a near-noiseless linear map wants little shrinkage
     pred = ridge_probe(x[:100], y[:100], alpha)(x[100:])
-    assert np.median(np.linalg.norm(pred - y[100:], axis=1)) < 0.1 * np.median(np.linalg.norm(y[100:], axis=1))
+    assert np.median(np.linalg.norm(pred - y[100:], axis=1)) < 0.1 * np.median(
+        np.linalg.norm(y[100:], axis=1)
+    )
 
 
 def test_real_renders_through_a_real_trunk_give_one_row_per_feature_form():

@@ -64,7 +64,9 @@ def render_states(episodes: int, every: int, hw: tuple[int, int], progress: bool
             for t in range(len(actions)):
                 if t % every == 0:
                     while True:  # a camera of the pretraining distribution that sees the table
-                        vp = random_views(rng, 1, r["cameras"], r["test_views"], r["min_test_separation_deg"])[0]
+                        vp = random_views(
+                            rng, 1, r["cameras"], r["test_views"], r["min_test_separation_deg"]
+                        )[0]
                         try:
                             env.set_viewpoint("pre", viewpoint_from_config(vp))
                             break
@@ -189,8 +191,13 @@ def to_markdown(res: dict) -> str:
     ]
     for key, r in res["results"].items():
         lines.append(
-            "| " + key + " | " + " | ".join(f"{100 * r[v]['retrieval_top1']:.0f} %" for v in ("symmetric", "novel", "in_range"))
-            + " | " + " | ".join(f"{r[v]['probe_cm']:.1f}" for v in ("same", "symmetric", "novel", "in_range")) + " |"
+            "| "
+            + key
+            + " | "
+            + " | ".join(f"{100 * r[v]['retrieval_top1']:.0f} %" for v in ("symmetric", "novel", "in_range"))
+            + " | "
+            + " | ".join(f"{r[v]['probe_cm']:.1f}" for v in ("same", "symmetric", "novel", "in_range"))
+            + " |"
         )
     lines += [
         "",
