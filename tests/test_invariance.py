@@ -42,3 +42,36 @@ def test_real_renders_through_a_real_trunk_give_one_row_per_feature_form():
     assert row["same"]["retrieval_top1"] == 1.0  # a view against itself
     assert all(np.isfinite(row[v]["probe_cm"]) for v in VIEWS)
     assert res["chance_top1"] == pytest.approx(0.25)
+
+
+def test_own_states_rerender_the_runs_states_and_load_its_weights(tmp_path):
+    import json
+
+    import torch
+    import torchvision
+    from omegaconf import OmegaConf
+
+    from experiments.robustness.invariance import own_states
+    from vil.config import CONF_DIR
+
+    # a "pretrained" file (torchvision naming, as vil.pretrain writes) holding exactly the random-init
+    # trunk of init seed 0: its rows must equal random-init's
+    w = tmp_path / "same_as_random.pt"
+    torch.manual_seed(0)
+    torch.save(torchvision.models.resnet18(weights=None).state_dict(), w)
+
+    render = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "pretrain.yaml").render)
+    w.with_suffix(".json").write_text(json.dumps({"config": {"seed": 0, "render": {**render, "every": 200}}}))
+    own = own_states(str(w), episodes=2)
+    assert own["states"] == 4  # 2 episodes x (400 steps / every 200)
+    assert own["same_as_random/pooled"] == own["random-init/pooled"]
+    assert own["same_as_random/tokens"] == own["random-init/tokens"]
+    # and the file is really what is loaded: another init gives other features
+    from experiments.robustness.invariance import trunk_features
+
+    other = tmp_path / "other.pt"
+    torch.manual_seed(1)
+    torch.save(torchvision.models.resnet18(weights=None).state_dict(), other)
+    x = np.random.default_rng(0).integers(0, 255, (2, 96, 128, 3), dtype=np.uint8)
+    np.testing.assert_allclose(trunk_features(str(w), x), trunk_features(None, x), atol=1e-5)
+    assert np.abs(trunk_features(str(other), x) - trunk_features(None, x)).max() > 1e-2

@@ -18,6 +18,11 @@ flattened, 512 x 3 x 4) and their spatial mean (the pooled vector the pretrainin
   episodes' states and scored (median error, cm) on the held-out episodes' states seen from each view,
   beside the error of predicting the mean.
 
+And, for each weights file, the same retrieval on the states the trunk was pretrained on: the first
+`--train-episodes` episodes of its own renders, re-rendered identically from its config (render
+seed and settings in `<file>.json`), one camera of a pair against the other. High there and near
+chance on unseen states means the invariance was memorised, not learnt.
+
 Test-view renders are only measured, never fitted on. Writes results/invariance.{json,md}.
 """
 
@@ -177,6 +182,22 @@ def measure(states: dict[str, Any], trunks: dict[str, str | None], fit_fraction:
             "mean_predictor_cm": mean_err, "results": out}  # fmt: skip
 
 
+def own_states(weights: str, episodes: int) -> dict[str, Any]:
+    """Cross-view retrieval on the first `episodes` episodes of the states `weights` was pretrained on
+    (re-rendered from the run's recorded config), for that trunk and the random-init one."""
+    from vil.pretrain import render_pairs
+
+    meta = json.loads(Path(weights).with_suffix(".json").read_text())
+    r = {**meta["config"]["render"], "episodes": episodes, "seed": meta["config"]["seed"]}
+    imgs, _ = render_pairs(r, progress=False)  # (N, 2, H, W, 3): the run's first N states, both cameras
+    out: dict[str, Any] = {"states": int(len(imgs))}
+    for tname, w in (("random-init", None), (Path(weights).stem, weights)):
+        a, b = trunk_features(w, imgs[:, 0]), trunk_features(w, imgs[:, 1])
+        for form, fa, fb in (("tokens", a, b), ("pooled", a.mean(axis=(2, 3)), b.mean(axis=(2, 3)))):
+            out[f"{tname}/{form}"] = retrieval_top1(*_standardise(fa, fb))
+    return out
+
+
 def to_markdown(res: dict) -> str:
     lines = [
         "# Do frozen trunk features carry over from the training view? (`python -m experiments.robustness.invariance`)",
@@ -206,6 +227,16 @@ def to_markdown(res: dict) -> str:
         "distribution (the views the objective was trained to match, on unseen states). The same→same",
         "retrieval is 100 % by construction and not listed.",
     ]
+    for w, own in res.get("own_states", {}).items():
+        lines += [
+            "",
+            f"On {own['states']} of the states `{w}` was pretrained on (re-rendered; camera A → camera B "
+            f"of each state; chance {100 / own['states']:.1f} %):",
+            "",
+            "| trunk / features | retrieval top-1 |",
+            "|---|---|",
+            *(f"| {k} | {100 * v:.0f} % |" for k, v in own.items() if k != "states"),
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -225,6 +256,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--every", type=int, default=50, help="a state every this many control steps")
     ap.add_argument("--weights", nargs="*", default=["outputs/pretrain/resnet18_xview_s0.pt"],
                     help="trunk weight files compared with the random-init trunk (missing ones are skipped)")  # fmt: skip
+    ap.add_argument("--train-episodes", type=int, default=4, help="episodes of each run's own renders")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
     a = ap.parse_args(argv)
@@ -245,6 +277,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     res = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "episodes": a.episodes, "every": a.every,
            "weights": {k: _describe(v) for k, v in trunks.items()},
            **measure(states, trunks)}  # fmt: skip
+    res["own_states"] = {Path(w).stem: own_states(w, a.train_episodes) for w in trunks.values() if w}
     res["seconds"] = time.perf_counter() - t
     a.out.mkdir(parents=True, exist_ok=True)
     for name, text in (("invariance.json", json.dumps(res, indent=1)), ("invariance.md", to_markdown(res))):

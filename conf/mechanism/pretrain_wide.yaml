@@ -1,0 +1,13 @@
+# @package _global_
+# `pretrain` with 10x the pretraining states (experiments/robustness/README.md, R7): the same objective,
+# steps and cameras on 400 scripted episodes (8000 states) instead of 40, so each state is seen ~8
+# times in 1000 steps of 64 instead of ~80. Added after `pretrain`'s trunk was found to retrieve its
+# own states across views (92 %) but not unseen ones (chance): memorised, not learnt. First
+#   python -m vil.pretrain render.episodes=400 'out=${paths.output_dir}/pretrain/resnet18_xview_wide_s0.pt'
+defaults:
+  - pretrain
+  - _self_
+mechanism:
+  name: pretrain_wide
+  tag: +pretrain_wide
+pretrain_weights: ${paths.output_dir}/pretrain/resnet18_xview_wide_s0.pt
