@@ -226,7 +226,19 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--cells", type=Path, default=Path("outputs/sweeps/robustness_quick"),
                     help="the robustness sweep whose trained cells are reported beside the bench")  # fmt: skip
+    ap.add_argument("--cells-only", action="store_true",
+                    help="refresh only the cells' section of an existing --out (the synthetic figures keep their date)")  # fmt: skip
     args = ap.parse_args()
+    if args.cells_only:
+        if not args.out.exists():
+            raise FileNotFoundError(
+                f"--cells-only refreshes {args.out}, which does not exist: run the full bench"
+            )
+        res = json.loads(args.out.read_text())
+        res["measured_in_cells"] = measured_in_cells(args.cells, res["mechanisms"])
+        res["measured_in_cells"]["date"] = time.strftime("%Y-%m-%d %H:%M:%S")
+        _write(res, args.out)
+        return
     torch.set_num_threads(2)
     res = {
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
@@ -237,13 +249,18 @@ def main() -> None:
         "pretrain": pretraining(args.pretrain_steps),
     }
     res["measured_in_cells"] = measured_in_cells(args.cells, res["mechanisms"])
+    res["measured_in_cells"]["date"] = res["date"]
     for name, row in res["measured_in_cells"].get("mechanisms", {}).items():
         print(f"{name}: cells {row['samples_per_s']['median']:.1f} samples/s (n={row['cells']}), "
               f"bench/cells {row.get('bench_over_cells', float('nan')):.2f}", flush=True)  # fmt: skip
     print(json.dumps(res["pretrain"], indent=1))
-    tmp = args.out.with_suffix(".json.partial")
+    _write(res, args.out)
+
+
+def _write(res: dict, out: Path) -> None:
+    tmp = out.with_suffix(".json.partial")
     tmp.write_text(json.dumps(res, indent=2))
-    os.replace(tmp, args.out)
+    os.replace(tmp, out)
 
 
 if __name__ == "__main__":
