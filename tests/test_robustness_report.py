@@ -133,3 +133,23 @@ def test_cell_costs_take_medians_per_method_and_ratios_to_act_of_the_same_task()
     md = _costs_md(c)
     assert "| transfer_cube | `act` | 3 | 80 (40-90) | 1.00 | 0.0 (0.0-2.0) |" in md
     assert "| transfer_cube | `act+augment` | 2 | 33 (32-34) | 0.41 |" in md
+
+
+def test_r7_reads_the_invariance_retrieval_and_the_policy_against_pretrain():
+    def inv(top1: float) -> dict:
+        return {"results": {"resnet18_xview_wide_s0/pooled": {"in_range": {"retrieval_top1": top1}}}}
+
+    def r7(p: dict, invariance: dict | None) -> dict:
+        return {x["hypothesis"]: x for x in verdicts(p, invariance)}["R7"]
+
+    base = _p(act=(60, 37, 11), act__pretrain=(58, 4, 0))
+    assert r7(base, None)["verdict"] == "not measured"
+    assert r7(base, inv(0.03))["verdict"] == "refuted"  # no invariance from more states: refuted alone
+    assert r7(base, inv(0.12))["verdict"] == "not measured (policy)"
+    wide = _p(act=(60, 37, 11), act__pretrain=(58, 4, 0), act__pretrain_wide=(60, 20, 6))
+    v = r7(wide, inv(0.12))
+    assert v["verdict"] == "supported" and "act+pretrain_wide 26/120" in v["evidence"]
+    assert r7(wide, inv(0.07))["verdict"] == "neither"  # between the retrieval thresholds
+    # invariance without a policy gain refutes the second half
+    same = _p(act=(60, 37, 11), act__pretrain=(58, 4, 0), act__pretrain_wide=(60, 4, 0))
+    assert r7(same, inv(0.5))["verdict"] == "refuted"

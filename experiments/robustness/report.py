@@ -15,8 +15,9 @@ already trained there, the Table I sweep of the same preset). Writes into `--out
   (training samples/s, feature set-up and wall time per cell: medians and ranges over cells, and the
   samples/s ratio to `act`'s cells of the same task); `make bench` reports the same beside its
   synthetic figures;
-- verdicts.md / verdicts.json: the pre-registered hypotheses R1-R6 of README.md answered from the
-  pooled cube trials, each `supported`, `refuted`, `neither` (between the two thresholds) or
+- verdicts.md / verdicts.json: the pre-registered hypotheses R1-R6 of README.md (and R7, added
+  later, which also reads `<out>/invariance.json` from experiments.robustness.invariance) answered
+  from the pooled cube trials, each `supported`, `refuted`, `neither` (between the two thresholds) or
   `not measured`, and `provisional` while a cell has fewer than the protocol's 60 trials.
 
 The thresholds are the README's, written for 60 trials (3 seeds x 20) and applied here as fractions
@@ -64,8 +65,14 @@ def _shifted_mean(p: Mapping[str, Any], m: str) -> float | None:
     return sum(v[s]["rate"] for s in SHIFTED) / 2 if all(s in v for s in SHIFTED) else None
 
 
-def verdicts(p: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> list[dict[str, Any]]:
-    """The README's hypotheses R1-R6 against pooled cube results `p` (see `pooled`)."""
+WIDE_WEIGHTS = "resnet18_xview_wide_s0"  # the trunk of `pretrain_wide` in results/invariance.json
+
+
+def verdicts(
+    p: Mapping[str, Mapping[str, Mapping[str, Any]]], invariance: Mapping[str, Any] | None = None
+) -> list[dict[str, Any]]:
+    """The README's hypotheses R1-R6 against pooled cube results `p` (see `pooled`), and R7 (added
+    later) against `p` and the invariance diagnostic's results (`results/invariance.json`)."""
 
     def has(*methods: str) -> bool:
         return all(all(s in p.get(m, {}) for s in SHIFTED) for m in methods)
@@ -152,6 +159,35 @@ def verdicts(p: Mapping[str, Mapping[str, Mapping[str, Any]]]) -> list[dict[str,
         add("R6", "supported" if low >= _k(30) else "refuted",
             ", ".join(f"{s} {100 * rate('act+multiview', s):.0f} %" for s in SHIFTED) + " (both >= 50 %)",
             ["act+multiview"])  # fmt: skip
+    # R7: 10x pretraining states -> pooled in-range retrieval on unseen states >= 10 % and
+    # pretrain_wide above pretrain on symmetric + novel; refuted by < 5 % or no policy gain
+    row = ((invariance or {}).get("results") or {}).get(f"{WIDE_WEIGHTS}/pooled")
+    if row is None:
+        add("R7", "not measured", f"needs {WIDE_WEIGHTS} in results/invariance.json "
+            "(python -m experiments.robustness.invariance)", [])  # fmt: skip
+    else:
+        top1 = row["in_range"]["retrieval_top1"]
+        policy = has("act+pretrain", "act+pretrain_wide")
+        more = policy and sum(p["act+pretrain_wide"][s]["successes"] for s in SHIFTED) / sum(
+            p["act+pretrain_wide"][s]["trials"] for s in SHIFTED
+        ) > sum(p["act+pretrain"][s]["successes"] for s in SHIFTED) / sum(
+            p["act+pretrain"][s]["trials"] for s in SHIFTED
+        )
+        if top1 < 0.05 or (policy and not more):
+            v = "refuted"
+        elif top1 >= 0.10 and policy and more:
+            v = "supported"
+        else:
+            v = "neither" if policy else "not measured (policy)"
+        ev = f"pooled in-range retrieval on unseen states {100 * top1:.0f} % (>= 10 %; refuted < 5 %)"
+        if policy:
+            ev += ", shifted successes " + ", ".join(
+                f"{m} {sum(p[m][s]['successes'] for s in SHIFTED)}/{sum(p[m][s]['trials'] for s in SHIFTED)}"
+                for m in ("act+pretrain", "act+pretrain_wide")
+            )
+        else:
+            ev += "; act+pretrain_wide not trained yet"
+        add("R7", v, ev, ["act+pretrain_wide"] if policy else [])
     return out
 
 
@@ -350,7 +386,8 @@ def report(sweeps: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
     table = build_table(dirs, out, layout="robustness")
     cells = [c for c in load_cells(dirs) if method_of(c) in {r["method"] for r in table["rows"]}]
     p = pooled(table["rows"])
-    vs = verdicts(p)
+    inv_file = out / "invariance.json"  # python -m experiments.robustness.invariance writes it there
+    vs = verdicts(p, json.loads(inv_file.read_text()) if inv_file.exists() else None)
     two = best_two(p)
     grid = grid_curves(cells)
     if grid:
