@@ -20,8 +20,10 @@ flattened, 512 x 3 x 4) and their spatial mean (the pooled vector the pretrainin
 
 And, for each weights file, the same retrieval on the states the trunk was pretrained on: the first
 `--train-episodes` episodes of its own renders, re-rendered identically from its config (render
-seed and settings in `<file>.json`), one camera of a pair against the other. High there and near
-chance on unseen states means the invariance was memorised, not learnt.
+seed and settings in `<file>.json`), one camera of a pair against the other, once as trained and
+once with the per-state lighting and table colour held at their defaults (same states, same
+cameras). High as trained and near chance with the appearance fixed means the objective was solved
+through the appearance the two cameras of a state share, not through the scene's geometry.
 
 Test-view renders are only measured, never fitted on. Writes results/invariance.{json,md}.
 """
@@ -190,11 +192,17 @@ def own_states(weights: str, episodes: int) -> dict[str, Any]:
     meta = json.loads(Path(weights).with_suffix(".json").read_text())
     r = {**meta["config"]["render"], "episodes": episodes, "seed": meta["config"]["seed"]}
     imgs, _ = render_pairs(r, progress=False)  # (N, 2, H, W, 3): the run's first N states, both cameras
+    # the same states and cameras with the per-state lighting and table colour held at their defaults
+    # (the generator draws the same numbers, so only the appearance changes): can the trunk match
+    # the geometry, or only the appearance both cameras of a state share?
+    fixed = {**r, "light_scale": [1.0, 1.0], "light_jitter": 0.0, "table_scale": [1.0, 1.0]}
+    imgs_fixed, _ = render_pairs(fixed, progress=False)
     out: dict[str, Any] = {"states": int(len(imgs))}
     for tname, w in (("random-init", None), (Path(weights).stem, weights)):
-        a, b = trunk_features(w, imgs[:, 0]), trunk_features(w, imgs[:, 1])
-        for form, fa, fb in (("tokens", a, b), ("pooled", a.mean(axis=(2, 3)), b.mean(axis=(2, 3)))):
-            out[f"{tname}/{form}"] = retrieval_top1(*_standardise(fa, fb))
+        for tag, ims in (("", imgs), (" (default lighting + table)", imgs_fixed)):
+            a, b = trunk_features(w, ims[:, 0]), trunk_features(w, ims[:, 1])
+            for form, fa, fb in (("tokens", a, b), ("pooled", a.mean(axis=(2, 3)), b.mean(axis=(2, 3)))):
+                out[f"{tname}/{form}{tag}"] = retrieval_top1(*_standardise(fa, fb))
     return out
 
 
