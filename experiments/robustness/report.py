@@ -168,11 +168,13 @@ def verdicts(
     else:
         top1 = row["in_range"]["retrieval_top1"]
         policy = has("act+pretrain", "act+pretrain_wide")
-        more = policy and sum(p["act+pretrain_wide"][s]["successes"] for s in SHIFTED) / sum(
-            p["act+pretrain_wide"][s]["trials"] for s in SHIFTED
-        ) > sum(p["act+pretrain"][s]["successes"] for s in SHIFTED) / sum(
-            p["act+pretrain"][s]["trials"] for s in SHIFTED
-        )
+
+        def shifted(m: str) -> tuple[int, int]:  # successes, trials over symmetric + novel
+            return sum(p[m][s]["successes"] for s in SHIFTED), sum(p[m][s]["trials"] for s in SHIFTED)
+
+        if policy:
+            (k0, n0), (k1, n1) = shifted("act+pretrain"), shifted("act+pretrain_wide")
+        more = policy and k1 / n1 > k0 / n0
         if top1 < 0.05 or (policy and not more):
             v = "refuted"
         elif top1 >= 0.10 and policy and more:
@@ -180,13 +182,8 @@ def verdicts(
         else:
             v = "neither" if policy else "not measured (policy)"
         ev = f"pooled in-range retrieval on unseen states {100 * top1:.0f} % (>= 10 %; refuted < 5 %)"
-        if policy:
-            ev += ", shifted successes " + ", ".join(
-                f"{m} {sum(p[m][s]['successes'] for s in SHIFTED)}/{sum(p[m][s]['trials'] for s in SHIFTED)}"
-                for m in ("act+pretrain", "act+pretrain_wide")
-            )
-        else:
-            ev += "; act+pretrain_wide not trained yet"
+        ev += (f", shifted successes act+pretrain {k0}/{n0}, act+pretrain_wide {k1}/{n1}" if policy
+               else "; act+pretrain_wide not trained yet")  # fmt: skip
         add("R7", v, ev, ["act+pretrain_wide"] if policy else [])
     return out
 
