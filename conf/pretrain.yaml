@@ -30,6 +30,7 @@ render:
     fovy: 78
   test_views: [symmetric, novel]   # never within min_test_separation_deg of these (right, top)
   min_test_separation_deg: 15
+  appearance: state         # lighting + table colour drawn per `state` (both cameras share it) or per `view`
   light_scale: [0.6, 1.3]
   light_jitter: 0.3
   table_scale: [0.6, 1.4]

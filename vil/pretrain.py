@@ -5,7 +5,8 @@ an exocentric backbone (robustness mechanism `pretrain`, experiments/robustness/
    every `render.every` steps, each seen by `render.views` random cameras (azimuth, elevation,
    distance, target jitter, roll) that keep at least `render.min_test_separation_deg` from every test
    view (`right`, `top`: refused otherwise) and see the table; lighting and table colour are
-   randomised per state.
+   randomised per state (`render.appearance=state`) or per camera (`render.appearance=view`: then the
+   two positives share only the scene, not an appearance the objective could match instead).
 2. Objective: cross-view InfoNCE (SimCLR's NT-Xent with a 2-layer projection head on the pooled
    layer4 features): two cameras looking at the same state are positives, other states negatives;
    colour jitter and shifts on top.
@@ -30,7 +31,9 @@ from omegaconf import DictConfig
 
 from vil.config import ensure_render_backend, to_dict
 
-__all__ = ["random_views", "render_pairs", "pretrain"]
+__all__ = ["APPEARANCE", "random_views", "render_pairs", "pretrain"]
+
+APPEARANCE = ("state", "view")  # what shares one draw of lighting + table colour (render.appearance)
 
 
 def random_views(
@@ -75,6 +78,9 @@ def render_pairs(cfg: dict[str, Any], progress: bool = True) -> tuple[np.ndarray
     from vil.sim.viewpoints import viewpoint_from_config
 
     r = cfg
+    appearance = r.get("appearance", "state")  # runs recorded before the option drew per state
+    if appearance not in APPEARANCE:
+        raise ValueError(f"render.appearance={appearance!r}: valid choices are {', '.join(APPEARANCE)}")
     rng = np.random.default_rng(int(r["seed"]))
     env = AlohaEnv(r["task"], height=int(r["height"]), width=int(r["width"]), viewpoints={"pre": viewpoint_from_config(
         {"name": "pre", "position": [-0.2, 0.0, 0.6], "target": [0.0, 0.6, 0.0]})})  # fmt: skip
@@ -84,17 +90,20 @@ def render_pairs(cfg: dict[str, Any], progress: bool = True) -> tuple[np.ndarray
     light0 = (m.light_diffuse.copy(), m.light_pos.copy())
     rgba0 = m.geom_rgba[table].copy()
     states, cams = [], []
+
+    def draw_appearance() -> None:
+        m.light_diffuse[:] = light0[0] * rng.uniform(*r["light_scale"])
+        m.light_pos[:] = light0[1] + rng.uniform(-1, 1, light0[1].shape) * r["light_jitter"]
+        m.geom_rgba[table, :3] = np.clip(rgba0[:, :3] * rng.uniform(*r["table_scale"], size=3), 0, 1)
+
     try:
         for e in tqdm(range(int(r["episodes"])), desc="pretraining renders", disable=not progress):
             actions, pose, _ = ee_joint_trajectory(ee, int(r["seed_offset"]) + e, env.task.episode_len)
             env.reset(object_pose=pose)
             for t in range(len(actions)):
                 if t % int(r["every"]) == 0:
-                    m.light_diffuse[:] = light0[0] * rng.uniform(*r["light_scale"])
-                    m.light_pos[:] = light0[1] + rng.uniform(-1, 1, light0[1].shape) * r["light_jitter"]
-                    m.geom_rgba[table, :3] = np.clip(
-                        rgba0[:, :3] * rng.uniform(*r["table_scale"], size=3), 0, 1
-                    )
+                    if appearance == "state":
+                        draw_appearance()
                     views = []
                     while len(views) < int(r["views"]):
                         vp_cfg = random_views(
@@ -104,6 +113,8 @@ def render_pairs(cfg: dict[str, Any], progress: bool = True) -> tuple[np.ndarray
                             env.set_viewpoint("pre", viewpoint_from_config(vp_cfg))
                         except ViewpointError:
                             continue
+                        if appearance == "view":
+                            draw_appearance()
                         import mujoco
 
                         mujoco.mj_forward(m, env.data)

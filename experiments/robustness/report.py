@@ -36,7 +36,12 @@ from vil.table import MECHANISMS, build_table, load_cells, method_of
 
 PROTOCOL_TRIALS = 60  # 3 training seeds x 20 trials per view
 ZERO_SHOT = tuple(f"act+{m}" for m in MECHANISMS if m != "multiview")  # multiview sees more views
-DIVERSITY = ("act+multiview", "act+pretrain", "act+pretrain_wide")  # R2: view diversity in training
+DIVERSITY = (
+    "act+multiview",
+    "act+pretrain",
+    "act+pretrain_wide",
+    "act+pretrain_appearance",
+)  # R2: view diversity in training
 NO_DIVERSITY = ("act+augment", "act+plucker", "act+view_stable")
 SHIFTED = ("symmetric", "novel")
 

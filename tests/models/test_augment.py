@@ -129,3 +129,27 @@ def test_interrupted_pretraining_resumes_to_the_uninterrupted_weights(tmp_path, 
     a, b = torch.load(tmp_path / "whole.pt", weights_only=True), torch.load(out, weights_only=True)
     assert a.keys() == b.keys() and all(torch.allclose(a[k].float(), b[k].float(), atol=1e-6) for k in a)
     assert not ckpt.exists() and not renders.exists()  # cleaned up once the weights are written
+
+
+def test_per_view_appearance_gives_each_camera_of_a_state_its_own_lighting_and_table_colour():
+    """`render.appearance=view` removes the shortcut `experiments/robustness/invariance.py` found
+    (positives matched through the lighting / table colour their two cameras shared): with one fixed
+    camera, a state's two renders are identical per state and differ per view; a bad value is refused."""
+    import numpy as np
+    from omegaconf import OmegaConf
+
+    from vil.config import CONF_DIR
+    from vil.pretrain import render_pairs
+
+    r = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "pretrain.yaml").render)
+    fixed_camera = {"azimuth": [-20, -20], "elevation": [45, 45], "distance": [0.9, 0.9],
+                    "target_jitter": [0, 0, 0], "roll": 0, "fovy": 78}  # fmt: skip
+    r.update(seed=0, episodes=1, every=200, height=48, width=64, cameras=fixed_camera)
+    per_state, _ = render_pairs({**r, "appearance": "state"}, progress=False)
+    per_view, _ = render_pairs({**r, "appearance": "view"}, progress=False)
+    assert per_state.shape == per_view.shape == (2, 2, 48, 64, 3)
+    gap = lambda x: np.abs(x[:, 0].astype(int) - x[:, 1].astype(int)).mean((1, 2, 3))  # noqa: E731
+    assert gap(per_state).max() == 0  # same camera, same lighting: the same image
+    assert gap(per_view).min() > 2.0  # same camera, own lighting and table colour: visibly different
+    with pytest.raises(ValueError, match=r"render.appearance='camera'.*state, view"):
+        render_pairs({**r, "appearance": "camera"}, progress=False)
