@@ -45,7 +45,7 @@ def test_thresholds_follow_the_preregistration_at_their_edges():
 def test_r1_counts_only_zero_shot_mechanisms_and_r2_compares_groups():
     # multiview at 60/60 does not refute R1: it is not zero-shot
     v = _v(_p(act=(60, 27, 0), act__multiview=(60, 60, 60), act__plucker=(60, 47, 60)))
-    assert v["R1"]["verdict"] == "supported so far" and "1 of 6" in v["R1"]["evidence"]
+    assert v["R1"]["verdict"] == "supported so far" and "1 of 7" in v["R1"]["evidence"]
     assert v["R2"]["verdict"] == "supported"  # multiview (diversity) beats plucker
     v = _v(_p(act__plucker=(60, 48, 50), act__pretrain=(60, 10, 10)))
     assert v["R1"]["verdict"] == "refuted" and v["R2"]["verdict"] == "refuted"
@@ -153,3 +153,14 @@ def test_r7_reads_the_invariance_retrieval_and_the_policy_against_pretrain():
     # invariance without a policy gain refutes the second half
     same = _p(act=(60, 37, 11), act__pretrain=(58, 4, 0), act__pretrain_wide=(60, 4, 0))
     assert r7(same, inv(0.5))["verdict"] == "refuted"
+
+
+def test_r8_is_answered_from_its_own_trunk_and_policy_independently_of_r7():
+    inv = {"results": {"resnet18_xview_wide_s0/pooled": {"in_range": {"retrieval_top1": 0.0}},
+                       "resnet18_xview_appearance_s0/pooled": {"in_range": {"retrieval_top1": 0.2}}}}  # fmt: skip
+    p = _p(act=(60, 37, 11), act__pretrain=(58, 4, 0), act__pretrain_appearance=(19, 10, 5))
+    v = {x["hypothesis"]: x for x in verdicts(p, inv)}
+    assert v["R7"]["verdict"] == "refuted" and v["R8"]["verdict"] == "supported"
+    assert "act+pretrain 4/120, act+pretrain_appearance 15/120" in v["R8"]["evidence"]
+    worse = _p(act=(60, 37, 11), act__pretrain=(58, 4, 0), act__pretrain_appearance=(20, 1, 0))
+    assert {x["hypothesis"]: x for x in verdicts(worse, inv)}["R8"]["verdict"] == "refuted"

@@ -15,7 +15,7 @@ already trained there, the Table I sweep of the same preset). Writes into `--out
   (training samples/s, feature set-up and wall time per cell: medians and ranges over cells, and the
   samples/s ratio to `act`'s cells of the same task); `make bench` reports the same beside its
   synthetic figures;
-- verdicts.md / verdicts.json: the pre-registered hypotheses R1-R6 of README.md (and R7, added
+- verdicts.md / verdicts.json: the pre-registered hypotheses R1-R6 of README.md (and R7-R8, added
   later, which also reads `<out>/invariance.json` from experiments.robustness.invariance) answered
   from the pooled cube trials, each `supported`, `refuted`, `neither` (between the two thresholds) or
   `not measured`, and `provisional` while a cell has fewer than the protocol's 60 trials.
@@ -70,13 +70,18 @@ def _shifted_mean(p: Mapping[str, Any], m: str) -> float | None:
     return sum(v[s]["rate"] for s in SHIFTED) / 2 if all(s in v for s in SHIFTED) else None
 
 
-WIDE_WEIGHTS = "resnet18_xview_wide_s0"  # the trunk of `pretrain_wide` in results/invariance.json
+# pretraining variants added after the pre-registration: hypothesis, mechanism, its trunk's name in
+# results/invariance.json
+PRETRAIN_VARIANTS = (
+    ("R7", "pretrain_wide", "resnet18_xview_wide_s0"),
+    ("R8", "pretrain_appearance", "resnet18_xview_appearance_s0"),
+)
 
 
 def verdicts(
     p: Mapping[str, Mapping[str, Mapping[str, Any]]], invariance: Mapping[str, Any] | None = None
 ) -> list[dict[str, Any]]:
-    """The README's hypotheses R1-R6 against pooled cube results `p` (see `pooled`), and R7 (added
+    """The README's hypotheses R1-R6 against pooled cube results `p` (see `pooled`), and R7-R8 (added
     later) against `p` and the invariance diagnostic's results (`results/invariance.json`)."""
 
     def has(*methods: str) -> bool:
@@ -164,21 +169,24 @@ def verdicts(
         add("R6", "supported" if low >= _k(30) else "refuted",
             ", ".join(f"{s} {100 * rate('act+multiview', s):.0f} %" for s in SHIFTED) + " (both >= 50 %)",
             ["act+multiview"])  # fmt: skip
-    # R7: 10x pretraining states -> pooled in-range retrieval on unseen states >= 10 % and
-    # pretrain_wide above pretrain on symmetric + novel; refuted by < 5 % or no policy gain
-    row = ((invariance or {}).get("results") or {}).get(f"{WIDE_WEIGHTS}/pooled")
-    if row is None:
-        add("R7", "not measured", f"needs {WIDE_WEIGHTS} in results/invariance.json "
-            "(python -m experiments.robustness.invariance)", [])  # fmt: skip
-    else:
+
+    # R7 (10x the states) and R8 (appearance per camera): the variant's trunk retrieves unseen states
+    # from in-range cameras at >= 10 % pooled top-1, and its policy beats act+pretrain on symmetric +
+    # novel successes; refuted by < 5 % retrieval or by no policy gain
+    def shifted(m: str) -> tuple[int, int]:  # successes, trials over symmetric + novel
+        return sum(p[m][s]["successes"] for s in SHIFTED), sum(p[m][s]["trials"] for s in SHIFTED)
+
+    for key, mech, weights in PRETRAIN_VARIANTS:
+        row = ((invariance or {}).get("results") or {}).get(f"{weights}/pooled")
+        m = f"act+{mech}"
+        if row is None:
+            add(key, "not measured", f"needs {weights} in results/invariance.json "
+                "(python -m experiments.robustness.invariance)", [])  # fmt: skip
+            continue
         top1 = row["in_range"]["retrieval_top1"]
-        policy = has("act+pretrain", "act+pretrain_wide")
-
-        def shifted(m: str) -> tuple[int, int]:  # successes, trials over symmetric + novel
-            return sum(p[m][s]["successes"] for s in SHIFTED), sum(p[m][s]["trials"] for s in SHIFTED)
-
+        policy = has("act+pretrain", m)
         if policy:
-            (k0, n0), (k1, n1) = shifted("act+pretrain"), shifted("act+pretrain_wide")
+            (k0, n0), (k1, n1) = shifted("act+pretrain"), shifted(m)
         more = policy and k1 / n1 > k0 / n0
         if top1 < 0.05 or (policy and not more):
             v = "refuted"
@@ -187,9 +195,9 @@ def verdicts(
         else:
             v = "neither" if policy else "not measured (policy)"
         ev = f"pooled in-range retrieval on unseen states {100 * top1:.0f} % (>= 10 %; refuted < 5 %)"
-        ev += (f", shifted successes act+pretrain {k0}/{n0}, act+pretrain_wide {k1}/{n1}" if policy
-               else "; act+pretrain_wide not trained yet")  # fmt: skip
-        add("R7", v, ev, ["act+pretrain_wide"] if policy else [])
+        ev += (f", shifted successes act+pretrain {k0}/{n0}, {m} {k1}/{n1}" if policy
+               else f"; {m} not trained yet")  # fmt: skip
+        add(key, v, ev, [m] if policy else [])
     return out
 
 
