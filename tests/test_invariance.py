@@ -75,3 +75,30 @@ def test_own_states_rerender_the_runs_states_and_load_its_weights(tmp_path):
     x = np.random.default_rng(0).integers(0, 255, (2, 96, 128, 3), dtype=np.uint8)
     np.testing.assert_allclose(trunk_features(str(w), x), trunk_features(None, x), atol=1e-5)
     assert np.abs(trunk_features(str(other), x) - trunk_features(None, x)).max() > 1e-2
+
+
+def test_a_rerun_without_an_old_weights_file_keeps_that_trunks_rows_and_says_when_they_were_measured():
+    from experiments.robustness.invariance import carry_over, to_markdown
+
+    row = {v: {"retrieval_top1": 0.5, "probe_cm": 1.0} for v in VIEWS}
+    common = {"episodes": 30, "every": 50, "states": 240, "held_out_states": 80, "chance_top1": 1 / 80,
+              "mean_predictor_cm": 11.7}  # fmt: skip
+    prev = {**common, "date": "2026-12-13 16:04:59",
+            "weights": {"random-init": "r", "old": "old.pt"},
+            "results": {"random-init/pooled": row, "old/pooled": {**row, "same": {"retrieval_top1": 0.9, "probe_cm": 0.4}}},
+            "own_states": {"old": {"states": 80, "old/pooled": 0.92}}}  # fmt: skip
+    new = {**common, "date": "2026-12-14 22:00:00", "weights": {"random-init": "r", "new": "new.pt"},
+           "results": {"random-init/pooled": row, "new/pooled": row}, "own_states": {"new": {"states": 80}}}  # fmt: skip
+    out = carry_over(new, prev)
+    assert set(out["weights"]) == {"random-init", "new", "old"}
+    assert (
+        out["results"]["old/pooled"]["same"]["retrieval_top1"] == 0.9
+    )  # the old run's row, not the new one's
+    assert out["results"]["random-init/pooled"] is row and out["own_states"]["old"]["old/pooled"] == 0.92
+    assert out["carried_over"] == {"old": "2026-12-13 16:04:59"}
+    assert "`old` (2026-12-13 16:04:59)" in to_markdown(out)
+    # measured again later: no longer listed as carried over
+    again = carry_over({**prev, "date": "2026-12-15 09:00:00", "own_states": prev["own_states"]}, out)
+    assert "old" not in again["carried_over"] and again["carried_over"] == {"new": "2026-12-14 22:00:00"}
+    # other states (a different episode count): nothing is carried over
+    assert set(carry_over({**new, "episodes": 10}, prev)["weights"]) == {"random-init", "new"}

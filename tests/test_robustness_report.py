@@ -107,6 +107,23 @@ def test_ablation_rows_pair_each_cells_plain_and_ablated_figures(tmp_path):
     assert "| `act+view_stable` | 0 | left | 20/20 → 1/20 | 18/20 → 1/20 | 20/20 → 1/20 |" in _ablation_md(
         [row]
     )
+    # an archived table JSON brings its ablation rows from the file beside it; the folder's own row wins
+    archived = [{**row, "ablated": {"same": [7, 20]}}, {**row, "seed": 5, "ablated": {"same": [3, 20]}}]
+    (tmp_path / "old.ablation.json").write_text(json.dumps(archived))
+    rows = ablations([tmp_path / "sweep", tmp_path / "old.json"])
+    assert [(r["seed"], r["ablated"]["same"]) for r in rows] == [(0, [1, 20]), (5, [3, 20])]
+
+
+def test_the_committed_archive_alone_reproduces_the_measured_cells_a_fresh_clone_reports(tmp_path):
+    from experiments.robustness.report import ARCHIVE, report
+
+    res = report([tmp_path / "no_sweep_here", ARCHIVE], tmp_path / "out")
+    p = res["pooled"]
+    # act+view_stable, 3 seeds x 20 trials: 60/48/42 as measured on 2026-12-13
+    assert [p["act+view_stable"][v]["successes"] for v in ("same", "symmetric", "novel")] == [60, 48, 42]
+    assert p["act"]["same"]["trials"] == 60 and "act+pretrain_appearance" not in p
+    assert {(r["method"], r["seed"]) for r in res["ablation"]} >= {("act+view_stable", 0), ("act", 1)}
+    assert "act+view_stable" in res["grid"] and (tmp_path / "out" / "grid.png").stat().st_size > 1000
 
 
 def test_cell_costs_take_medians_per_method_and_ratios_to_act_of_the_same_task():

@@ -105,10 +105,12 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     if cfg.task.get("sim", True):
         get_task(cfg.task.name)  # a simulated task must exist (real data, e.g. handheld, need not)
     weights = cfg.get("pretrain_weights")
-    if (cfg.get("mechanism") or {}).get("name") == "pretrain" and weights and not Path(weights).exists():
+    if weights and not Path(weights).exists():  # set only by the pretrain* mechanisms
+        mech = (cfg.get("mechanism") or {}).get("name")
         raise FileNotFoundError(
-            f"mechanism=pretrain: pretrained weights {weights} do not exist; run `python -m vil.pretrain` "
-            "with the same paths first, or set pretrain_weights=<file>"
+            f"mechanism={mech}: pretrained weights {weights} do not exist; run `python -m vil.pretrain` "
+            "with the same paths first (the mechanism's config file gives the command), or set "
+            "pretrain_weights=<file>"
         )
     torch.set_num_threads(int(cfg.threads))
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)

@@ -25,7 +25,9 @@ once with the per-state lighting and table colour held at their defaults (same s
 cameras). High as trained and near chance with the appearance fixed means the objective was solved
 through the appearance the two cameras of a state share, not through the scene's geometry.
 
-Test-view renders are only measured, never fitted on. Writes results/invariance.{json,md}.
+Test-view renders are only measured, never fitted on. Writes results/invariance.{json,md}; a trunk
+that an earlier run there measured on the same states, and that this run was not given (its weights
+file gone from this machine), is carried over with the date it was measured.
 """
 
 from __future__ import annotations
@@ -214,6 +216,15 @@ def to_markdown(res: dict) -> str:
         f"{res['held_out_states']} held out; 96x128; every trunk frozen, init seed 0 where random.",
         f"Retrieval chance {100 * res['chance_top1']:.1f} %; predicting the mean cube position errs "
         f"{res['mean_predictor_cm']:.1f} cm.",
+        *(
+            [
+                "Carried over from earlier runs on the same states (weights no longer on the machine): "
+                + ", ".join(f"`{k}` ({d})" for k, d in res["carried_over"].items())
+                + "."
+            ]
+            if res.get("carried_over")
+            else []
+        ),  # fmt: skip
         "",
         "| trunk / features | retrieval top-1 same→symmetric | same→novel | same→in_range | probe cm: same | symmetric | novel | in_range |",
         "|---|---|---|---|---|---|---|---|",
@@ -257,6 +268,31 @@ def _describe(weights: str | None) -> str:
     return f"{Path(weights).name} (sha256 {hashlib.sha256(Path(weights).read_bytes()).hexdigest()[:12]})"
 
 
+def carry_over(res: dict[str, Any], prev: dict[str, Any] | None) -> dict[str, Any]:
+    """`res` with the trunks an earlier run `prev` measured and this one did not (a weights file that
+    is no longer on this machine) carried over: their result rows, own-state retrievals and
+    descriptions, each listed under `carried_over` with the date it was measured. Only from a run on
+    the same states (episodes, every, state and held-out counts); the random-init trunk is always
+    measured afresh."""
+    same = prev is not None and all(
+        prev.get(k) == res[k] for k in ("episodes", "every", "states", "held_out_states")
+    )
+    if not same:
+        return res
+    out = {**res, "results": dict(res["results"]), "own_states": dict(res.get("own_states", {})),
+           "weights": dict(res["weights"]), "carried_over": dict(prev.get("carried_over", {}))}  # fmt: skip
+    for trunk, desc in prev.get("weights", {}).items():
+        if trunk in res["weights"]:
+            out["carried_over"].pop(trunk, None)  # measured again now
+            continue
+        out["weights"][trunk] = desc
+        out["results"].update({k: v for k, v in prev["results"].items() if k.split("/", 1)[0] == trunk})
+        if trunk in prev.get("own_states", {}):
+            out["own_states"][trunk] = prev["own_states"][trunk]
+        out["carried_over"].setdefault(trunk, prev["date"])
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(prog="python -m experiments.robustness.invariance",
                                  description=__doc__.splitlines()[0])  # fmt: skip
@@ -287,6 +323,8 @@ def main(argv: Sequence[str] | None = None) -> None:
            **measure(states, trunks)}  # fmt: skip
     res["own_states"] = {Path(w).stem: own_states(w, a.train_episodes) for w in trunks.values() if w}
     res["seconds"] = time.perf_counter() - t
+    prev_file = a.out / "invariance.json"
+    res = carry_over(res, json.loads(prev_file.read_text()) if prev_file.is_file() else None)
     a.out.mkdir(parents=True, exist_ok=True)
     for name, text in (("invariance.json", json.dumps(res, indent=1)), ("invariance.md", to_markdown(res))):
         tmp = a.out / f"{name}.partial"

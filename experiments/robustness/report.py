@@ -1,7 +1,8 @@
 """`python -m experiments.robustness.report [SWEEP ...] [--out DIR]`: the robustness study's results.
 
-A pure function of sweep folders (default: the robustness sweep and, for the baselines' cells
-already trained there, the Table I sweep of the same preset). Writes into `--out`
+A pure function of sweep folders and table JSONs (default: the robustness sweep, for the baselines'
+cells already trained there the Table I sweep of the same preset, then archive/robustness_20cells.json,
+the cells trained before on a machine whose folders are gone). Writes into `--out`
 (default experiments/robustness/results/):
 - robustness.md / .csv / .tex / .json / .png: every method (`act`, `vil`, `act+<mechanism>`) x
   same / symmetric / novel, mean ± std over training seeds, Wilson 95 % interval of pooled trials
@@ -34,6 +35,10 @@ from typing import Any
 
 from vil.table import MECHANISMS, build_table, load_cells, method_of
 
+DEFAULT_SWEEPS = ("outputs/sweeps/robustness_quick", "outputs/sweeps/table1_quick")
+# every cell measured before 2026-12-14 (and its ablation rows), kept because the sweep folders of the
+# machine that trained them are gone; a fresh clone's report starts from it
+ARCHIVE = Path(__file__).parent / "archive" / "robustness_20cells.json"
 PROTOCOL_TRIALS = 60  # 3 training seeds x 20 trials per view
 ZERO_SHOT = tuple(f"act+{m}" for m in MECHANISMS if m != "multiview")  # multiview sees more views
 DIVERSITY = (
@@ -301,11 +306,24 @@ def grid_curves(cells: Sequence[Mapping[str, Any]], task: str = "transfer_cube")
 
 def ablations(dirs: Sequence[Path], task: str = "transfer_cube") -> list[dict[str, Any]]:
     """One row per (method, training seed, ablated cameras) of the cells of sweep folders `dirs` that
-    were also evaluated under feature ablation: {view: [successes, n]} plain and ablated."""
-    rows = []
+    were also evaluated under feature ablation: {view: [successes, n]} plain and ablated. A table JSON
+    in `dirs` (an archive of cells whose folders are gone) contributes the rows of the
+    `<stem>.ablation.json` beside it, if any."""
+    rows: list[dict[str, Any]] = []
+    seen: set[tuple] = set()  # (method, seed, ablate): earlier sources win, as in load_cells
+
+    def take(row: dict[str, Any]) -> None:
+        key = (row["method"], row["seed"], row["ablate"])
+        if key not in seen:
+            seen.add(key)
+            rows.append(row)
+
     for d in dirs:
-        if not d.is_dir():
-            continue  # a table JSON keeps no evaluation folders
+        if not d.is_dir():  # a table JSON keeps no evaluation folders; its archived rows lie beside it
+            side = d.with_name(f"{d.stem}.ablation.json")
+            for row in json.loads(side.read_text()) if side.is_file() else []:
+                take(row)
+            continue
         for c in load_cells(d):
             if c.get("status") != "done" or c.get("task") != task:
                 continue
@@ -320,7 +338,7 @@ def ablations(dirs: Sequence[Path], task: str = "transfer_cube") -> list[dict[st
                             r = json.loads(m.read_text())
                             row[key][view] = [r["successes"], r["n"]]
                 if row["ablated"]:
-                    rows.append(row)
+                    take(row)
     return sorted(rows, key=lambda r: (r["method"], r["seed"], r["ablate"]))
 
 
@@ -419,8 +437,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(
         prog="python -m experiments.robustness.report", description=__doc__.splitlines()[0]
     )
-    ap.add_argument("sweeps", nargs="*", default=["outputs/sweeps/robustness_quick", "outputs/sweeps/table1_quick"],
-                    help="sweep folders, merged; earlier ones win for a cell found twice")  # fmt: skip
+    ap.add_argument("sweeps", nargs="*", default=[*DEFAULT_SWEEPS, str(ARCHIVE)],
+                    help="sweep folders or table JSONs, merged; earlier ones win for a cell found twice "
+                         "(default: this machine's sweeps, then the archive of the cells trained before)")  # fmt: skip
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
     a = ap.parse_args(argv)
     res = report(a.sweeps, a.out)
