@@ -64,10 +64,11 @@ reproduce-table: $(STAMP)  ## the main job: collect (reused) -> Table I sweep ->
 robustness: $(STAMP)  ## the robustness study: data (reused) -> pretrain -> sweep -> experiments/robustness/results/
 	$(BIN)/python -m vil.collect -m task=transfer_cube data=scripted,multiview preset=$(PRESET)
 	$(BIN)/python -m vil.pretrain
+	$(BIN)/python -m vil.pretrain render.appearance=view 'out=$${paths.output_dir}/pretrain/resnet18_xview_appearance_s0.pt'
 	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) $(ARGS)
 	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) experiment=vil mechanism=none $(ARGS)
+	$(BIN)/python -m experiments.robustness.invariance --no-progress
 	$(BIN)/python -m experiments.robustness.report outputs/sweeps/robustness_$(PRESET) outputs/sweeps/table1_$(PRESET)
-	$(BIN)/python -m experiments.robustness.invariance
 
 clean:  ## remove caches and outputs (keeps .venv and data/)
 	rm -rf outputs multirun .pytest_cache .ruff_cache

@@ -124,12 +124,13 @@ def test_robustness_sweep_labels_mechanisms_and_reports_verdicts(sweep_root, tmp
     from experiments.robustness.report import report
 
     out = tmp_path / "out"
-    _cli("mechanism=none,plucker,pretrain", "seed=0", f"paths.output_dir={out}", sweep="robustness",
+    _cli("mechanism=none,plucker,pretrain,pretrain_appearance", "seed=0", f"paths.output_dir={out}", sweep="robustness",
          root=sweep_root)  # fmt: skip
     sweep = out / "sweeps" / "robustness_smoke"
     res = {c.parent.name: json.loads(c.read_text()) for c in sweep.glob("*/result.json")}
     assert set(res) == {
-        f"experiment=act,mechanism={m},seed=0,task=transfer_cube" for m in ("none", "plucker", "pretrain")
+        f"experiment=act,mechanism={m},seed=0,task=transfer_cube"
+        for m in ("none", "plucker", "pretrain", "pretrain_appearance")
     }
     plucker = res["experiment=act,mechanism=plucker,seed=0,task=transfer_cube"]
     assert (
@@ -139,6 +140,8 @@ def test_robustness_sweep_labels_mechanisms_and_reports_verdicts(sweep_root, tmp
     )
     failed = res["experiment=act,mechanism=pretrain,seed=0,task=transfer_cube"]
     assert failed["status"] == "failed" and "python -m vil.pretrain" in failed["error"]
+    failed = res["experiment=act,mechanism=pretrain_appearance,seed=0,task=transfer_cube"]
+    assert failed["status"] == "failed" and "mechanism=pretrain_appearance" in failed["error"]
     # the sweep's callback wrote the robustness layout; the report adds the verdicts
     rows = {(r["method"], r["view"]): r for r in json.loads((sweep / "robustness.json").read_text())["rows"]}
     assert rows[("act+plucker", "novel")]["status"] == "ok" and rows[("act+plucker", "novel")]["trials"] == 2

@@ -22,7 +22,7 @@ hydra:
   sweeper:
     params:
       experiment: act
-      mechanism: none,augment,plucker,view_stable,pretrain,multiview,arm_removal
+      mechanism: none,augment,plucker,view_stable,pretrain,pretrain_appearance,multiview,arm_removal
       task: transfer_cube
       seed: 0,1,2
   callbacks:
