@@ -181,3 +181,18 @@ def test_r8_is_answered_from_its_own_trunk_and_policy_independently_of_r7():
     assert "act+pretrain 4/120, act+pretrain_appearance 15/120" in v["R8"]["evidence"]
     worse = _p(act=(60, 37, 11), act__pretrain=(58, 4, 0), act__pretrain_appearance=(20, 1, 0))
     assert {x["hypothesis"]: x for x in verdicts(worse, inv)}["R8"]["verdict"] == "refuted"
+
+
+def test_the_mechanism_bench_reports_the_archived_cells_when_this_machine_has_none(tmp_path):
+    from experiments.bench.mechanism_bench import measured_in_cells
+    from experiments.robustness.report import ARCHIVE
+
+    res = measured_in_cells([tmp_path / "no_sweep", ARCHIVE], {"plucker": {"samples_per_s": 43.5}})
+    plucker = res["mechanisms"]["plucker"]
+    assert plucker["cells"] == 3 and plucker["seeds"] == [0, 1, 2]
+    assert abs(plucker["bench_over_cells"] - 43.5 / plucker["samples_per_s"]["median"]) < 1e-9
+    assert res["sweeps"] == [ARCHIVE.name]
+    assert (
+        res["mechanisms"]["view_stable"]["cells"] == 3
+    )  # the cube's seeds; its insertion cell is not counted
+    assert "note" in measured_in_cells([tmp_path / "no_sweep"], {})

@@ -15,7 +15,8 @@ Figures, all at the quick preset (96x128, random-init backbones, 2 threads), sid
 - `multiview`: the extra data cost is one more recorded camera stream per extra training view (the
   collection figures in sim.json), nothing at training or inference time;
 - beside these short synthetic figures, what the robustness sweep's cells really cost where they have
-  been trained (`--cells`, default outputs/sweeps/robustness_quick: training samples/s, feature
+  been trained (`--cells`, default outputs/sweeps/robustness_quick and then the robustness archive of
+  cells trained on earlier machines: training samples/s, feature
   set-up and wall time per cell, from each cell's result.json) and the bench-to-cell ratio of each
   mechanism's samples/s. A 5-step median has read low against full runs; plan with the cells' figures
   where they exist.
@@ -29,11 +30,13 @@ import os
 import statistics
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
 
 from experiments.bench.train_bench import _batch, _cfg, _policy, samples_per_s
+from experiments.robustness.report import ARCHIVE, DEFAULT_SWEEPS
 
 OUT = Path(__file__).resolve().parent / "mechanism.json"
 EXO = "left"  # the training view's exocentric camera
@@ -199,16 +202,20 @@ def _name_of(method: str) -> str:
     return f"{method} (none)" if "+" not in method else method.split("+", 1)[1]
 
 
-def measured_in_cells(sweep: Path, bench: dict) -> dict:
+def measured_in_cells(sweeps: Sequence[Path], bench: dict) -> dict:
     """The cells' own training figures (experiments.robustness.report.cell_costs) for the cube, each
-    with the ratio of this run's synthetic samples/s to the cells' median."""
+    with the ratio of this run's synthetic samples/s to the cells' median. `sweeps`: sweep folders or
+    table JSONs (the robustness archive), merged as the report merges them; missing ones are skipped."""
     from experiments.robustness.report import cell_costs
     from vil.table import load_cells
 
-    if not sweep.is_dir():
-        return {"note": f"no trained cells in {sweep}: run the robustness sweep to measure them"}
+    found = [Path(d) for d in sweeps if Path(d).is_dir() or Path(d).is_file()]
+    if not found:
+        return {
+            "note": f"no trained cells in {[str(d) for d in sweeps]}: run the robustness sweep to measure them"
+        }
     out = {}
-    for key, row in cell_costs(load_cells(sweep)).items():
+    for key, row in cell_costs(load_cells(found)).items():
         task, method = key.split("/", 1)
         if task != "transfer_cube":
             continue
@@ -216,7 +223,7 @@ def measured_in_cells(sweep: Path, bench: dict) -> dict:
         if b is not None:
             row = {**row, "bench_over_cells": b["samples_per_s"] / row["samples_per_s"]["median"]}
         out[_name_of(method)] = row
-    return {"sweep": str(sweep), "task": "transfer_cube", "mechanisms": out}
+    return {"sweeps": [d.name for d in found], "task": "transfer_cube", "mechanisms": out}
 
 
 def main() -> None:
@@ -224,8 +231,9 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--pretrain-steps", type=int, default=6)
     ap.add_argument("--out", type=Path, default=OUT)
-    ap.add_argument("--cells", type=Path, default=Path("outputs/sweeps/robustness_quick"),
-                    help="the robustness sweep whose trained cells are reported beside the bench")  # fmt: skip
+    ap.add_argument("--cells", type=Path, nargs="*", default=[Path(DEFAULT_SWEEPS[0]), ARCHIVE],
+                    help="the robustness sweep(s) or archived table JSONs whose trained cells are reported "
+                         "beside the bench (default: this machine's sweep, then the archive)")  # fmt: skip
     ap.add_argument("--cells-only", action="store_true",
                     help="refresh only the cells' section of an existing --out (the synthetic figures keep their date)")  # fmt: skip
     args = ap.parse_args()
