@@ -121,7 +121,12 @@ def test_the_committed_archive_alone_reproduces_the_measured_cells_a_fresh_clone
     p = res["pooled"]
     # act+view_stable, 3 seeds x 20 trials: 60/48/42 as measured on 2026-12-13
     assert [p["act+view_stable"][v]["successes"] for v in ("same", "symmetric", "novel")] == [60, 48, 42]
-    assert p["act"]["same"]["trials"] == 60 and "act+pretrain_appearance" not in p
+    assert p["act"]["same"]["trials"] == 60
+    assert [p["act+pretrain_appearance"][v]["successes"] for v in ("same", "symmetric", "novel")] == [
+        20,
+        0,
+        0,
+    ]
     assert {(r["method"], r["seed"]) for r in res["ablation"]} >= {("act+view_stable", 0), ("act", 1)}
     assert "act+view_stable" in res["grid"] and (tmp_path / "out" / "grid.png").stat().st_size > 1000
 
@@ -196,3 +201,28 @@ def test_the_mechanism_bench_reports_the_archived_cells_when_this_machine_has_no
         res["mechanisms"]["view_stable"]["cells"] == 3
     )  # the cube's seeds; its insertion cell is not counted
     assert "note" in measured_in_cells([tmp_path / "no_sweep"], {})
+
+
+def test_update_archive_writes_the_merged_cells_and_refuses_to_drop_archived_ones(tmp_path):
+    import shutil
+
+    from experiments.robustness.report import ARCHIVE, report, update_archive
+    from vil.table import load_cells
+
+    arch = tmp_path / "archive" / "cells.json"
+    arch.parent.mkdir()
+    shutil.copy(ARCHIVE, arch)
+    shutil.copy(ARCHIVE.with_name(f"{ARCHIVE.stem}.ablation.json"), arch.with_name("cells.ablation.json"))
+    n = len(load_cells(arch))
+    report([arch], tmp_path / "out")
+    update_archive(tmp_path / "out", arch)  # the same cells: rewritten, nothing lost
+    assert len(load_cells(arch)) == n and json.loads(arch.with_name("cells.ablation.json").read_text())
+    # a report that did not read the archive would drop its cells: refused, archive unchanged
+    sweep = tmp_path / "sweep" / "experiment=act,mechanism=plucker,seed=7,task=transfer_cube"
+    sweep.mkdir(parents=True)
+    (sweep / "result.json").write_text(json.dumps({"status": "failed", "experiment": "act", "mechanism": "plucker",
+                                                   "task": "transfer_cube", "seed": 7, "error": "x"}))  # fmt: skip
+    report([tmp_path / "sweep"], tmp_path / "out2")
+    with pytest.raises(ValueError, match="would drop archived cells"):
+        update_archive(tmp_path / "out2", arch)
+    assert len(load_cells(arch)) == n

@@ -1,8 +1,9 @@
 """`python -m experiments.robustness.report [SWEEP ...] [--out DIR]`: the robustness study's results.
 
 A pure function of sweep folders and table JSONs (default: the robustness sweep, for the baselines'
-cells already trained there the Table I sweep of the same preset, then archive/robustness_20cells.json,
-the cells trained before on a machine whose folders are gone). Writes into `--out`
+cells already trained there the Table I sweep of the same preset, then archive/robustness_cells.json,
+the cells trained before on machines whose folders are gone; `--update-archive` writes the merged
+cells back there). Writes into `--out`
 (default experiments/robustness/results/):
 - robustness.md / .csv / .tex / .json / .png: every method (`act`, `vil`, `act+<mechanism>`) x
   same / symmetric / novel, mean ± std over training seeds, Wilson 95 % interval of pooled trials
@@ -36,9 +37,9 @@ from typing import Any
 from vil.table import MECHANISMS, build_table, load_cells, method_of
 
 DEFAULT_SWEEPS = ("outputs/sweeps/robustness_quick", "outputs/sweeps/table1_quick")
-# every cell measured before 2026-12-14 (and its ablation rows), kept because the sweep folders of the
-# machine that trained them are gone; a fresh clone's report starts from it
-ARCHIVE = Path(__file__).parent / "archive" / "robustness_20cells.json"
+# every cell measured so far (and its ablation rows), kept because the sweep folders of the machines
+# that trained them are gone; a fresh clone's report starts from it (`--update-archive` refreshes it)
+ARCHIVE = Path(__file__).parent / "archive" / "robustness_cells.json"
 PROTOCOL_TRIALS = 60  # 3 training seeds x 20 trials per view
 ZERO_SHOT = tuple(f"act+{m}" for m in MECHANISMS if m != "multiview")  # multiview sees more views
 DIVERSITY = (
@@ -433,6 +434,24 @@ def report(sweeps: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
             "costs": costs, "out": str(out)}  # fmt: skip
 
 
+def update_archive(out: Path, archive: Path) -> None:
+    """Copy the report's merged table JSON (every cell's record) and ablation rows from `out` to the
+    archive, atomically; refuses to shrink it (a cell in the archive but not in the report means the
+    archive was not among the report's sources)."""
+    from vil.table import _atomic
+
+    new = json.loads((out / "robustness.json").read_text())
+    if archive.is_file():
+        key = lambda c: (method_of(c), c["task"], c["seed"])  # noqa: E731
+        lost = {key(c) for c in load_cells(archive)} - {key(c) for c in load_cells(out / "robustness.json")}
+        if lost:
+            raise ValueError(f"--update-archive would drop archived cells {sorted(lost)}: include {archive} "
+                             "among the report's sources")  # fmt: skip
+    archive.parent.mkdir(parents=True, exist_ok=True)
+    _atomic(archive, json.dumps(new, indent=1))
+    _atomic(archive.with_name(f"{archive.stem}.ablation.json"), (out / "ablation.json").read_text())
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(
         prog="python -m experiments.robustness.report", description=__doc__.splitlines()[0]
@@ -441,8 +460,13 @@ def main(argv: Sequence[str] | None = None) -> None:
                     help="sweep folders or table JSONs, merged; earlier ones win for a cell found twice "
                          "(default: this machine's sweeps, then the archive of the cells trained before)")  # fmt: skip
     ap.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    ap.add_argument("--update-archive", action="store_true",
+                    help=f"write the merged cells and ablation rows to {ARCHIVE.name} (+ .ablation.json), so that "
+                         "cells of this machine's sweeps outlive it")  # fmt: skip
     a = ap.parse_args(argv)
     res = report(a.sweeps, a.out)
+    if a.update_archive:
+        update_archive(Path(res["out"]), ARCHIVE)
     print(Path(res["out"], "verdicts.md").read_text())
 
 
