@@ -209,7 +209,7 @@ def measured_in_cells(sweeps: Sequence[Path], bench: dict) -> dict:
     from experiments.robustness.report import cell_costs
     from vil.table import load_cells
 
-    found = [Path(d) for d in sweeps if Path(d).is_dir() or Path(d).is_file()]
+    found = [Path(d) for d in sweeps if Path(d).exists()]
     if not found:
         return {
             "note": f"no trained cells in {[str(d) for d in sweeps]}: run the robustness sweep to measure them"

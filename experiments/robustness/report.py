@@ -440,15 +440,15 @@ def update_archive(out: Path, archive: Path) -> None:
     archive was not among the report's sources)."""
     from vil.table import _atomic
 
-    new = json.loads((out / "robustness.json").read_text())
+    merged = out / "robustness.json"
     if archive.is_file():
         key = lambda c: (method_of(c), c["task"], c["seed"])  # noqa: E731
-        lost = {key(c) for c in load_cells(archive)} - {key(c) for c in load_cells(out / "robustness.json")}
+        lost = {key(c) for c in load_cells(archive)} - {key(c) for c in load_cells(merged)}
         if lost:
             raise ValueError(f"--update-archive would drop archived cells {sorted(lost)}: include {archive} "
                              "among the report's sources")  # fmt: skip
     archive.parent.mkdir(parents=True, exist_ok=True)
-    _atomic(archive, json.dumps(new, indent=1))
+    _atomic(archive, merged.read_text())
     _atomic(archive.with_name(f"{archive.stem}.ablation.json"), (out / "ablation.json").read_text())
 
 
