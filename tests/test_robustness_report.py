@@ -40,6 +40,11 @@ def test_thresholds_follow_the_preregistration_at_their_edges():
     # R6 needs 30/60 on both shifted views
     assert _v(_p(act__multiview=(60, 30, 30)))["R6"]["verdict"] == "supported"
     assert _v(_p(act__multiview=(60, 60, 29)))["R6"]["verdict"] == "refuted"
+    # R10 needs +12/60 on both shifted views; below +6/60 on either refutes it
+    assert _v(_p(act=act, act__arm_removal=(60, 39, 12)))["R10"]["verdict"] == "supported"
+    assert _v(_p(act=act, act__arm_removal=(60, 60, 11)))["R10"]["verdict"] == "neither"
+    assert _v(_p(act=act, act__arm_removal=(60, 60, 5)))["R10"]["verdict"] == "refuted"
+    assert _v(_p(act=act))["R10"]["verdict"] == "not measured"
 
 
 def test_r1_counts_only_zero_shot_mechanisms_and_r2_compares_groups():
@@ -217,6 +222,11 @@ def test_update_archive_writes_the_merged_cells_and_refuses_to_drop_archived_one
     report([arch], tmp_path / "out")
     update_archive(tmp_path / "out", arch)  # the same cells: rewritten, nothing lost
     assert len(load_cells(arch)) == n and json.loads(arch.with_name("cells.ablation.json").read_text())
+    # and again: a fixed point (each round used to prefix every cell_dir with the archive's name)
+    first = arch.read_text()
+    report([arch], tmp_path / "out")
+    update_archive(tmp_path / "out", arch)
+    assert arch.read_text() == first
     # a report that did not read the archive would drop its cells: refused, archive unchanged
     sweep = tmp_path / "sweep" / "experiment=act,mechanism=plucker,seed=7,task=transfer_cube"
     sweep.mkdir(parents=True)

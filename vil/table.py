@@ -139,7 +139,8 @@ def _cells_of_table_json(path: Path) -> list[dict[str, Any]]:
                     max_steps=int(said["steps"]),
                     weights_in_table=said["weights"].split("; "),
                 )
-        c["cell_dir"] = f"{path.name}/{c['cell_dir']}"
+        if not c["cell_dir"].startswith(f"{path.name}/"):  # an archive rewritten from its own report
+            c["cell_dir"] = f"{path.name}/{c['cell_dir']}"
         cells.append(c)
     return cells
 

@@ -17,8 +17,8 @@ cells back there). Writes into `--out`
   (training samples/s, feature set-up and wall time per cell: medians and ranges over cells, and the
   samples/s ratio to `act`'s cells of the same task); `make bench` reports the same beside its
   synthetic figures;
-- verdicts.md / verdicts.json: the pre-registered hypotheses R1-R6 of README.md (and R7-R8, added
-  later, which also reads `<out>/invariance.json` from experiments.robustness.invariance) answered
+- verdicts.md / verdicts.json: the pre-registered hypotheses R1-R6 of README.md (and R7, R8 and R10,
+  added later; R7-R8 also read `<out>/invariance.json` from experiments.robustness.invariance) answered
   from the pooled cube trials, each `supported`, `refuted`, `neither` (between the two thresholds) or
   `not measured`, and `provisional` while a cell has fewer than the protocol's 60 trials.
 
@@ -87,8 +87,8 @@ PRETRAIN_VARIANTS = (
 def verdicts(
     p: Mapping[str, Mapping[str, Mapping[str, Any]]], invariance: Mapping[str, Any] | None = None
 ) -> list[dict[str, Any]]:
-    """The README's hypotheses R1-R6 against pooled cube results `p` (see `pooled`), and R7-R8 (added
-    later) against `p` and the invariance diagnostic's results (`results/invariance.json`)."""
+    """The README's hypotheses R1-R6 and R10 against pooled cube results `p` (see `pooled`), and R7-R8
+    (added later) against `p` and the invariance diagnostic's results (`results/invariance.json`)."""
 
     def has(*methods: str) -> bool:
         return all(all(s in p.get(m, {}) for s in SHIFTED) for m in methods)
@@ -204,6 +204,17 @@ def verdicts(
         ev += (f", shifted successes act+pretrain {k0}/{n0}, {m} {k1}/{n1}" if policy
                else f"; {m} not trained yet")  # fmt: skip
         add(key, v, ev, [m] if policy else [])
+    # R10 (registered after the others, before arm_removal's first cell finished): arm removal gains
+    # >= +12/60 over act on both shifted views; refuted below +6/60 on either
+    if not has("act", "act+arm_removal"):
+        add("R10", "not measured", "needs act and act+arm_removal", [])
+    else:
+        gs = {s: gain("act+arm_removal", s) for s in SHIFTED}
+        low = min(gs.values())
+        v = "refuted" if low < _k(6) else ("supported" if low >= _k(12) else "neither")
+        add("R10", v, ", ".join(f"{s} gain {pct(x)}" for s, x in gs.items()) + " (supported >= +20 pp "
+            "on both, refuted < +10 pp on either)", ["act", "act+arm_removal"])  # fmt: skip
+
     return out
 
 
