@@ -193,6 +193,29 @@ def test_r8_is_answered_from_its_own_trunk_and_policy_independently_of_r7():
     assert {x["hypothesis"]: x for x in verdicts(worse, inv)}["R8"]["verdict"] == "refuted"
 
 
+def test_r9_reads_the_trunk_of_both_fixes_and_waits_for_its_policy_only_when_the_trunk_passes():
+    def r9(top1, **cells):
+        inv = {"results": {"resnet18_xview_appearance_s0/pooled": {"in_range": {"retrieval_top1": 0.02}}}}
+        if top1 is not None:
+            inv["results"]["resnet18_xview_wide_appearance_s0/pooled"] = {
+                "in_range": {"retrieval_top1": top1}
+            }
+        p = _p(act=(60, 37, 11), act__pretrain=(58, 4, 0), **cells)
+        return {x["hypothesis"]: x for x in verdicts(p, inv)}
+
+    assert r9(None)["R9"]["verdict"] == "not measured"
+    assert r9(0.049)["R9"]["verdict"] == "refuted"  # below 5 %: no policy needed to refute
+    assert r9(0.05)["R9"]["verdict"] == "not measured (policy)"
+    assert r9(0.10)["R9"]["verdict"] == "not measured (policy)"
+    both = r9(0.10, act__pretrain_wide_appearance=(60, 9, 2))
+    assert (
+        both["R9"]["verdict"] == "supported"
+        and "act+pretrain_wide_appearance 11/120" in both["R9"]["evidence"]
+    )
+    assert both["R8"]["verdict"] == "refuted"  # R8 keeps its own trunk's 2 %
+    assert r9(0.5, act__pretrain_wide_appearance=(60, 3, 1))["R9"]["verdict"] == "refuted"  # no policy gain
+
+
 def test_the_mechanism_bench_reports_the_archived_cells_when_this_machine_has_none(tmp_path):
     from experiments.bench.mechanism_bench import measured_in_cells
     from experiments.robustness.report import ARCHIVE

@@ -66,7 +66,7 @@ PAPER: dict[tuple[str, str], list[float | None]] = {
 # Robustness layout (experiments/robustness/): baselines first, then each mechanism on `act`, in
 # the order of the pre-registration; arm removal (added post hoc) last.
 MECHANISMS = ("augment", "plucker", "view_stable", "pretrain", "pretrain_wide", "pretrain_appearance",
-              "multiview", "arm_removal")  # fmt: skip
+              "pretrain_wide_appearance", "multiview", "arm_removal")  # fmt: skip
 ROBUSTNESS: dict[str, str] = {
     "act": "ACT (random init)",
     "vil": "VIL res&swin (random init)",

@@ -17,8 +17,8 @@ cells back there). Writes into `--out`
   (training samples/s, feature set-up and wall time per cell: medians and ranges over cells, and the
   samples/s ratio to `act`'s cells of the same task); `make bench` reports the same beside its
   synthetic figures;
-- verdicts.md / verdicts.json: the pre-registered hypotheses R1-R6 of README.md (and R7, R8 and R10,
-  added later; R7-R8 also read `<out>/invariance.json` from experiments.robustness.invariance) answered
+- verdicts.md / verdicts.json: the pre-registered hypotheses R1-R6 of README.md (and R7-R10,
+  added later; R7-R9 also read `<out>/invariance.json` from experiments.robustness.invariance) answered
   from the pooled cube trials, each `supported`, `refuted`, `neither` (between the two thresholds) or
   `not measured`, and `provisional` while a cell has fewer than the protocol's 60 trials.
 
@@ -47,6 +47,7 @@ DIVERSITY = (
     "act+pretrain",
     "act+pretrain_wide",
     "act+pretrain_appearance",
+    "act+pretrain_wide_appearance",
 )  # R2: view diversity in training
 NO_DIVERSITY = ("act+augment", "act+plucker", "act+view_stable")
 SHIFTED = ("symmetric", "novel")
@@ -81,13 +82,14 @@ def _shifted_mean(p: Mapping[str, Any], m: str) -> float | None:
 PRETRAIN_VARIANTS = (
     ("R7", "pretrain_wide", "resnet18_xview_wide_s0"),
     ("R8", "pretrain_appearance", "resnet18_xview_appearance_s0"),
+    ("R9", "pretrain_wide_appearance", "resnet18_xview_wide_appearance_s0"),
 )
 
 
 def verdicts(
     p: Mapping[str, Mapping[str, Mapping[str, Any]]], invariance: Mapping[str, Any] | None = None
 ) -> list[dict[str, Any]]:
-    """The README's hypotheses R1-R6 and R10 against pooled cube results `p` (see `pooled`), and R7-R8
+    """The README's hypotheses R1-R6 and R10 against pooled cube results `p` (see `pooled`), and R7-R9
     (added later) against `p` and the invariance diagnostic's results (`results/invariance.json`)."""
 
     def has(*methods: str) -> bool:
@@ -176,7 +178,7 @@ def verdicts(
             ", ".join(f"{s} {100 * rate('act+multiview', s):.0f} %" for s in SHIFTED) + " (both >= 50 %)",
             ["act+multiview"])  # fmt: skip
 
-    # R7 (10x the states) and R8 (appearance per camera): the variant's trunk retrieves unseen states
+    # R7 (10x the states), R8 (appearance per camera) and R9 (both): the variant's trunk retrieves unseen states
     # from in-range cameras at >= 10 % pooled top-1, and its policy beats act+pretrain on symmetric +
     # novel successes; refuted by < 5 % retrieval or by no policy gain
     def shifted(m: str) -> tuple[int, int]:  # successes, trials over symmetric + novel
