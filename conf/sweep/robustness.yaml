@@ -8,7 +8,8 @@
 #   python -m vil.train -m +sweep=robustness mechanism=plucker,multiview seed=0
 #   python -m vil.train -m +sweep=robustness experiment=vil mechanism=none   # the second baseline
 #   python -m vil.train -m +sweep=robustness mechanism=plucker sweep.conditions=[same,symmetric,novel,grid]
-# `pretrain` needs `python -m vil.pretrain` first (its cell fails with that message otherwise, and a
+# `pretrain` (and `pretrain_appearance`, `pretrain_wide_appearance`) need `python -m vil.pretrain` (with
+# the overrides in their conf/mechanism files) first (their cells fail with that message otherwise, and a
 # rerun completes it). Cells are named by their overrides, so reruns skip finished cells; the report
 # with the pre-registered verdicts: python -m experiments.robustness.report.
 defaults:
@@ -22,7 +23,7 @@ hydra:
   sweeper:
     params:
       experiment: act
-      mechanism: none,augment,plucker,view_stable,pretrain,pretrain_appearance,multiview,arm_removal
+      mechanism: none,augment,plucker,view_stable,pretrain,pretrain_appearance,pretrain_wide_appearance,multiview,arm_removal
       task: transfer_cube
       seed: 0,1,2
   callbacks:

@@ -298,7 +298,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                                  description=__doc__.splitlines()[0])  # fmt: skip
     ap.add_argument("--episodes", type=int, default=30)
     ap.add_argument("--every", type=int, default=50, help="a state every this many control steps")
-    ap.add_argument("--weights", nargs="*", default=["outputs/pretrain/resnet18_xview_s0.pt", "outputs/pretrain/resnet18_xview_appearance_s0.pt"],
+    ap.add_argument("--weights", nargs="*", default=["outputs/pretrain/resnet18_xview_s0.pt", "outputs/pretrain/resnet18_xview_appearance_s0.pt",
+                             "outputs/pretrain/resnet18_xview_wide_appearance_s0.pt"],
                     help="trunk weight files compared with the random-init trunk (missing ones are skipped)")  # fmt: skip
     ap.add_argument("--train-episodes", type=int, default=4, help="episodes of each run's own renders")
     ap.add_argument("--out", type=Path, default=OUT)
