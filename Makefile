@@ -63,9 +63,7 @@ reproduce-table: $(STAMP)  ## the main job: collect (reused) -> Table I sweep ->
 
 robustness: $(STAMP)  ## the robustness study: data (reused) -> pretrain -> sweep -> experiments/robustness/results/
 	$(BIN)/python -m vil.collect -m task=transfer_cube data=scripted,multiview preset=$(PRESET)
-	$(BIN)/python -m vil.pretrain
-	$(BIN)/python -m vil.pretrain render.appearance=view 'out=$${paths.output_dir}/pretrain/resnet18_xview_appearance_s0.pt'
-	$(BIN)/python -m vil.pretrain render.appearance=view render.episodes=400 'out=$${paths.output_dir}/pretrain/resnet18_xview_wide_appearance_s0.pt'
+	for m in pretrain pretrain_wide pretrain_appearance pretrain_wide_appearance; do $(BIN)/python -m vil.pretrain mechanism=$$m || exit 1; done
 	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) $(ARGS)
 	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) experiment=vil mechanism=none $(ARGS)
 	$(BIN)/python -m experiments.robustness.invariance --no-progress

@@ -1,21 +1,23 @@
 # Root config of `python -m vil.pretrain`: in-domain self-supervised pretraining of the exocentric
 # backbone on simulation renders that never include a test view (robustness mechanism `pretrain`).
-#   python -m vil.pretrain                     # writes ${paths.output_dir}/pretrain/resnet18_xview.pt
+#   python -m vil.pretrain mechanism=pretrain  # the file (and recipe: its `trunk`) that mechanism reads
 #   python -m vil.train mechanism=pretrain     # the policy with that file as its exocentric weights
+#   python -m vil.pretrain render.episodes=100 out=<file>   # any other recipe, to any file
 defaults:
   - _self_
   - paths: default
+  - mechanism: null         # pretrain, pretrain_wide, pretrain_appearance or pretrain_wide_appearance
   - override hydra/job_logging: disabled
 
-backbone: resnet18
-seed: 0
+backbone: ${oc.select:trunk.backbone,resnet18}
+seed: ${oc.select:trunk.seed,0}
 threads: 2
 progress: true
 overwrite: false
-out: ${paths.output_dir}/pretrain/${backbone}_xview_s${seed}.pt
+out: ${oc.select:pretrain_weights,${paths.output_dir}/pretrain/${backbone}_xview_s${seed}.pt}
 render:
   task: transfer_cube
-  episodes: 40              # scripted episodes (seeds seed_offset..): object poses vary
+  episodes: ${oc.select:trunk.episodes,40}   # scripted episodes (seeds seed_offset..): object poses vary
   seed_offset: 5000         # far from the training (0..) and evaluation (1000..) seeds
   every: 20                 # a scene state every 20 steps -> 20 states per episode
   views: 2                  # cameras per state (the positives of the contrastive loss)
@@ -30,7 +32,7 @@ render:
     fovy: 78
   test_views: [symmetric, novel]   # never within min_test_separation_deg of these (right, top)
   min_test_separation_deg: 15
-  appearance: state         # lighting + table colour drawn per `state` (both cameras share it) or per `view`
+  appearance: ${oc.select:trunk.appearance,state}   # lighting + table colour drawn per `state` (both cameras share it) or per `view`
   light_scale: [0.6, 1.3]
   light_jitter: 0.3
   table_scale: [0.6, 1.4]

@@ -6,7 +6,8 @@ import json
 
 import pytest
 
-from experiments.robustness.report import best_two, grid_curves, pooled, verdicts
+from experiments.robustness.report import ZERO_SHOT, best_two, grid_curves, pooled, verdicts
+from vil.table import MECHANISMS
 
 
 def _p(**methods: tuple[int, int, int]) -> dict:
@@ -48,9 +49,10 @@ def test_thresholds_follow_the_preregistration_at_their_edges():
 
 
 def test_r1_counts_only_zero_shot_mechanisms_and_r2_compares_groups():
-    # multiview at 60/60 does not refute R1: it is not zero-shot (8 mechanisms are: all but multiview)
+    # multiview at 60/60 does not refute R1: it is not zero-shot (every other mechanism is)
+    assert "act+multiview" not in ZERO_SHOT and len(ZERO_SHOT) == len(MECHANISMS) - 1
     v = _v(_p(act=(60, 27, 0), act__multiview=(60, 60, 60), act__plucker=(60, 47, 60)))
-    assert v["R1"]["verdict"] == "supported so far" and "1 of 8" in v["R1"]["evidence"]
+    assert v["R1"]["verdict"] == "supported so far" and f"1 of {len(ZERO_SHOT)}" in v["R1"]["evidence"]
     assert v["R2"]["verdict"] == "supported"  # multiview (diversity) beats plucker
     v = _v(_p(act__plucker=(60, 48, 50), act__pretrain=(60, 10, 10)))
     assert v["R1"]["verdict"] == "refuted" and v["R2"]["verdict"] == "refuted"

@@ -139,7 +139,7 @@ def test_robustness_sweep_labels_mechanisms_and_reports_verdicts(sweep_root, tmp
         and plucker["mechanism"] == "plucker"
     )
     failed = res["experiment=act,mechanism=pretrain,seed=0,task=transfer_cube"]
-    assert failed["status"] == "failed" and "python -m vil.pretrain" in failed["error"]
+    assert failed["status"] == "failed" and "python -m vil.pretrain mechanism=pretrain`" in failed["error"]
     failed = res["experiment=act,mechanism=pretrain_appearance,seed=0,task=transfer_cube"]
     assert failed["status"] == "failed" and "mechanism=pretrain_appearance" in failed["error"]
     # the sweep's callback wrote the robustness layout; the report adds the verdicts

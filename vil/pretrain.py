@@ -10,9 +10,14 @@ an exocentric backbone (robustness mechanism `pretrain`, experiments/robustness/
 2. Objective: cross-view InfoNCE (SimCLR's NT-Xent with a 2-layer projection head on the pooled
    layer4 features): two cameras looking at the same state are positives, other states negatives;
    colour jitter and shifts on top.
-3. Output: the trunk's state dict in torchvision naming (`backbone.weights=<file>` loads it), plus
+3. `mechanism=<m>` (a `pretrain*` robustness mechanism) makes the file that mechanism's policy reads
+   (`pretrain_weights`) with the recipe its config states under `trunk` (backbone, seed, episodes,
+   appearance), so the two never disagree: overriding `render.episodes` etc. beside it is refused;
+   override `trunk.episodes` (and `pretrain_weights`, to keep the stated recipe's file) instead, on
+   both commands: a policy whose trunk differs from the stated recipe is a different run.
+4. Output: the trunk's state dict in torchvision naming (`backbone.weights=<file>` loads it), plus
    `<file>.json` (config, renders, loss curve, wall times) and `<file>.png` (loss curve), atomically.
-4. Interrupted runs resume: the renders (`<file>.renders.npz`) and a checkpoint every
+5. Interrupted runs resume: the renders (`<file>.renders.npz`) and a checkpoint every
    `pretrain.checkpoint_every` steps (`<file>.ckpt`: weights, optimiser, schedule, sampler state) are
    kept beside the output until it is written; a rerun with the same settings continues from them.
 """
@@ -29,9 +34,17 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig
 
-from vil.config import ensure_render_backend, to_dict
+from vil.config import CONF_DIR, ensure_render_backend, to_dict
 
-__all__ = ["APPEARANCE", "random_views", "render_pairs", "pretrain"]
+__all__ = [
+    "APPEARANCE",
+    "random_views",
+    "render_pairs",
+    "pretrain",
+    "stated_trunk",
+    "trunk_mechanisms",
+    "trunk_file",
+]
 
 APPEARANCE = ("state", "view")  # what shares one draw of lighting + table colour (render.appearance)
 
@@ -142,6 +155,70 @@ def nt_xent(z1, z2, temperature: float):
     return F.cross_entropy(sim, target)
 
 
+def _chain(mechanism: str) -> list[dict[str, Any]]:
+    """`conf/mechanism/<mechanism>.yaml` after the mechanism files it inherits (parents first)."""
+    from omegaconf import OmegaConf
+
+    f = CONF_DIR / "mechanism" / f"{mechanism}.yaml"
+    if not f.exists():
+        return []
+    c = OmegaConf.to_container(OmegaConf.load(f))
+    parents = [d for d in c.get("defaults", []) if isinstance(d, str) and d != "_self_"]
+    return [p for d in parents for p in _chain(d)] + [c]
+
+
+def stated_trunk(mechanism: str) -> dict[str, Any] | None:
+    """The `trunk` recipe `conf/mechanism/<mechanism>.yaml` states (merged over the ones it inherits),
+    or None for a mechanism without a pretrained trunk."""
+    stated = [c["trunk"] for c in _chain(mechanism) if "trunk" in c]
+    return {k: v for t in stated for k, v in t.items()} if stated else None
+
+
+def trunk_mechanisms() -> list[str]:
+    """The robustness mechanisms whose config (or one it inherits) states a `trunk` recipe."""
+    return sorted(f.stem for f in (CONF_DIR / "mechanism").glob("*.yaml") if stated_trunk(f.stem))
+
+
+def trunk_file(mechanism: str, root: str | None = None) -> Path:
+    """The weights file `mechanism`'s policy reads (`pretrain_weights`, which `python -m vil.pretrain
+    mechanism=<it>` writes) under `paths.root_dir=root` (default: conf/paths'), from the config files
+    alone (no Hydra composition, so it works inside a running Hydra app too)."""
+    from omegaconf import OmegaConf
+
+    if (trunk := stated_trunk(mechanism)) is None:
+        raise ValueError(
+            f"mechanism {mechanism!r} has no pretrained trunk; choose one of {trunk_mechanisms()}"
+        )
+    paths = OmegaConf.load(CONF_DIR / "paths" / "default.yaml")
+    if root is not None:
+        paths.root_dir = root
+    weights = [c["pretrain_weights"] for c in _chain(mechanism) if "pretrain_weights" in c][-1]
+    return Path(OmegaConf.create({"paths": paths, "trunk": trunk, "w": weights}).w)
+
+
+def _check_recipe(c: dict[str, Any]) -> None:
+    """`mechanism=<m>` must make the file with the recipe its config states (see the module doc)."""
+    if "mechanism" not in c:
+        return
+    name = c["mechanism"].get("name")
+    if "trunk" not in c:
+        raise ValueError(f"mechanism={name!r} has no pretrained trunk; choose one of {trunk_mechanisms()}")
+    t = c["trunk"]
+    made = {"backbone": c["backbone"], "seed": c["seed"], "episodes": c["render"]["episodes"],
+            "appearance": c["render"]["appearance"]}  # fmt: skip
+    where = {
+        "backbone": "backbone",
+        "seed": "seed",
+        "episodes": "render.episodes",
+        "appearance": "render.appearance",
+    }
+    for k, v in made.items():
+        if k in t and t[k] != v:
+            raise ValueError(f"{where[k]}={v!r} disagrees with mechanism={name}'s trunk.{k}={t[k]!r} "
+                             f"(the recipe of {c['out']}): override trunk.{k} instead, or drop mechanism= "
+                             "and give out=<file>")  # fmt: skip
+
+
 def pretrain(cfg: DictConfig) -> dict[str, Any]:
     ensure_render_backend()
     import torch
@@ -153,6 +230,7 @@ def pretrain(cfg: DictConfig) -> dict[str, Any]:
     from vil.models.backbones import IMAGENET_MEAN, IMAGENET_STD
 
     c = to_dict(cfg)
+    _check_recipe(c)
     out = Path(c["out"])
     if out.exists() and not c.get("overwrite", False):
         meta = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").exists() else {}

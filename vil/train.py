@@ -108,9 +108,9 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     if weights and not Path(weights).exists():  # set only by the pretrain* mechanisms
         mech = (cfg.get("mechanism") or {}).get("name")
         raise FileNotFoundError(
-            f"mechanism={mech}: pretrained weights {weights} do not exist; run `python -m vil.pretrain` "
-            "with the same paths first (the mechanism's config file gives the command), or set "
-            "pretrain_weights=<file>"
+            f"mechanism={mech}: pretrained weights {weights} do not exist; run `python -m vil.pretrain "
+            f"mechanism={mech}` with the same paths first (it makes that file with the recipe the "
+            "mechanism's `trunk` states), or set pretrain_weights=<file>"
         )
     torch.set_num_threads(int(cfg.threads))
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
@@ -342,6 +342,11 @@ def _fingerprint(resolved: dict[str, Any]) -> str:
         d.pop("preprocess", None)
     if (d.get("mechanism") or {}).get("name", "none") == "none":
         d.pop("mechanism", None)
+    if "trunk" in d:  # a pretrained trunk's recipe: neutral when it is the one its mechanism states
+        from vil.pretrain import stated_trunk
+
+        if d["trunk"] == stated_trunk(d.get("mechanism", {}).get("name", "")):
+            d.pop("trunk")
     return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 

@@ -1,11 +1,17 @@
 # @package _global_
 # Robustness mechanism 1 (experiments/robustness/): the exocentric backbone initialised from in-domain
 # self-supervised pretraining (python -m vil.pretrain; renders never within 15 deg of a test view),
-# frozen. Run `python -m vil.pretrain` first (same paths) or set pretrain_weights=<file>.
+# frozen. Make its file first with `python -m vil.pretrain mechanism=pretrain` (the recipe below), or
+# set pretrain_weights=<file>. Variants inherit this file and change only `trunk` and the file name.
 mechanism:
   name: pretrain
   tag: +pretrain
-pretrain_weights: ${paths.output_dir}/pretrain/resnet18_xview_s0.pt
+trunk:                   # how `python -m vil.pretrain mechanism=<this>` makes pretrain_weights (its
+  backbone: resnet18     # render.* / seed / backbone follow these; the policy's fingerprint ignores
+  seed: 0                # them: the file is named by the path)
+  episodes: 40
+  appearance: state
+pretrain_weights: ${paths.output_dir}/pretrain/${trunk.backbone}_xview_s${trunk.seed}.pt
 encoder:
   shared: false          # the exocentric camera gets its own (pretrained) backbone
   exocentric:

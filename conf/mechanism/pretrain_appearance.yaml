@@ -3,11 +3,13 @@
 # (experiments/robustness/README.md, R8): the two positives of the contrastive loss then share only
 # the scene, so the shortcut found by experiments/robustness/invariance.py (matching the appearance a
 # state's cameras shared) is closed. Same 800 states, 1000 steps, cameras and objective. First
-#   python -m vil.pretrain render.appearance=view 'out=${paths.output_dir}/pretrain/resnet18_xview_appearance_s0.pt'
+#   python -m vil.pretrain mechanism=pretrain_appearance
 defaults:
   - pretrain
   - _self_
 mechanism:
   name: pretrain_appearance
   tag: +pretrain_appearance
-pretrain_weights: ${paths.output_dir}/pretrain/resnet18_xview_appearance_s0.pt
+trunk:
+  appearance: view
+pretrain_weights: ${paths.output_dir}/pretrain/${trunk.backbone}_xview_appearance_s${trunk.seed}.pt

@@ -298,9 +298,9 @@ def main(argv: Sequence[str] | None = None) -> None:
                                  description=__doc__.splitlines()[0])  # fmt: skip
     ap.add_argument("--episodes", type=int, default=30)
     ap.add_argument("--every", type=int, default=50, help="a state every this many control steps")
-    ap.add_argument("--weights", nargs="*", default=["outputs/pretrain/resnet18_xview_s0.pt", "outputs/pretrain/resnet18_xview_appearance_s0.pt",
-                             "outputs/pretrain/resnet18_xview_wide_appearance_s0.pt"],
-                    help="trunk weight files compared with the random-init trunk (missing ones are skipped)")  # fmt: skip
+    ap.add_argument("--weights", nargs="*", default=None,
+                    help="trunk weight files compared with the random-init trunk (missing ones are skipped; "
+                         "default: the file of each mechanism with a pretrained trunk, vil.pretrain.trunk_mechanisms)")  # fmt: skip
     ap.add_argument("--train-episodes", type=int, default=4, help="episodes of each run's own renders")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
@@ -311,12 +311,17 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     ensure_render_backend()
     torch.set_num_threads(2)
+    from vil.pretrain import trunk_file, trunk_mechanisms
+
+    made_by = {str(trunk_file(m)): f"python -m vil.pretrain mechanism={m}" for m in trunk_mechanisms()}
     trunks: dict[str, str | None] = {"random-init": None}
-    for w in a.weights:
+    for w in list(made_by) if a.weights is None else a.weights:
         if Path(w).is_file():
             trunks[Path(w).stem] = w
         else:
-            print(f"skipping {w}: no such file (run `python -m vil.pretrain` first)")
+            print(
+                f"skipping {w}: no such file (`{made_by.get(w, 'python -m vil.pretrain out=<it>')}` makes it)"
+            )
     t = time.perf_counter()
     states = render_states(a.episodes, a.every, (96, 128), a.progress)
     res = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "episodes": a.episodes, "every": a.every,

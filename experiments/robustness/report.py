@@ -29,6 +29,7 @@ of the trials present, so a one-seed reading uses the same rule on 20 trials.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -77,13 +78,20 @@ def _shifted_mean(p: Mapping[str, Any], m: str) -> float | None:
     return sum(v[s]["rate"] for s in SHIFTED) / 2 if all(s in v for s in SHIFTED) else None
 
 
-# pretraining variants added after the pre-registration: hypothesis, mechanism, its trunk's name in
-# results/invariance.json
+# pretraining variants added after the pre-registration: hypothesis, mechanism (its trunk's name in
+# results/invariance.json is the stem of the file its config reads)
 PRETRAIN_VARIANTS = (
-    ("R7", "pretrain_wide", "resnet18_xview_wide_s0"),
-    ("R8", "pretrain_appearance", "resnet18_xview_appearance_s0"),
-    ("R9", "pretrain_wide_appearance", "resnet18_xview_wide_appearance_s0"),
+    ("R7", "pretrain_wide"),
+    ("R8", "pretrain_appearance"),
+    ("R9", "pretrain_wide_appearance"),
 )
+
+
+@functools.cache
+def trunk_name(mechanism: str) -> str:
+    from vil.pretrain import trunk_file
+
+    return trunk_file(mechanism).stem
 
 
 def verdicts(
@@ -184,7 +192,8 @@ def verdicts(
     def shifted(m: str) -> tuple[int, int]:  # successes, trials over symmetric + novel
         return sum(p[m][s]["successes"] for s in SHIFTED), sum(p[m][s]["trials"] for s in SHIFTED)
 
-    for key, mech, weights in PRETRAIN_VARIANTS:
+    for key, mech in PRETRAIN_VARIANTS:
+        weights = trunk_name(mech)
         row = ((invariance or {}).get("results") or {}).get(f"{weights}/pooled")
         m = f"act+{mech}"
         if row is None:

@@ -1,0 +1,99 @@
+"""A `pretrain*` mechanism's trunk recipe lives in its config alone: `python -m vil.pretrain
+mechanism=<m>` makes exactly the file the mechanism's policy reads, with the recipe it states."""
+
+from __future__ import annotations
+
+import pytest
+
+from vil.pretrain import _check_recipe, stated_trunk, trunk_file, trunk_mechanisms
+from vil.train import _fingerprint
+
+@pytest.fixture
+def compose_cfg(tmp_path):
+    """compose_cfg(config_name, *overrides) with paths under tmp_path (no preset: pretrain has none)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from vil.config import CONF_DIR
+
+    def _compose(name: str, *overrides: str):
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            return compose(name, [f"paths.root_dir={tmp_path}", *overrides])
+
+    yield _compose
+    GlobalHydra.instance().clear()
+
+
+TRUNKS = {"pretrain": (40, "state"), "pretrain_wide": (400, "state"), "pretrain_appearance": (40, "view"),
+          "pretrain_wide_appearance": (400, "view")}  # fmt: skip
+
+
+def test_every_trunk_mechanism_is_found_with_its_recipe():
+    assert trunk_mechanisms() == sorted(TRUNKS)
+    for m, (episodes, appearance) in TRUNKS.items():
+        t = stated_trunk(m)
+        assert (t["episodes"], t["appearance"], t["backbone"], t["seed"]) == (
+            episodes,
+            appearance,
+            "resnet18",
+            0,
+        )
+    assert stated_trunk("augment") is None and stated_trunk("none") is None
+    with pytest.raises(ValueError, match=r"'augment' has no pretrained trunk.*pretrain_wide_appearance"):
+        trunk_file("augment")
+
+
+@pytest.mark.parametrize("mech", sorted(TRUNKS))
+def test_the_file_pretrain_writes_is_the_file_the_policy_reads(mech, tmp_path, compose_cfg):
+    read = compose_cfg("train", "experiment=act", f"mechanism={mech}").pretrain_weights
+    made = compose_cfg("pretrain", f"mechanism={mech}")
+    assert made.out == read == str(trunk_file(mech, root=str(tmp_path)))
+    assert (made.render.episodes, made.render.appearance) == TRUNKS[mech]
+    assert made.backbone == "resnet18" and made.seed == 0
+    assert len({str(trunk_file(m)) for m in TRUNKS}) == len(TRUNKS)  # no two recipes share a file
+
+
+def test_without_a_mechanism_pretrain_keeps_its_own_defaults(compose_cfg, tmp_path):
+    c = compose_cfg("pretrain", "seed=3")
+    assert (c.render.episodes, c.render.appearance, c.out) == (
+        40,
+        "state",
+        f"{tmp_path}/outputs/pretrain/resnet18_xview_s3.pt",
+    )
+    _check_recipe({"seed": 3})  # nothing to check
+
+
+def test_a_recipe_override_beside_a_mechanism_is_refused_by_name(compose_cfg):
+    from vil.config import to_dict
+
+    c = to_dict(compose_cfg("pretrain", "mechanism=pretrain_wide", "render.episodes=100"))
+    with pytest.raises(
+        ValueError, match=r"render.episodes=100 disagrees with mechanism=pretrain_wide's trunk.episodes=400"
+    ):
+        _check_recipe(c)
+    c = to_dict(compose_cfg("pretrain", "mechanism=pretrain_appearance", "seed=1"))
+    with pytest.raises(ValueError, match=r"seed=1 disagrees .* trunk.seed=0"):
+        _check_recipe(c)
+    c = to_dict(compose_cfg("pretrain", "mechanism=augment"))
+    with pytest.raises(
+        ValueError, match=r"mechanism='augment' has no pretrained trunk; choose one of \['pretrain'"
+    ):
+        _check_recipe(c)
+    # overriding the recipe itself is accepted and followed, and names its own file when the seed changes
+    c = to_dict(compose_cfg("pretrain", "mechanism=pretrain_wide", "trunk.episodes=100", "trunk.seed=2"))
+    _check_recipe(c)
+    assert (
+        c["render"]["episodes"] == 100 and c["seed"] == 2 and c["out"].endswith("resnet18_xview_wide_s2.pt")
+    )
+
+
+def test_the_stated_recipe_leaves_a_policy_fingerprint_as_before_a_changed_one_does_not():
+    before = {
+        "seed": 0,
+        "mechanism": {"name": "pretrain_wide", "tag": "+pretrain_wide"},
+        "pretrain_weights": "w.pt",
+    }
+    stated = {**before, "trunk": stated_trunk("pretrain_wide")}
+    changed = {**before, "trunk": {**stated_trunk("pretrain_wide"), "episodes": 100}}
+    assert _fingerprint(stated) == _fingerprint(before) != _fingerprint(changed)
