@@ -60,7 +60,7 @@ def test_own_states_rerender_the_runs_states_and_load_its_weights(tmp_path):
     torch.manual_seed(0)
     torch.save(torchvision.models.resnet18(weights=None).state_dict(), w)
 
-    render = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "pretrain.yaml").render)
+    render = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "pretrain.yaml").render, resolve=True)
     w.with_suffix(".json").write_text(json.dumps({"config": {"seed": 0, "render": {**render, "every": 200}}}))
     own = own_states(str(w), episodes=2)
     assert own["states"] == 4  # 2 episodes x (400 steps / every 200)
