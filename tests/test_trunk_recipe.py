@@ -8,6 +8,7 @@ import pytest
 from vil.pretrain import _check_recipe, stated_trunk, trunk_file, trunk_mechanisms
 from vil.train import _fingerprint
 
+
 @pytest.fixture
 def compose_cfg(tmp_path):
     """compose_cfg(config_name, *overrides) with paths under tmp_path (no preset: pretrain has none)."""

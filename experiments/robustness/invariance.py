@@ -59,7 +59,7 @@ def render_states(episodes: int, every: int, hw: tuple[int, int], progress: bool
     from vil.sim.scripted import ee_joint_trajectory
     from vil.sim.viewpoints import viewpoint_from_config
 
-    r = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "pretrain.yaml").render)
+    r = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "pretrain.yaml").render, resolve=True)
     rng = np.random.default_rng(SEED0)
     env = AlohaEnv("transfer_cube", height=hw[0], width=hw[1], viewpoints={"pre": viewpoint_from_config(
         {"name": "pre", "position": [-0.2, 0.0, 0.6], "target": [0.0, 0.6, 0.0]})})  # fmt: skip

@@ -141,7 +141,7 @@ def test_per_view_appearance_gives_each_camera_of_a_state_its_own_lighting_and_t
     from vil.config import CONF_DIR
     from vil.pretrain import render_pairs
 
-    r = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "pretrain.yaml").render)
+    r = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "pretrain.yaml").render, resolve=True)
     fixed_camera = {"azimuth": [-20, -20], "elevation": [45, 45], "distance": [0.9, 0.9],
                     "target_jitter": [0, 0, 0], "roll": 0, "fovy": 78}  # fmt: skip
     r.update(seed=0, episodes=1, every=200, height=48, width=64, cameras=fixed_camera)
