@@ -98,3 +98,33 @@ def test_the_stated_recipe_leaves_a_policy_fingerprint_as_before_a_changed_one_d
     stated = {**before, "trunk": stated_trunk("pretrain_wide")}
     changed = {**before, "trunk": {**stated_trunk("pretrain_wide"), "episodes": 100}}
     assert _fingerprint(stated) == _fingerprint(before) != _fingerprint(changed)
+
+
+def test_a_trunk_file_made_with_another_recipe_is_refused_by_pretrain_and_by_the_policy(
+    tmp_path, compose_cfg
+):
+    import json
+
+    from vil.pretrain import check_trunk_file, pretrain
+
+    w = tmp_path / "trunk.pt"
+    w.write_bytes(b"weights")  # pretrain() must stop at the record, before reading or rendering anything
+    made = {"backbone": "resnet18", "seed": 0, "render": {"episodes": 40, "appearance": "state"}}
+    w.with_suffix(".json").write_text(json.dumps({"config": made}))
+    check_trunk_file(w, stated_trunk("pretrain"), "pretrain")  # the stated recipe: accepted
+    with pytest.raises(ValueError, match=r"trunk.episodes=400 \(the file: 40\)"):
+        check_trunk_file(w, stated_trunk("pretrain_wide"), "pretrain_wide")
+    w.with_suffix(".json").unlink()
+    check_trunk_file(w, stated_trunk("pretrain_wide"), "pretrain_wide")  # no record: made elsewhere, trusted
+    w.with_suffix(".json").write_text(json.dumps({"config": made}))
+    with pytest.raises(ValueError, match=r"exists with another recipe: render.episodes=100 \(the file: 40\)"):
+        pretrain(compose_cfg("pretrain", f"out={w}", "render.episodes=100", "progress=false"))
+    assert pretrain(compose_cfg("pretrain", f"out={w}", "progress=false")) == {"config": made}  # same: kept
+    # the policy: a pretrain_wide cell pointed at this 40-state file stops before loading any data
+    from vil.train import train
+
+    cfg = compose_cfg("train", "experiment=act", "mechanism=pretrain_wide", f"pretrain_weights={w}")
+    with pytest.raises(
+        ValueError, match=r"mechanism=pretrain_wide: .*trunk.pt was pretrained with another recipe"
+    ):
+        train(cfg)

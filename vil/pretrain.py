@@ -12,9 +12,9 @@ an exocentric backbone (robustness mechanism `pretrain`, experiments/robustness/
    colour jitter and shifts on top.
 3. `mechanism=<m>` (a `pretrain*` robustness mechanism) makes the file that mechanism's policy reads
    (`pretrain_weights`) with the recipe its config states under `trunk` (backbone, seed, episodes,
-   appearance), so the two never disagree: overriding `render.episodes` etc. beside it is refused;
-   override `trunk.episodes` (and `pretrain_weights`, to keep the stated recipe's file) instead, on
-   both commands: a policy whose trunk differs from the stated recipe is a different run.
+   appearance), so the two never disagree: overriding `render.episodes` etc. beside it is refused
+   (override `trunk.episodes` on both commands instead, with `pretrain_weights=<another file>`). An
+   existing file made with another recipe (its `<file>.json` says) is refused here and by the policy.
 4. Output: the trunk's state dict in torchvision naming (`backbone.weights=<file>` loads it), plus
    `<file>.json` (config, renders, loss curve, wall times) and `<file>.png` (loss curve), atomically.
 5. Interrupted runs resume: the renders (`<file>.renders.npz`) and a checkpoint every
@@ -42,6 +42,8 @@ __all__ = [
     "render_pairs",
     "pretrain",
     "stated_trunk",
+    "recipe_of",
+    "check_trunk_file",
     "trunk_mechanisms",
     "trunk_file",
 ]
@@ -196,6 +198,37 @@ def trunk_file(mechanism: str, root: str | None = None) -> Path:
     return Path(OmegaConf.create({"paths": paths, "trunk": trunk, "w": weights}).w)
 
 
+def recipe_of(c: dict[str, Any]) -> dict[str, Any]:
+    """The trunk recipe (the keys of a mechanism's `trunk`) of a pretraining config."""
+    r = c["render"]
+    return {"backbone": c["backbone"], "seed": c["seed"], "episodes": r["episodes"],
+            "appearance": r.get("appearance", "state")}  # fmt: skip
+
+
+_WHERE = {
+    "backbone": "backbone",
+    "seed": "seed",
+    "episodes": "render.episodes",
+    "appearance": "render.appearance",
+}
+
+
+def check_trunk_file(weights: str | Path, trunk: dict[str, Any], mechanism: str) -> None:
+    """Refuse a trunk file whose record (`<file>.json`, written by `pretrain`) says it was made with
+    another recipe than `mechanism`'s `trunk`; a file without a record (made elsewhere) is trusted."""
+    meta = Path(weights).with_suffix(".json")
+    if not meta.exists():
+        return
+    made = recipe_of(json.loads(meta.read_text())["config"])
+    diff = [
+        f"trunk.{k}={v!r} (the file: {made[k]!r})" for k, v in trunk.items() if k in made and made[k] != v
+    ]
+    if diff:
+        raise ValueError(f"mechanism={mechanism}: {weights} was pretrained with another recipe: {', '.join(diff)}; "
+                         "give pretrain_weights=<another file> and make it with `python -m vil.pretrain "
+                         f"mechanism={mechanism}` and the same overrides")  # fmt: skip
+
+
 def _check_recipe(c: dict[str, Any]) -> None:
     """`mechanism=<m>` must make the file with the recipe its config states (see the module doc)."""
     if "mechanism" not in c:
@@ -204,17 +237,9 @@ def _check_recipe(c: dict[str, Any]) -> None:
     if "trunk" not in c:
         raise ValueError(f"mechanism={name!r} has no pretrained trunk; choose one of {trunk_mechanisms()}")
     t = c["trunk"]
-    made = {"backbone": c["backbone"], "seed": c["seed"], "episodes": c["render"]["episodes"],
-            "appearance": c["render"]["appearance"]}  # fmt: skip
-    where = {
-        "backbone": "backbone",
-        "seed": "seed",
-        "episodes": "render.episodes",
-        "appearance": "render.appearance",
-    }
-    for k, v in made.items():
+    for k, v in recipe_of(c).items():
         if k in t and t[k] != v:
-            raise ValueError(f"{where[k]}={v!r} disagrees with mechanism={name}'s trunk.{k}={t[k]!r} "
+            raise ValueError(f"{_WHERE[k]}={v!r} disagrees with mechanism={name}'s trunk.{k}={t[k]!r} "
                              f"(the recipe of {c['out']}): override trunk.{k} instead, or drop mechanism= "
                              "and give out=<file>")  # fmt: skip
 
@@ -234,6 +259,13 @@ def pretrain(cfg: DictConfig) -> dict[str, Any]:
     out = Path(c["out"])
     if out.exists() and not c.get("overwrite", False):
         meta = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").exists() else {}
+        made = recipe_of(meta["config"]) if "config" in meta else recipe_of(c)
+        if made != recipe_of(c):
+            diff = ", ".join(
+                f"{_WHERE[k]}={v!r} (the file: {made[k]!r})" for k, v in recipe_of(c).items() if made[k] != v
+            )
+            raise ValueError(f"{out} exists with another recipe: {diff}; give out=<another file> "
+                             "(with mechanism=: pretrain_weights=<it>) or overwrite=true")  # fmt: skip
         print(f"{out} exists (pretrained before); overwrite=true redoes it")
         return meta
     ckpt_path, renders_path = _work_files(out)

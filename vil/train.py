@@ -112,6 +112,10 @@ def train(cfg: DictConfig) -> dict[str, Any]:
             f"mechanism={mech}` with the same paths first (it makes that file with the recipe the "
             "mechanism's `trunk` states), or set pretrain_weights=<file>"
         )
+    if weights and cfg.get("trunk"):
+        from vil.pretrain import check_trunk_file
+
+        check_trunk_file(weights, to_dict(cfg.trunk), (cfg.get("mechanism") or {}).get("name"))
     torch.set_num_threads(int(cfg.threads))
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     run_dir = Path(cfg.run_dir)

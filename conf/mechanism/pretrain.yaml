@@ -6,9 +6,9 @@
 mechanism:
   name: pretrain
   tag: +pretrain
-trunk:                   # how `python -m vil.pretrain mechanism=<this>` makes pretrain_weights (its
-  backbone: resnet18     # render.* / seed / backbone follow these; the policy's fingerprint ignores
-  seed: 0                # them: the file is named by the path)
+trunk:                   # the recipe `python -m vil.pretrain mechanism=<this>` makes pretrain_weights
+  backbone: resnet18     # with (backbone, seed, render.episodes, render.appearance); a policy on the
+  seed: 0                # stated recipe keeps the fingerprint it had before `trunk` existed
   episodes: 40
   appearance: state
 pretrain_weights: ${paths.output_dir}/pretrain/${trunk.backbone}_xview_s${trunk.seed}.pt
