@@ -213,18 +213,21 @@ _WHERE = {
 }
 
 
+def _recipe_diff(want: dict[str, Any], made: dict[str, Any], name) -> str:
+    """'<name(key)>=<wanted> (the file: <made>)' for each recipe key on which the two differ, or ''."""
+    return ", ".join(
+        f"{name(k)}={v!r} (the file: {made[k]!r})" for k, v in want.items() if k in made and made[k] != v
+    )
+
+
 def check_trunk_file(weights: str | Path, trunk: dict[str, Any], mechanism: str) -> None:
     """Refuse a trunk file whose record (`<file>.json`, written by `pretrain`) says it was made with
     another recipe than `mechanism`'s `trunk`; a file without a record (made elsewhere) is trusted."""
     meta = Path(weights).with_suffix(".json")
     if not meta.exists():
         return
-    made = recipe_of(json.loads(meta.read_text())["config"])
-    diff = [
-        f"trunk.{k}={v!r} (the file: {made[k]!r})" for k, v in trunk.items() if k in made and made[k] != v
-    ]
-    if diff:
-        raise ValueError(f"mechanism={mechanism}: {weights} was pretrained with another recipe: {', '.join(diff)}; "
+    if diff := _recipe_diff(trunk, recipe_of(json.loads(meta.read_text())["config"]), "trunk.{}".format):
+        raise ValueError(f"mechanism={mechanism}: {weights} was pretrained with another recipe: {diff}; "
                          "give pretrain_weights=<another file> and make it with `python -m vil.pretrain "
                          f"mechanism={mechanism}` and the same overrides")  # fmt: skip
 
@@ -259,11 +262,7 @@ def pretrain(cfg: DictConfig) -> dict[str, Any]:
     out = Path(c["out"])
     if out.exists() and not c.get("overwrite", False):
         meta = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").exists() else {}
-        made = recipe_of(meta["config"]) if "config" in meta else recipe_of(c)
-        if made != recipe_of(c):
-            diff = ", ".join(
-                f"{_WHERE[k]}={v!r} (the file: {made[k]!r})" for k, v in recipe_of(c).items() if made[k] != v
-            )
+        if "config" in meta and (diff := _recipe_diff(recipe_of(c), recipe_of(meta["config"]), _WHERE.get)):
             raise ValueError(f"{out} exists with another recipe: {diff}; give out=<another file> "
                              "(with mechanism=: pretrain_weights=<it>) or overwrite=true")  # fmt: skip
         print(f"{out} exists (pretrained before); overwrite=true redoes it")
