@@ -29,7 +29,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)  ## create .venv and install vil with its dev tools
 
 test: $(STAMP)  ## run the test suite CI runs (everything not marked slow/gpu/hardware)
-	$(BIN)/python -m pytest -m "not slow and not gpu and not hardware" -q
+	$(BIN)/python -m pytest -m "not slow and not gpu and not hardware" -q --durations=15
 
 test-all: $(STAMP)  ## run every test, slow ones included
 	$(BIN)/python -m pytest -m "not gpu and not hardware" -q
