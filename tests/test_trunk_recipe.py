@@ -41,6 +41,7 @@ def test_every_trunk_mechanism_is_found_with_its_recipe():
             0,
         )
     assert stated_trunk("augment") is None and stated_trunk("none") is None
+    assert len({str(trunk_file(m)) for m in TRUNKS}) == len(TRUNKS)  # no two recipes share a file
     with pytest.raises(ValueError, match=r"'augment' has no pretrained trunk.*pretrain_wide_appearance"):
         trunk_file("augment")
 
@@ -52,7 +53,6 @@ def test_the_file_pretrain_writes_is_the_file_the_policy_reads(mech, tmp_path, c
     assert made.out == read == str(trunk_file(mech, root=str(tmp_path)))
     assert (made.render.episodes, made.render.appearance) == TRUNKS[mech]
     assert made.backbone == "resnet18" and made.seed == 0
-    assert len({str(trunk_file(m)) for m in TRUNKS}) == len(TRUNKS)  # no two recipes share a file
 
 
 def test_without_a_mechanism_pretrain_keeps_its_own_defaults(compose_cfg, tmp_path):
