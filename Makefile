@@ -66,9 +66,10 @@ robustness: $(STAMP)  ## the robustness study: data (reused) -> pretrain -> swee
 	for m in pretrain pretrain_wide pretrain_appearance pretrain_wide_appearance; do $(BIN)/python -m vil.pretrain mechanism=$$m || exit 1; done
 	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) $(ARGS)
 	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) experiment=vil mechanism=none $(ARGS)
-# insertion for the best zero-shot mechanism measured on the cube (view_stable) and both baselines
+# insertion for the best zero-shot mechanism measured on the cube (view_stable), its per-object
+# variant (identical to it on the cube, so measured on insertion only) and both baselines
 	$(BIN)/python -m vil.collect task=insertion preset=$(PRESET)
-	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) task=insertion mechanism=none,view_stable $(ARGS)
+	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) task=insertion mechanism=none,view_stable,view_stable_objects $(ARGS)
 	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) task=insertion experiment=vil mechanism=none $(ARGS)
 	$(BIN)/python -m experiments.robustness.invariance --no-progress
 	$(BIN)/python -m experiments.robustness.report outputs/sweeps/robustness_$(PRESET) outputs/sweeps/table1_$(PRESET)

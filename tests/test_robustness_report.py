@@ -10,14 +10,14 @@ from experiments.robustness.report import ZERO_SHOT, best_two, grid_curves, pool
 from vil.table import MECHANISMS
 
 
-def _p(**methods: tuple[int, int, int]) -> dict:
-    """method (underscores for '+') -> (same, symmetric, novel) successes of 60."""
+def _p(task: str = "transfer_cube", trials: int = 60, **methods: tuple[int, int, int]) -> dict:
+    """method (underscores for '+') -> (same, symmetric, novel) successes of `trials`."""
     rows = []
     for m, ks in methods.items():
         for v, k in zip(("same", "symmetric", "novel"), ks, strict=True):
-            rows.append({"task": "transfer_cube", "method": m.replace("__", "+"), "view": v, "status": "ok",
-                         "successes": k, "trials": 60})  # fmt: skip
-    return pooled(rows)
+            rows.append({"task": task, "method": m.replace("__", "+"), "view": v, "status": "ok",
+                         "successes": k, "trials": trials})  # fmt: skip
+    return pooled(rows, task)
 
 
 def _v(p: dict) -> dict:
@@ -48,9 +48,31 @@ def test_thresholds_follow_the_preregistration_at_their_edges():
     assert _v(_p(act=act))["R10"]["verdict"] == "not measured"
 
 
+def test_r11_reads_insertion_and_leaves_the_cube_verdicts_alone():
+    cube = _p(act=(60, 27, 0), act__view_stable=(60, 40, 2))
+
+    def r11(vs: tuple[int, int, int], vso: tuple[int, int, int], trials: int = 60) -> dict:
+        ins = _p("insertion", trials, act=(28, 12, 5), act__view_stable=vs, act__view_stable_objects=vso)
+        out = {x["hypothesis"]: x for x in verdicts(cube, None, ins)}
+        assert out["R5"]["verdict"] == "supported"  # still the cube's
+        return out["R11"]
+
+    # view_stable's measured 4 + 10 of 120: +12 of 120 supports, +11 is neither, no gain refutes
+    assert r11((26, 4, 10), (20, 16, 10))["verdict"] == "supported"
+    assert r11((26, 4, 10), (20, 15, 10))["verdict"] == "neither"
+    assert r11((26, 4, 10), (60, 7, 7))["verdict"] == "refuted"  # the training view decides nothing
+    got = r11((26, 4, 10), (20, 16, 10))
+    assert "14/120" in got["evidence"] and "26/120" in got["evidence"] and "act 17/120" in got["evidence"]
+    assert not got["provisional"] and r11((9, 1, 3), (9, 5, 4), trials=20)["provisional"]
+    # a cube-only report (no insertion cells) leaves R11 unmeasured
+    assert {x["hypothesis"]: x for x in verdicts(cube)}["R11"]["verdict"] == "not measured"
+
+
 def test_r1_counts_only_zero_shot_mechanisms_and_r2_compares_groups():
-    # multiview at 60/60 does not refute R1: it is not zero-shot (every other mechanism is)
-    assert "act+multiview" not in ZERO_SHOT and len(ZERO_SHOT) == len(MECHANISMS) - 1
+    # multiview at 60/60 does not refute R1: it is not zero-shot; view_stable_objects is view_stable
+    # on the cube, so R1 does not wait for it (every other mechanism counts)
+    assert "act+multiview" not in ZERO_SHOT and "act+view_stable_objects" not in ZERO_SHOT
+    assert len(ZERO_SHOT) == len(MECHANISMS) - 2
     v = _v(_p(act=(60, 27, 0), act__multiview=(60, 60, 60), act__plucker=(60, 47, 60)))
     assert v["R1"]["verdict"] == "supported so far" and f"1 of {len(ZERO_SHOT)}" in v["R1"]["evidence"]
     assert v["R2"]["verdict"] == "supported"  # multiview (diversity) beats plucker

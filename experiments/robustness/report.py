@@ -42,7 +42,8 @@ DEFAULT_SWEEPS = ("outputs/sweeps/robustness_quick", "outputs/sweeps/table1_quic
 # that trained them are gone; a fresh clone's report starts from it (`--update-archive` refreshes it)
 ARCHIVE = Path(__file__).parent / "archive" / "robustness_cells.json"
 PROTOCOL_TRIALS = 60  # 3 training seeds x 20 trials per view
-ZERO_SHOT = tuple(f"act+{m}" for m in MECHANISMS if m != "multiview")  # multiview sees more views
+# multiview sees more views; view_stable_objects is view_stable pixel for pixel on the cube (one object)
+ZERO_SHOT = tuple(f"act+{m}" for m in MECHANISMS if m not in ("multiview", "view_stable_objects"))
 DIVERSITY = (
     "act+multiview",
     "act+pretrain",
@@ -95,10 +96,14 @@ def trunk_name(mechanism: str) -> str:
 
 
 def verdicts(
-    p: Mapping[str, Mapping[str, Mapping[str, Any]]], invariance: Mapping[str, Any] | None = None
+    p: Mapping[str, Mapping[str, Mapping[str, Any]]],
+    invariance: Mapping[str, Any] | None = None,
+    p_insertion: Mapping[str, Mapping[str, Mapping[str, Any]]] | None = None,
 ) -> list[dict[str, Any]]:
-    """The README's hypotheses R1-R6 and R10 against pooled cube results `p` (see `pooled`), and R7-R9
-    (added later) against `p` and the invariance diagnostic's results (`results/invariance.json`)."""
+    """The README's hypotheses R1-R6 and R10 against pooled cube results `p` (see `pooled`), R7-R9
+    (added later) against `p` and the invariance diagnostic's results (`results/invariance.json`),
+    and R11 against pooled insertion results `p_insertion`."""
+    cube = p
 
     def has(*methods: str) -> bool:
         return all(all(s in p.get(m, {}) for s in SHIFTED) for m in methods)
@@ -225,6 +230,23 @@ def verdicts(
         v = "refuted" if low < _k(6) else ("supported" if low >= _k(12) else "neither")
         add("R10", v, ", ".join(f"{s} gain {pct(x)}" for s, x in gs.items()) + " (supported >= +20 pp "
             "on both, refuted < +10 pp on either)", ["act", "act+arm_removal"])  # fmt: skip
+    # R11 (registered before its first cell, on insertion): one colour per object beats view_stable's
+    # one object channel by >= +12/120 successes over both shifted views; refuted if it does not beat it
+    p = p_insertion or {}  # has / few / shifted read `p`: insertion's for R11, the cube's again after
+    pair = ("act+view_stable", "act+view_stable_objects")
+    if not has(*pair):
+        add("R11", "not measured", "needs act+view_stable and act+view_stable_objects on insertion", [])
+    else:
+        (k0, n0), (k1, n1) = shifted(pair[0]), shifted(pair[1])
+        g = round(k1 / n1 - k0 / n0, 9)
+        v = "refuted" if g <= 0 else ("supported" if g >= round(12 / 120, 9) else "neither")
+        ev = (f"insertion, symmetric + novel successes: act+view_stable {k0}/{n0}, act+view_stable_objects "
+              f"{k1}/{n1} ({pct(g)}; supported >= +10 pp, refuted <= 0)")  # fmt: skip
+        if has("act"):
+            ka, na = shifted("act")
+            ev += f"; act {ka}/{na}"
+        add("R11", v, ev, list(pair))
+    p = cube
 
     return out
 
@@ -392,6 +414,7 @@ def _verdicts_md(
     two: Sequence[str],
     grid: Mapping,
     ablation: Sequence[Mapping[str, Any]] = (),
+    p_insertion: Mapping[str, Any] | None = None,
 ) -> str:
     lines = ["# Robustness: the pre-registered hypotheses, answered", "",
              "Rules and thresholds: `README.md` (written before any mechanism ran). Pooled cube trials; "
@@ -401,11 +424,20 @@ def _verdicts_md(
     for v in vs:
         tag = f"{v['verdict']}" + (" (provisional)" if v["provisional"] else "")
         lines.append(f"| {v['hypothesis']} | {tag} | {v['evidence']} |")
-    lines += ["", "## Pooled cube trials", "", "| method | same | symmetric | novel |", "|---|---|---|---|"]
-    for m, views in p.items():
-        cells = [f"{views[s]['successes']}/{views[s]['trials']}" if s in views else "—"
-                 for s in ("same", *SHIFTED)]  # fmt: skip
-        lines.append(f"| `{m}` | " + " | ".join(cells) + " |")
+    for task, pt in (("cube", p), ("insertion", p_insertion or {})):
+        if not pt:
+            continue
+        lines += [
+            "",
+            f"## Pooled {task} trials",
+            "",
+            "| method | same | symmetric | novel |",
+            "|---|---|---|---|",
+        ]
+        for m, views in pt.items():
+            cells = [f"{views[s]['successes']}/{views[s]['trials']}" if s in views else "—"
+                     for s in ("same", *SHIFTED)]  # fmt: skip
+            lines.append(f"| `{m}` | " + " | ".join(cells) + " |")
     lines += ["", f"Best two mechanisms by mean of symmetric + novel: {', '.join(two) or 'none measured'}."]
     for m in two:
         if m in grid:
@@ -438,7 +470,8 @@ def report(sweeps: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
     cells = [c for c in load_cells(dirs) if method_of(c) in {r["method"] for r in table["rows"]}]
     p = pooled(table["rows"])
     inv_file = out / "invariance.json"  # python -m experiments.robustness.invariance writes it there
-    vs = verdicts(p, json.loads(inv_file.read_text()) if inv_file.exists() else None)
+    p_ins = pooled(table["rows"], "insertion")
+    vs = verdicts(p, json.loads(inv_file.read_text()) if inv_file.exists() else None, p_ins)
     two = best_two(p)
     grid = grid_curves(cells)
     if grid:
@@ -450,8 +483,9 @@ def report(sweeps: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
     costs = cell_costs(cells)
     _atomic(out / "costs.json", json.dumps(costs, indent=1))
     _atomic(out / "costs.md", _costs_md(costs))
-    _atomic(out / "verdicts.md", _verdicts_md(vs, p, two, grid, abl))
-    _atomic(out / "verdicts.json", json.dumps({"verdicts": vs, "pooled": p, "best_two": two}, indent=1))
+    _atomic(out / "verdicts.md", _verdicts_md(vs, p, two, grid, abl, p_ins))
+    _atomic(out / "verdicts.json", json.dumps({"verdicts": vs, "pooled": p, "pooled_insertion": p_ins,
+                                               "best_two": two}, indent=1))  # fmt: skip
     return {"table": table, "verdicts": vs, "pooled": p, "best_two": two, "grid": grid, "ablation": abl,
             "costs": costs, "out": str(out)}  # fmt: skip
 

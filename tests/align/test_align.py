@@ -107,7 +107,7 @@ def test_bad_configs_name_the_valid_choices():
         make_inpainter("e2fgvi")
     with pytest.raises(ValueError, match="keep the gripper"):
         SimSegmenter(remove=["arm", "gripper"])
-    with pytest.raises(ValueError, match="unknown classes \\['hand'\\]"):
+    with pytest.raises(ValueError, match="remove=\\[.hand.\\]: unknown \\[.hand.\\]"):
         SimSegmenter(remove=["hand"])
     with pytest.raises(ValueError, match="unknown appearance 'human'"):
         AlohaEnv("transfer_cube", appearance="human")
@@ -142,7 +142,9 @@ def test_arm_free_render_hides_the_arm_and_restores_it():
     env.close()
     assert np.array_equal(before, after)
     assert np.any(before != clean, -1)[arm].mean() > 0.9
-    with pytest.raises(ValueError, match="unknown segmentation classes \\['robot'\\]"):
+    with pytest.raises(
+        ValueError, match="render hide=\\['robot'\\]: unknown \\['robot'\\]; valid: .*'object'"
+    ):
         AlohaEnv("transfer_cube").render(["left"], hide=["robot"])
 
 
@@ -271,3 +273,38 @@ def test_view_stable_mechanism_feeds_masks_offline_and_online(train_cfg, tmp_pat
                                 "videos=0", "progress=false"])  # fmt: skip
     res = run_eval(ecfg)["novel"]
     assert res["protocol"]["preprocess"] == "view_stable" and res["alignment"]["left"]["frames"] == 2
+
+
+def test_view_stable_objects_colours_peg_and_socket_apart_and_equals_view_stable_on_the_cube():
+    from vil.sim.env import SEG_GROUPS, seg_values
+
+    pre = {n: OmegaConf.to_container(OmegaConf.load(CONF_DIR / "preprocess" / f"{n}.yaml"))
+           for n in ("view_stable", "view_stable_objects")}  # fmt: skip
+    out = {}
+    for task in ("transfer_cube", "insertion"):
+        env = AlohaEnv(task, height=96, width=128)
+        env.reset(seed=0)
+        cls = env.segment(["left"])["left"]
+        env.close()
+        frame = np.zeros((96, 128, 3), np.uint8)
+        out[task] = cls, {n: build_aligner(c)(frame, {"classes": cls}) for n, c in pre.items()}
+    cls, ims = out["transfer_cube"]
+    assert (cls == SEG_CLASSES["box"]).sum() > 5
+    assert np.array_equal(ims["view_stable"], ims["view_stable_objects"])  # one object: the same input
+    cls, ims = out["insertion"]
+    peg, socket = cls == SEG_CLASSES["peg"], cls == SEG_CLASSES["socket"]
+    assert peg.sum() > 5 and socket.sum() > 5 and not (cls == SEG_CLASSES["box"]).any()
+    a, b = ims["view_stable"], ims["view_stable_objects"]
+    assert (a[peg] == [0, 255, 0]).all() and (a[socket] == [0, 255, 0]).all()  # one channel for both
+    assert (b[peg] == [0, 255, 0]).all() and (b[socket] == [0, 255, 255]).all()
+    assert np.array_equal(a[~socket], b[~socket])  # nothing else differs
+    # `object` still names every task object (what view_stable's channel and the segmenters read)
+    assert sorted(seg_values(["object"])) == sorted(SEG_CLASSES[c] for c in SEG_GROUPS["object"])
+    from vil.align.pipeline import MaskImage
+
+    with pytest.raises(ValueError, match="'peg' overlaps \\['object'\\]"):
+        MaskImage(None, palette={"object": [0, 255, 0], "peg": [255, 0, 0]})
+    with pytest.raises(ValueError, match="unknown \\['hand'\\]; valid: .*'socket', 'object'"):
+        MaskImage(None, palette={"hand": [0, 0, 255]})
+    with pytest.raises(ValueError, match="need \\[r, g, b\\] in 0-255"):
+        MaskImage(None, palette={"peg": [0, 256, 0]})

@@ -92,7 +92,7 @@ def test_projection_matches_segmentation(env, cam):
     # the cube's centre
     cube = env.observe()["env_state"][:3]
     uv, _ = project(cube[None], pos, rot, fovy, H, W)
-    assert (_seg_near(seg, uv[0], 1) == SEG_CLASSES["object"]).any()
+    assert (_seg_near(seg, uv[0], 1) == SEG_CLASSES["box"]).any()
 
 
 def test_projection_is_pixel_accurate(env):
@@ -100,7 +100,7 @@ def test_projection_is_pixel_accurate(env):
     H, W = 240, 320
     pos, rot, fovy = env.camera_pose("top")
     seg = env.segment(["top"], H, W)["top"]
-    rows, cols = np.nonzero(seg == SEG_CLASSES["object"])
+    rows, cols = np.nonzero(seg == SEG_CLASSES["box"])
     cube_top = env.observe()["env_state"][:3] + [0, 0, 0.02]  # the top view sees the upper face
     uv, _ = project(cube_top[None], pos, rot, fovy, H, W)
     assert abs(cols.mean() + 0.5 - uv[0, 0]) < 1.0 and abs(rows.mean() + 0.5 - uv[0, 1]) < 1.0

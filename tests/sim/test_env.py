@@ -99,6 +99,6 @@ def test_segmentation_classes(cube_env):
     cube_env.reset(seed=0)
     seg = cube_env.segment(["left"], 120, 160)["left"]
     present = set(np.unique(seg).tolist())
-    assert {SEG_CLASSES[k] for k in ("background", "table", "arm", "gripper", "object")} <= present
+    assert {SEG_CLASSES[k] for k in ("background", "table", "arm", "gripper", "box")} <= present
     wrist = cube_env.segment(["wrist"], 120, 160)["wrist"]
     assert (wrist == SEG_CLASSES["gripper"]).mean() > 0.05  # the wrist camera sees its own gripper

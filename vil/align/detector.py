@@ -79,9 +79,9 @@ class SimBoxDetector:
     detector, and the labeller of detector training data)."""
 
     def __init__(self, remove: Sequence[str] = ("arm",), min_area: int = 20):
-        from vil.sim.env import SEG_CLASSES
+        from vil.sim.env import seg_values
 
-        self.values = [SEG_CLASSES[c] for c in remove]
+        self.values = seg_values(remove, "detector remove")
         self.min_area = min_area
 
     def __call__(self, frame: np.ndarray, classes: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -12,7 +12,7 @@ unchanged and are counted in `stats`.
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -124,22 +124,44 @@ class Aligner:
 
 
 class MaskImage:
-    """A frame replaced by its segmentation: one channel per class in `channels` (255 where the class
-    is), e.g. [gripper, object, table] as R, G, B. Robustness mechanism `view_stable`: the exocentric
-    input reduced to the layout of what matters, no appearance. Privileged in simulation (the
-    segmentation render); a real rig would take the masks from the SAM2 module."""
+    """A frame replaced by its segmentation, painted class by class. `channels`: three classes (or
+    groups, `vil.sim.env.SEG_GROUPS`), one per RGB channel at 255, e.g. [gripper, object, table] as
+    R, G, B. `palette`: class or group -> [r, g, b], for more classes than channels (disjoint: a
+    pixel has one class, so any number of them stays lossless). Robustness mechanisms `view_stable`
+    (channels) and `view_stable_objects` (a palette giving insertion's peg and socket their own
+    colours): the exocentric input reduced to the layout of what matters, no appearance. Privileged
+    in simulation (the segmentation render); a real rig would take the masks from the SAM2 module."""
 
     needs_classes = True
 
-    def __init__(self, channels=("gripper", "object", "table"), name: str = "view_stable"):
-        from vil.sim.env import SEG_CLASSES
+    def __init__(
+        self,
+        channels: Sequence[str] | None = ("gripper", "object", "table"),
+        name: str = "view_stable",
+        palette: Mapping[str, Sequence[int]] | None = None,
+    ):
+        from vil.sim.env import seg_values
 
-        bad = [c for c in channels if c not in SEG_CLASSES]
-        if bad or len(channels) != 3:
-            raise ValueError(
-                f"mask image channels {list(channels)}: need 3 of {list(SEG_CLASSES)}, unknown {bad}"
-            )
-        self.values = [SEG_CLASSES[c] for c in channels]
+        if palette is not None and channels is not None:
+            raise ValueError(f"mask image {name!r}: give channels or palette, not both")
+        if palette is None:
+            if channels is None or len(channels) != 3:
+                raise ValueError(
+                    f"mask image channels={list(channels or [])}: need 3 (R, G, B), or a palette"
+                )
+            palette = {c: [255 * (i == k) for k in range(3)] for i, c in enumerate(channels)}
+        self.colours: list[tuple[np.ndarray, np.ndarray]] = []
+        seen: dict[int, str] = {}
+        for cls, rgb in palette.items():
+            rgb = [int(x) for x in rgb]
+            if len(rgb) != 3 or not all(0 <= x <= 255 for x in rgb):
+                raise ValueError(f"mask image palette {cls}={rgb}: need [r, g, b] in 0-255")
+            values = seg_values([cls], "mask image classes")
+            clash = sorted({seen[v] for v in values if v in seen})
+            if clash:
+                raise ValueError(f"mask image palette: {cls!r} overlaps {clash} (a pixel gets one colour)")
+            seen.update(dict.fromkeys(values, cls))
+            self.colours.append((np.array(values, np.uint8), np.array(rgb, np.uint8)))
         self.name = name
         self.stats = dict.fromkeys(STAT_KEYS, 0)
 
@@ -152,7 +174,10 @@ class MaskImage:
             raise ValueError("the mask image needs aux['classes'] (AlohaEnv.segment of the same frame)")
         self.stats["frames"] += 1
         self.stats["inpainted"] += 1
-        return np.stack([(classes == v) for v in self.values], -1).astype(np.uint8) * 255
+        out = np.zeros((*classes.shape, 3), np.uint8)
+        for values, rgb in self.colours:
+            out[np.isin(classes, values)] = rgb
+        return out
 
     def summary(self) -> dict[str, Any]:
         return {"preprocess": self.name, **self.stats, "bypass_rate": 0.0}
@@ -167,8 +192,12 @@ def is_active(cfg: Mapping[str, Any] | None) -> bool:
 def build_aligner(cfg: Mapping[str, Any]) -> Aligner | MaskImage:
     """From a `conf/preprocess/*.yaml` mapping."""
     if cfg.get("kind") == "masks":
+        palette = cfg.get("palette")
+        channels = cfg.get("channels", None if palette is not None else ("gripper", "object", "table"))
         return MaskImage(
-            tuple(cfg.get("channels", ("gripper", "object", "table"))), str(cfg.get("name", "masks"))
+            None if channels is None else tuple(channels),
+            str(cfg.get("name", "masks")),
+            None if palette is None else {str(k): list(v) for k, v in dict(palette).items()},
         )
     seg = dict(cfg["segmenter"])
     inp = dict(cfg["inpainter"])

@@ -42,19 +42,17 @@ class SimSegmenter:
     needs_classes = True
 
     def __init__(self, remove: Sequence[str] = ("arm",)):
-        from vil.sim.env import SEG_CLASSES
+        from vil.sim.env import seg_values
 
-        bad = [c for c in remove if c not in SEG_CLASSES]
-        if bad or not remove:
-            raise ValueError(
-                f"segmenter remove={list(remove)}: unknown classes {bad}; valid: {list(SEG_CLASSES)}"
-            )
+        if not remove:
+            raise ValueError("segmenter remove=[]: name at least one class to remove, e.g. [arm]")
+        values = seg_values(remove, "segmenter remove")
         if "gripper" in remove:
             raise ValueError(
                 "segmenter remove must keep the gripper (the policy's action grounding); drop 'gripper'"
             )
         self.remove = list(remove)
-        self.values = np.array([SEG_CLASSES[c] for c in remove], np.uint8)
+        self.values = np.array(values, np.uint8)
 
     def __call__(self, frame: np.ndarray, aux: Mapping[str, Any]) -> np.ndarray:
         classes = aux.get("classes") if aux else None

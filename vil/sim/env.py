@@ -32,10 +32,23 @@ from .constants import (
 )
 from .tasks import Task, get_task
 
-__all__ = ["APPEARANCES", "AlohaEnv", "SEG_CLASSES", "ViewpointError"]
+__all__ = ["APPEARANCES", "AlohaEnv", "SEG_CLASSES", "SEG_GROUPS", "ViewpointError", "seg_values"]
 
-# Segmentation classes (uint8 values of `segment`).
-SEG_CLASSES = {"background": 0, "table": 1, "arm": 2, "gripper": 3, "object": 4}
+# Segmentation classes (uint8 values of `segment`): one per task object, so that insertion's peg and
+# socket can be told apart (the cube is `box`).
+SEG_CLASSES = {"background": 0, "table": 1, "arm": 2, "gripper": 3, "box": 4, "peg": 5, "socket": 6}
+# Names that stand for several classes; `object` is every task object, whichever the task.
+SEG_GROUPS = {"object": ("box", "peg", "socket")}
+
+
+def seg_values(names: Sequence[str], what: str = "classes") -> list[int]:
+    """The `SEG_CLASSES` values that class or group names stand for (a group expands to its
+    classes); an unknown name is refused with the valid ones."""
+    bad = [n for n in names if n not in SEG_CLASSES and n not in SEG_GROUPS]
+    if bad:
+        raise ValueError(f"{what}={list(names)}: unknown {bad}; valid: {[*SEG_CLASSES, *SEG_GROUPS]}")
+    return [SEG_CLASSES[c] for n in names for c in SEG_GROUPS.get(n, (n,))]
+
 
 # How the arms look (the gripper, fingers and everything else never change). `handheld`: the
 # simulated counterpart of a handheld-gripper demonstration: no robot base on the table, a sleeve
@@ -358,10 +371,7 @@ class AlohaEnv:
     def _hide(self, classes: Sequence[str]) -> tuple[np.ndarray, np.ndarray] | None:
         if not classes:
             return None
-        bad = [c for c in classes if c not in SEG_CLASSES]
-        if bad:
-            raise ValueError(f"unknown segmentation classes {bad}; valid: {list(SEG_CLASSES)}")
-        ids = np.flatnonzero(np.isin(self._seg_lut[1:], [SEG_CLASSES[c] for c in classes]))
+        ids = np.flatnonzero(np.isin(self._seg_lut[1:], seg_values(classes, "render hide")))
         saved = (ids, self.model.geom_rgba[ids].copy())
         self.model.geom_rgba[ids, 3] = 0.0  # MuJoCo draws no geom whose alpha is 0
         return saved
@@ -407,7 +417,7 @@ class AlohaEnv:
         """geom id + 1 -> class (index 0 is 'nothing')."""
         m = self.model
         lut = np.zeros(m.ngeom + 1, np.uint8)
-        object_bodies = {"box", "peg", "socket"}
+        objects = SEG_GROUPS["object"]  # body names of the task objects, one class each
         for gid in range(m.ngeom):
             body = m.body(int(m.geom_bodyid[gid]))
             chain, b = [], body
@@ -416,8 +426,8 @@ class AlohaEnv:
                 b = m.body(int(m.body_parentid[b.id]))
             if m.geom(gid).name == "table":
                 cls = "table"
-            elif any(n in object_bodies for n in chain):
-                cls = "object"
+            elif any(n in objects for n in chain):
+                cls = next(n for n in chain if n in objects)
             elif any(n.endswith("/gripper_link") for n in chain):
                 cls = "gripper"
             elif any(n.startswith("vx300s_") for n in chain):
