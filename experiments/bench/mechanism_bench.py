@@ -8,7 +8,8 @@ Figures, all at the quick preset (96x128, random-init backbones, 2 threads), sid
   policies are `act`'s; the difference is data), live frames through trainable trunks with the shift +
   colour-jitter augmentation for `augment`; and each one's ratio to `act`;
 - inference latency of one query at batch 1 (median ms): the chunk, plus the per-query extra work
-  the mechanism needs (the Plücker rays; for `view_stable` the segmentation render and the mask image);
+  the mechanism needs (the Plücker rays; for `view_stable` and `view_stable_objects` the segmentation
+  render and the mask image, painted by the mechanism's own preprocess config);
 - `python -m vil.pretrain`: wall time of the render stage per scene state and of one optimisation step,
   measured on a short run, and the full default run's wall time extrapolated from them (the
   extrapolation is labelled as such);
@@ -47,6 +48,7 @@ MECHANISMS = {
     "augment": ("act", ["mechanism=augment"], "image"),
     "plucker": ("act", ["mechanism=plucker"], "trunk"),
     "view_stable": ("act", ["mechanism=view_stable"], "trunk"),
+    "view_stable_objects": ("act", ["mechanism=view_stable_objects"], "trunk"),
     "pretrain": ("act", ["mechanism=pretrain", "pretrain_weights=null"], "trunk"),
     "multiview": ("act", ["mechanism=multiview"], "trunk"),
 }
@@ -108,7 +110,7 @@ def _mechanisms(steps: int, env) -> dict:
             "batch": B,
             "samples_per_s": sps,
             "trainable": sum(x.numel() for x in p.parameters() if x.requires_grad),
-            "query_ms": _query_ms(p, hw, name, env),
+            "query_ms": _query_ms(p, hw, r.get("preprocess") or {}, env),
         }
         out[name] = row
         print(name, {k: round(v, 2) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
@@ -119,11 +121,11 @@ def _mechanisms(steps: int, env) -> dict:
     return out
 
 
-def _query_ms(policy, hw, name: str, env, repeats: int = 7) -> float:
+def _query_ms(policy, hw, preprocess: dict, env, repeats: int = 7) -> float:
     """One query at batch 1: the chunk plus the mechanism's own per-query work (live trunks)."""
-    from vil.align.pipeline import MaskImage
+    from vil.align.pipeline import build_aligner
 
-    mask = MaskImage() if name == "view_stable" else None
+    mask = build_aligner(preprocess) if preprocess.get("kind") == "masks" else None
 
     def query():
         obs = {c: torch.rand(1, 3, *hw) for c in policy.encoder.cameras}
