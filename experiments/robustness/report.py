@@ -424,10 +424,9 @@ def _verdicts_md(
     for v in vs:
         tag = f"{v['verdict']}" + (" (provisional)" if v["provisional"] else "")
         lines.append(f"| {v['hypothesis']} | {tag} | {v['evidence']} |")
-    for task, pt in (("cube", p), ("insertion", p_insertion or {})):
-        if not pt:
-            continue
-        lines += [
+
+    def table(task: str, pt: Mapping[str, Any]) -> list[str]:
+        head = [
             "",
             f"## Pooled {task} trials",
             "",
@@ -437,8 +436,14 @@ def _verdicts_md(
         for m, views in pt.items():
             cells = [f"{views[s]['successes']}/{views[s]['trials']}" if s in views else "—"
                      for s in ("same", *SHIFTED)]  # fmt: skip
-            lines.append(f"| `{m}` | " + " | ".join(cells) + " |")
-    lines += ["", f"Best two mechanisms by mean of symmetric + novel: {', '.join(two) or 'none measured'}."]
+            head.append(f"| `{m}` | " + " | ".join(cells) + " |")
+        return head
+
+    lines += table("cube", p)
+    lines += [
+        "",
+        f"Best two mechanisms on the cube by mean of symmetric + novel: {', '.join(two) or 'none'}.",
+    ]
     for m in two:
         if m in grid:
             s = grid[m][0]
@@ -451,6 +456,8 @@ def _verdicts_md(
                 f"- `{m}`: not evaluated on the grid yet: `python -m vil.train -m +sweep=robustness "
                 f"mechanism={m.split('+', 1)[1]} seed=0,1,2 'sweep.conditions=[same,symmetric,novel,grid]'`"
             )
+    if p_insertion:
+        lines += table("insertion", p_insertion)
     lines += _ablation_md(ablation)
     return "\n".join(lines) + "\n"
 
