@@ -103,7 +103,6 @@ def verdicts(
     """The README's hypotheses R1-R6 and R10 against pooled cube results `p` (see `pooled`), R7-R9
     (added later) against `p` and the invariance diagnostic's results (`results/invariance.json`),
     and R11 against pooled insertion results `p_insertion`."""
-    cube = p
 
     def has(*methods: str) -> bool:
         return all(all(s in p.get(m, {}) for s in SHIFTED) for m in methods)
@@ -232,7 +231,7 @@ def verdicts(
             "on both, refuted < +10 pp on either)", ["act", "act+arm_removal"])  # fmt: skip
     # R11 (registered before its first cell, on insertion): one colour per object beats view_stable's
     # one object channel by >= +12/120 successes over both shifted views; refuted if it does not beat it
-    p = p_insertion or {}  # has / few / shifted read `p`: insertion's for R11, the cube's again after
+    p = p_insertion or {}  # has / few / shifted read `p`: insertion's from here on (R11 comes last)
     pair = ("act+view_stable", "act+view_stable_objects")
     if not has(*pair):
         add("R11", "not measured", "needs act+view_stable and act+view_stable_objects on insertion", [])
@@ -246,8 +245,6 @@ def verdicts(
             ka, na = shifted("act")
             ev += f"; act {ka}/{na}"
         add("R11", v, ev, list(pair))
-    p = cube
-
     return out
 
 
