@@ -68,6 +68,26 @@ def test_r11_reads_insertion_and_leaves_the_cube_verdicts_alone():
     assert {x["hypothesis"]: x for x in verdicts(cube)}["R11"]["verdict"] == "not measured"
 
 
+def test_r12_compares_insertion_multiview_with_act():
+    cube = _p(act=(60, 27, 0), act__multiview=(60, 30, 30))
+
+    def r12(mv: tuple[int, int, int], trials: int = 60) -> dict:
+        ins = _p("insertion", trials, act=(28, 12, 5), act__multiview=mv)
+        out = {x["hypothesis"]: x for x in verdicts(cube, None, ins)}
+        assert out["R6"]["verdict"] == "supported"  # still the cube's
+        return out["R12"]
+
+    # act's 12 + 5 of 120: +24 of 120 supports, +23 is neither, +11 refutes, +12 is neither
+    assert r12((28, 25, 16))["verdict"] == "supported"
+    assert r12((28, 25, 15))["verdict"] == "neither"
+    assert r12((28, 24, 5))["verdict"] == "neither"
+    assert r12((60, 23, 5))["verdict"] == "refuted"  # the training view decides nothing
+    got = r12((28, 25, 16))
+    assert "act 17/120" in got["evidence"] and "act+multiview 41/120" in got["evidence"]
+    assert not got["provisional"] and r12((9, 5, 4), trials=20)["provisional"]
+    assert {x["hypothesis"]: x for x in verdicts(cube)}["R12"]["verdict"] == "not measured"
+
+
 def test_r1_counts_only_zero_shot_mechanisms_and_r2_compares_groups():
     # multiview at 60/60 does not refute R1: it is not zero-shot; view_stable_objects is view_stable
     # on the cube, so R1 does not wait for it (every other mechanism counts)

@@ -102,7 +102,7 @@ def verdicts(
 ) -> list[dict[str, Any]]:
     """The README's hypotheses R1-R6 and R10 against pooled cube results `p` (see `pooled`), R7-R9
     (added later) against `p` and the invariance diagnostic's results (`results/invariance.json`),
-    and R11 against pooled insertion results `p_insertion`."""
+    and R11-R12 against pooled insertion results `p_insertion`."""
 
     def has(*methods: str) -> bool:
         return all(all(s in p.get(m, {}) for s in SHIFTED) for m in methods)
@@ -231,7 +231,7 @@ def verdicts(
             "on both, refuted < +10 pp on either)", ["act", "act+arm_removal"])  # fmt: skip
     # R11 (registered before its first cell, on insertion): one colour per object beats view_stable's
     # one object channel by >= +12/120 successes over both shifted views; refuted if it does not beat it
-    p = p_insertion or {}  # has / few / shifted read `p`: insertion's from here on (R11 comes last)
+    p = p_insertion or {}  # has / few / shifted read `p`: insertion's from here on (R11-R12 come last)
     pair = ("act+view_stable", "act+view_stable_objects")
     if not has(*pair):
         add("R11", "not measured", "needs act+view_stable and act+view_stable_objects on insertion", [])
@@ -245,6 +245,16 @@ def verdicts(
             ka, na = shifted("act")
             ev += f"; act {ka}/{na}"
         add("R11", v, ev, list(pair))
+    # R12 (registered before its first insertion cell finished): multi-view demonstrations gain
+    # >= +24/120 successes over act on insertion's two shifted views; refuted below +12/120
+    if not has("act", "act+multiview"):
+        add("R12", "not measured", "needs act and act+multiview on insertion", [])
+    else:
+        (ka, na), (km, nm) = shifted("act"), shifted("act+multiview")
+        g = round(km / nm - ka / na, 9)
+        v = "refuted" if g < round(12 / 120, 9) else ("supported" if g >= round(24 / 120, 9) else "neither")
+        add("R12", v, f"insertion, symmetric + novel successes: act {ka}/{na}, act+multiview {km}/{nm} "
+            f"({pct(g)}; supported >= +20 pp, refuted < +10 pp)", ["act", "act+multiview"])  # fmt: skip
     return out
 
 
