@@ -171,11 +171,13 @@ def test_the_committed_archive_alone_reproduces_the_measured_cells_a_fresh_clone
     # act+view_stable, 3 seeds x 20 trials: 60/48/42 as measured on 2026-12-13
     assert [p["act+view_stable"][v]["successes"] for v in ("same", "symmetric", "novel")] == [60, 48, 42]
     assert p["act"]["same"]["trials"] == 60
-    assert [p["act+pretrain_appearance"][v]["successes"] for v in ("same", "symmetric", "novel")] == [
-        20,
-        0,
-        0,
-    ]
+    # act+pretrain_appearance, seed 0 on 2026-12-14 and seeds 1-2 on 2026-12-15: 20/0/0, 18/7/0, 19/0/0
+    views = ("same", "symmetric", "novel")
+    assert [p["act+pretrain_appearance"][v]["successes"] for v in views] == [57, 7, 0]
+    # insertion act+multiview, 3 seeds (2026-12-15): 3/8/5, 5/6/3, 12/12/8; R12 reads it from the archive
+    pi = res["pooled_insertion"]
+    assert [pi["act+multiview"][v]["successes"] for v in views] == [20, 26, 16]
+    assert {x["hypothesis"]: x["verdict"] for x in res["verdicts"]}["R12"] == "supported"
     assert {(r["method"], r["seed"]) for r in res["ablation"]} >= {("act+view_stable", 0), ("act", 1)}
     assert "act+view_stable" in res["grid"] and (tmp_path / "out" / "grid.png").stat().st_size > 1000
 

@@ -500,8 +500,8 @@ def report(sweeps: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
     _atomic(out / "verdicts.md", _verdicts_md(vs, p, two, grid, abl, p_ins))
     _atomic(out / "verdicts.json", json.dumps({"verdicts": vs, "pooled": p, "pooled_insertion": p_ins,
                                                "best_two": two}, indent=1))  # fmt: skip
-    return {"table": table, "verdicts": vs, "pooled": p, "best_two": two, "grid": grid, "ablation": abl,
-            "costs": costs, "out": str(out)}  # fmt: skip
+    return {"table": table, "verdicts": vs, "pooled": p, "pooled_insertion": p_ins, "best_two": two,
+            "grid": grid, "ablation": abl, "costs": costs, "out": str(out)}  # fmt: skip
 
 
 def update_archive(out: Path, archive: Path) -> None:
