@@ -71,8 +71,8 @@ def test_r11_reads_insertion_and_leaves_the_cube_verdicts_alone():
 def test_r12_compares_insertion_multiview_with_act():
     cube = _p(act=(60, 27, 0), act__multiview=(60, 30, 30))
 
-    def r12(mv: tuple[int, int, int], trials: int = 60) -> dict:
-        ins = _p("insertion", trials, act=(28, 12, 5), act__multiview=mv)
+    def r12(mv: tuple[int, int, int], trials: int = 60, act: tuple[int, int, int] = (28, 12, 5)) -> dict:
+        ins = _p("insertion", trials, act=act, act__multiview=mv)
         out = {x["hypothesis"]: x for x in verdicts(cube, None, ins)}
         assert out["R6"]["verdict"] == "supported"  # still the cube's
         return out["R12"]
@@ -84,7 +84,7 @@ def test_r12_compares_insertion_multiview_with_act():
     assert r12((60, 23, 5))["verdict"] == "refuted"  # the training view decides nothing
     got = r12((28, 25, 16))
     assert "act 17/120" in got["evidence"] and "act+multiview 41/120" in got["evidence"]
-    assert not got["provisional"] and r12((9, 5, 4), trials=20)["provisional"]
+    assert not got["provisional"] and r12((9, 5, 4), trials=20, act=(10, 2, 0))["provisional"]
     assert {x["hypothesis"]: x for x in verdicts(cube)}["R12"]["verdict"] == "not measured"
 
 

@@ -196,6 +196,11 @@ def verdicts(
     def shifted(m: str) -> tuple[int, int]:  # successes, trials over symmetric + novel
         return sum(p[m][s]["successes"] for s in SHIFTED), sum(p[m][s]["trials"] for s in SHIFTED)
 
+    def shifted_gain(base: str, m: str) -> tuple[tuple[int, int], tuple[int, int], float]:
+        """`base`'s and `m`'s (successes, trials) over symmetric + novel and m's rate minus base's."""
+        (k0, n0), (k1, n1) = shifted(base), shifted(m)
+        return (k0, n0), (k1, n1), round(k1 / n1 - k0 / n0, 9)
+
     for key, mech in PRETRAIN_VARIANTS:
         weights = trunk_name(mech)
         row = ((invariance or {}).get("results") or {}).get(f"{weights}/pooled")
@@ -236,8 +241,7 @@ def verdicts(
     if not has(*pair):
         add("R11", "not measured", "needs act+view_stable and act+view_stable_objects on insertion", [])
     else:
-        (k0, n0), (k1, n1) = shifted(pair[0]), shifted(pair[1])
-        g = round(k1 / n1 - k0 / n0, 9)
+        (k0, n0), (k1, n1), g = shifted_gain(*pair)
         v = "refuted" if g <= 0 else ("supported" if g >= round(12 / 120, 9) else "neither")
         ev = (f"insertion, symmetric + novel successes: act+view_stable {k0}/{n0}, act+view_stable_objects "
               f"{k1}/{n1} ({pct(g)}; supported >= +10 pp, refuted <= 0)")  # fmt: skip
@@ -250,8 +254,7 @@ def verdicts(
     if not has("act", "act+multiview"):
         add("R12", "not measured", "needs act and act+multiview on insertion", [])
     else:
-        (ka, na), (km, nm) = shifted("act"), shifted("act+multiview")
-        g = round(km / nm - ka / na, 9)
+        (ka, na), (km, nm), g = shifted_gain("act", "act+multiview")
         v = "refuted" if g < round(12 / 120, 9) else ("supported" if g >= round(24 / 120, 9) else "neither")
         add("R12", v, f"insertion, symmetric + novel successes: act {ka}/{na}, act+multiview {km}/{nm} "
             f"({pct(g)}; supported >= +20 pp, refuted < +10 pp)", ["act", "act+multiview"])  # fmt: skip
