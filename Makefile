@@ -68,9 +68,10 @@ robustness: $(STAMP)  ## the robustness study: data (reused) -> pretrain -> swee
 	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) experiment=vil mechanism=none $(ARGS)
 # insertion for the best zero-shot mechanism measured on the cube (view_stable), its per-object
 # variant (identical to it on the cube, so measured on insertion only), the multi-view upper bound
-# (R12) and both baselines
+# (R12), 192x256 images (R13, mechanism=hires: its data recorded at that size) and both baselines
 	$(BIN)/python -m vil.collect -m task=insertion data=scripted,multiview preset=$(PRESET)
-	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) task=insertion mechanism=none,view_stable,view_stable_objects,multiview $(ARGS)
+	$(BIN)/python -m vil.collect task=insertion preset=$(PRESET) data.height=192 data.width=256
+	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) task=insertion mechanism=none,view_stable,view_stable_objects,multiview,hires $(ARGS)
 	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) task=insertion experiment=vil mechanism=none $(ARGS)
 	$(BIN)/python -m experiments.robustness.invariance --no-progress
 	$(BIN)/python -m experiments.robustness.report outputs/sweeps/robustness_$(PRESET) outputs/sweeps/table1_$(PRESET)

@@ -88,11 +88,34 @@ def test_r12_compares_insertion_multiview_with_act():
     assert {x["hypothesis"]: x for x in verdicts(cube)}["R12"]["verdict"] == "not measured"
 
 
+def test_r13_compares_insertion_at_192x256_with_act_at_96x128():
+    cube = _p(act=(60, 27, 0))
+
+    def r13(hires: tuple[int, int, int], act: tuple[int, int, int] = (28, 12, 5), trials: int = 60) -> dict:
+        mv = (20, 26, 16) if trials == 60 else (5, 9, 6)  # R12 supported either way
+        ins = _p("insertion", trials, act=act, act__hires=hires, act__multiview=mv)
+        out = {x["hypothesis"]: x for x in verdicts(cube, None, ins)}
+        assert out["R12"]["verdict"] == "supported"  # R12 reads multiview whatever hires does
+        return out["R13"]
+
+    # the same bars as R12: +24 of 120 over act's 17 supports, +12 to +23 is neither, +11 refutes
+    assert r13((28, 30, 11))["verdict"] == "supported"
+    assert r13((60, 30, 10))["verdict"] == "neither"
+    assert r13((28, 17, 12))["verdict"] == "neither"
+    assert r13((60, 20, 8))["verdict"] == "refuted"  # the training view decides nothing
+    got = r13((28, 30, 11))
+    assert "act 17/120" in got["evidence"] and "act+hires 41/120" in got["evidence"]
+    assert not got["provisional"] and r13((9, 5, 4), act=(10, 2, 0), trials=20)["provisional"]
+    assert {x["hypothesis"]: x for x in verdicts(cube)}["R13"]["verdict"] == "not measured"
+    # hires is a variable, not one of the issue's zero-shot mechanisms: R1 does not wait for it
+    assert "act+hires" not in ZERO_SHOT
+
+
 def test_r1_counts_only_zero_shot_mechanisms_and_r2_compares_groups():
     # multiview at 60/60 does not refute R1: it is not zero-shot; view_stable_objects is view_stable
     # on the cube, so R1 does not wait for it (every other mechanism counts)
     assert "act+multiview" not in ZERO_SHOT and "act+view_stable_objects" not in ZERO_SHOT
-    assert len(ZERO_SHOT) == len(MECHANISMS) - 2
+    assert len(ZERO_SHOT) == len(MECHANISMS) - 3  # and hires (R13's variable)
     v = _v(_p(act=(60, 27, 0), act__multiview=(60, 60, 60), act__plucker=(60, 47, 60)))
     assert v["R1"]["verdict"] == "supported so far" and f"1 of {len(ZERO_SHOT)}" in v["R1"]["evidence"]
     assert v["R2"]["verdict"] == "supported"  # multiview (diversity) beats plucker

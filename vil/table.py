@@ -64,9 +64,9 @@ PAPER: dict[tuple[str, str], list[float | None]] = {
 
 
 # Robustness layout (experiments/robustness/): baselines first, then each mechanism on `act`, in
-# the order of the pre-registration; arm removal and view_stable_objects (added post hoc) last.
+# the order of the pre-registration; arm removal, view_stable_objects and hires (added post hoc) last.
 MECHANISMS = ("augment", "plucker", "view_stable", "pretrain", "pretrain_wide", "pretrain_appearance",
-              "pretrain_wide_appearance", "multiview", "arm_removal", "view_stable_objects")  # fmt: skip
+              "pretrain_wide_appearance", "multiview", "arm_removal", "view_stable_objects", "hires")  # fmt: skip
 ROBUSTNESS: dict[str, str] = {
     "act": "ACT (random init)",
     "vil": "VIL res&swin (random init)",

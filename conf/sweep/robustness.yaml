@@ -8,7 +8,7 @@
 #   python -m vil.train -m +sweep=robustness mechanism=plucker,multiview seed=0
 #   python -m vil.train -m +sweep=robustness experiment=vil mechanism=none   # the second baseline
 #   python -m vil.train -m +sweep=robustness mechanism=plucker sweep.conditions=[same,symmetric,novel,grid]
-#   python -m vil.train -m +sweep=robustness task=insertion mechanism=none,view_stable,view_stable_objects,multiview   # on insertion (multiview: python -m vil.collect task=insertion data=multiview)
+#   python -m vil.train -m +sweep=robustness task=insertion mechanism=none,view_stable,view_stable_objects,multiview,hires   # on insertion (multiview: python -m vil.collect task=insertion data=multiview; hires: ... data.height=192 data.width=256)
 # `pretrain` (and `pretrain_appearance`, `pretrain_wide_appearance`) need `python -m vil.pretrain
 # mechanism=<it>` first (their cells fail with that message otherwise, and a rerun completes it).
 # Cells are named by their overrides, so reruns skip finished cells; the report with the

@@ -17,9 +17,9 @@ cells back there). Writes into `--out`
   (training samples/s, feature set-up and wall time per cell: medians and ranges over cells, and the
   samples/s ratio to `act`'s cells of the same task); `make bench` reports the same beside its
   synthetic figures;
-- verdicts.md / verdicts.json: the pre-registered hypotheses R1-R6 of README.md (and R7-R10,
+- verdicts.md / verdicts.json: the pre-registered hypotheses R1-R6 of README.md (and R7-R13,
   added later; R7-R9 also read `<out>/invariance.json` from experiments.robustness.invariance) answered
-  from the pooled cube trials, each `supported`, `refuted`, `neither` (between the two thresholds) or
+  from the pooled cube trials (R11-R13: insertion's), each `supported`, `refuted`, `neither` (between the two thresholds) or
   `not measured`, and `provisional` while a cell has fewer than the protocol's 60 trials.
 
 The thresholds are the README's, written for 60 trials (3 seeds x 20) and applied here as fractions
@@ -42,8 +42,9 @@ DEFAULT_SWEEPS = ("outputs/sweeps/robustness_quick", "outputs/sweeps/table1_quic
 # that trained them are gone; a fresh clone's report starts from it (`--update-archive` refreshes it)
 ARCHIVE = Path(__file__).parent / "archive" / "robustness_cells.json"
 PROTOCOL_TRIALS = 60  # 3 training seeds x 20 trials per view
-# multiview sees more views; view_stable_objects is view_stable pixel for pixel on the cube (one object)
-ZERO_SHOT = tuple(f"act+{m}" for m in MECHANISMS if m not in ("multiview", "view_stable_objects"))
+# multiview sees more views; view_stable_objects is view_stable pixel for pixel on the cube (one object);
+# hires is a variable (image size, R13), not a mechanism of the issue
+ZERO_SHOT = tuple(f"act+{m}" for m in MECHANISMS if m not in ("multiview", "view_stable_objects", "hires"))
 DIVERSITY = (
     "act+multiview",
     "act+pretrain",
@@ -102,7 +103,7 @@ def verdicts(
 ) -> list[dict[str, Any]]:
     """The README's hypotheses R1-R6 and R10 against pooled cube results `p` (see `pooled`), R7-R9
     (added later) against `p` and the invariance diagnostic's results (`results/invariance.json`),
-    and R11-R12 against pooled insertion results `p_insertion`."""
+    and R11-R13 against pooled insertion results `p_insertion`."""
 
     def has(*methods: str) -> bool:
         return all(all(s in p.get(m, {}) for s in SHIFTED) for m in methods)
@@ -236,7 +237,7 @@ def verdicts(
             "on both, refuted < +10 pp on either)", ["act", "act+arm_removal"])  # fmt: skip
     # R11 (registered before its first cell, on insertion): one colour per object beats view_stable's
     # one object channel by >= +12/120 successes over both shifted views; refuted if it does not beat it
-    p = p_insertion or {}  # has / few / shifted read `p`: insertion's from here on (R11-R12 come last)
+    p = p_insertion or {}  # has / few / shifted read `p`: insertion's from here on (R11-R13 come last)
     pair = ("act+view_stable", "act+view_stable_objects")
     if not has(*pair):
         add("R11", "not measured", "needs act+view_stable and act+view_stable_objects on insertion", [])
@@ -250,14 +251,16 @@ def verdicts(
             ev += f"; act {ka}/{na}"
         add("R11", v, ev, list(pair))
     # R12 (registered before its first insertion cell finished): multi-view demonstrations gain
-    # >= +24/120 successes over act on insertion's two shifted views; refuted below +12/120
-    if not has("act", "act+multiview"):
-        add("R12", "not measured", "needs act and act+multiview on insertion", [])
-    else:
-        (ka, na), (km, nm), g = shifted_gain("act", "act+multiview")
+    # >= +24/120 successes over act on insertion's two shifted views; refuted below +12/120.
+    # R13 (registered before its first cell): 192x256 images, the same bars
+    for key, m in (("R12", "act+multiview"), ("R13", "act+hires")):
+        if not has("act", m):
+            add(key, "not measured", f"needs act and {m} on insertion", [])
+            continue
+        (ka, na), (km, nm), g = shifted_gain("act", m)
         v = "refuted" if g < round(12 / 120, 9) else ("supported" if g >= round(24 / 120, 9) else "neither")
-        add("R12", v, f"insertion, symmetric + novel successes: act {ka}/{na}, act+multiview {km}/{nm} "
-            f"({pct(g)}; supported >= +20 pp, refuted < +10 pp)", ["act", "act+multiview"])  # fmt: skip
+        add(key, v, f"insertion, symmetric + novel successes: act {ka}/{na}, {m} {km}/{nm} "
+            f"({pct(g)}; supported >= +20 pp, refuted < +10 pp)", ["act", m])  # fmt: skip
     return out
 
 
