@@ -2,7 +2,8 @@
 
     python -m experiments.bench.mechanism_bench [--steps 5] [--pretrain-steps 6]   (part of `make bench`)
 
-Figures, all at the quick preset (96x128, random-init backbones, 2 threads), side by side in one run:
+Figures, all at the quick preset (96x128, random-init backbones, 2 threads; `hires` at its 192x256),
+side by side in one run:
 - training samples/s per mechanism with what it really trains on: cached frozen trunk features for
   `act`, `vil`, `plucker` (plus the ray projection), `view_stable`, `pretrain` and `multiview` (their
   policies are `act`'s; the difference is data), live frames through trainable trunks with the shift +
@@ -51,6 +52,7 @@ MECHANISMS = {
     "view_stable_objects": ("act", ["mechanism=view_stable_objects"], "trunk"),
     "pretrain": ("act", ["mechanism=pretrain", "pretrain_weights=null"], "trunk"),
     "multiview": ("act", ["mechanism=multiview"], "trunk"),
+    "hires": ("act", ["mechanism=hires"], "trunk"),  # R13's variable: 192x256, 6x8 tokens per camera
 }
 
 
