@@ -201,6 +201,10 @@ def test_the_committed_archive_alone_reproduces_the_measured_cells_a_fresh_clone
     pi = res["pooled_insertion"]
     assert [pi["act+multiview"][v]["successes"] for v in views] == [20, 26, 16]
     assert {x["hypothesis"]: x["verdict"] for x in res["verdicts"]}["R12"] == "supported"
+    # insertion act+hires (192x256), seed 0 (2026-12-15): 9/3/2, R13 refuted on one seed (provisional)
+    assert [pi["act+hires"][v]["successes"] for v in views] == [9, 3, 2]
+    r13 = {x["hypothesis"]: x for x in res["verdicts"]}["R13"]
+    assert r13["verdict"] == "refuted" and r13["provisional"]
     assert {(r["method"], r["seed"]) for r in res["ablation"]} >= {("act+view_stable", 0), ("act", 1)}
     assert "act+view_stable" in res["grid"] and (tmp_path / "out" / "grid.png").stat().st_size > 1000
 
