@@ -68,54 +68,44 @@ def test_r11_reads_insertion_and_leaves_the_cube_verdicts_alone():
     assert {x["hypothesis"]: x for x in verdicts(cube)}["R11"]["verdict"] == "not measured"
 
 
-def test_r12_compares_insertion_multiview_with_act():
+INSERTION_GAINS = {"R12": "act+multiview", "R13": "act+hires"}  # the same bars over act's shifted views
+
+
+@pytest.mark.parametrize("key", sorted(INSERTION_GAINS))
+def test_r12_and_r13_compare_an_insertion_method_with_act(key):
+    """R12 (multi-view demonstrations) and R13 (192x256 images) at their edges, each read from its
+    own method whatever the other one scores."""
+    m = INSERTION_GAINS[key]
+    (other_key, other) = next((k, v) for k, v in INSERTION_GAINS.items() if k != key)
     cube = _p(act=(60, 27, 0), act__multiview=(60, 30, 30))
 
-    def r12(mv: tuple[int, int, int], trials: int = 60, act: tuple[int, int, int] = (28, 12, 5)) -> dict:
-        ins = _p("insertion", trials, act=act, act__multiview=mv)
+    def read(ks: tuple[int, int, int], trials: int = 60, act: tuple[int, int, int] = (28, 12, 5)) -> dict:
+        methods = {m: ks, other: act}  # the other method at act's figures: no gain, its own verdict refuted
+        ins = _p("insertion", trials, act=act, **{k.replace("+", "__"): v for k, v in methods.items()})
         out = {x["hypothesis"]: x for x in verdicts(cube, None, ins)}
         assert out["R6"]["verdict"] == "supported"  # still the cube's
-        return out["R12"]
+        assert out[other_key]["verdict"] == "refuted"
+        return out[key]
 
     # act's 12 + 5 of 120: +24 of 120 supports, +23 is neither, +11 refutes, +12 is neither
-    assert r12((28, 25, 16))["verdict"] == "supported"
-    assert r12((28, 25, 15))["verdict"] == "neither"
-    assert r12((28, 24, 5))["verdict"] == "neither"
-    assert r12((60, 23, 5))["verdict"] == "refuted"  # the training view decides nothing
-    got = r12((28, 25, 16))
-    assert "act 17/120" in got["evidence"] and "act+multiview 41/120" in got["evidence"]
-    assert not got["provisional"] and r12((9, 5, 4), trials=20, act=(10, 2, 0))["provisional"]
-    assert {x["hypothesis"]: x for x in verdicts(cube)}["R12"]["verdict"] == "not measured"
-
-
-def test_r13_compares_insertion_at_192x256_with_act_at_96x128():
-    cube = _p(act=(60, 27, 0))
-
-    def r13(hires: tuple[int, int, int], act: tuple[int, int, int] = (28, 12, 5), trials: int = 60) -> dict:
-        mv = (20, 26, 16) if trials == 60 else (5, 9, 6)  # R12 supported either way
-        ins = _p("insertion", trials, act=act, act__hires=hires, act__multiview=mv)
-        out = {x["hypothesis"]: x for x in verdicts(cube, None, ins)}
-        assert out["R12"]["verdict"] == "supported"  # R12 reads multiview whatever hires does
-        return out["R13"]
-
-    # the same bars as R12: +24 of 120 over act's 17 supports, +12 to +23 is neither, +11 refutes
-    assert r13((28, 30, 11))["verdict"] == "supported"
-    assert r13((60, 30, 10))["verdict"] == "neither"
-    assert r13((28, 17, 12))["verdict"] == "neither"
-    assert r13((60, 20, 8))["verdict"] == "refuted"  # the training view decides nothing
-    got = r13((28, 30, 11))
-    assert "act 17/120" in got["evidence"] and "act+hires 41/120" in got["evidence"]
-    assert not got["provisional"] and r13((9, 5, 4), act=(10, 2, 0), trials=20)["provisional"]
-    assert {x["hypothesis"]: x for x in verdicts(cube)}["R13"]["verdict"] == "not measured"
-    # hires is a variable, not one of the issue's zero-shot mechanisms: R1 does not wait for it
-    assert "act+hires" not in ZERO_SHOT
+    for ks in ((28, 25, 16), (28, 30, 11)):
+        assert read(ks)["verdict"] == "supported"
+    for ks in ((28, 25, 15), (60, 30, 10), (28, 24, 5), (28, 17, 12)):
+        assert read(ks)["verdict"] == "neither"
+    for ks in ((60, 23, 5), (60, 20, 8)):
+        assert read(ks)["verdict"] == "refuted"  # the training view decides nothing
+    got = read((28, 25, 16))
+    assert "act 17/120" in got["evidence"] and f"{m} 41/120" in got["evidence"]
+    assert not got["provisional"] and read((9, 5, 4), trials=20, act=(10, 2, 0))["provisional"]
+    assert {x["hypothesis"]: x for x in verdicts(cube)}[key]["verdict"] == "not measured"
 
 
 def test_r1_counts_only_zero_shot_mechanisms_and_r2_compares_groups():
     # multiview at 60/60 does not refute R1: it is not zero-shot; view_stable_objects is view_stable
     # on the cube, so R1 does not wait for it (every other mechanism counts)
     assert "act+multiview" not in ZERO_SHOT and "act+view_stable_objects" not in ZERO_SHOT
-    assert len(ZERO_SHOT) == len(MECHANISMS) - 3  # and hires (R13's variable)
+    # hires is a variable (R13's image size), not one of the issue's zero-shot mechanisms
+    assert "act+hires" not in ZERO_SHOT and len(ZERO_SHOT) == len(MECHANISMS) - 3
     v = _v(_p(act=(60, 27, 0), act__multiview=(60, 60, 60), act__plucker=(60, 47, 60)))
     assert v["R1"]["verdict"] == "supported so far" and f"1 of {len(ZERO_SHOT)}" in v["R1"]["evidence"]
     assert v["R2"]["verdict"] == "supported"  # multiview (diversity) beats plucker
