@@ -174,6 +174,20 @@ def test_ablation_rows_pair_each_cells_plain_and_ablated_figures(tmp_path):
     (tmp_path / "old.ablation.json").write_text(json.dumps(archived))
     rows = ablations([tmp_path / "sweep", tmp_path / "old.json"])
     assert [(r["seed"], r["ablated"]["same"]) for r in rows] == [(0, [1, 20]), (5, [3, 20])]
+    # an insertion cell of the same method and seed is its own row (its task named), after the cube's
+    cell = tmp_path / "sweep" / "experiment=act,mechanism=view_stable,seed=0,task=insertion"
+    for view in ("same", "symmetric", "novel"):
+        put(cell / "eval" / view, 6)
+        put(cell / "eval" / "ablate-left" / view, 0)
+    (cell / "result.json").write_text(json.dumps(
+        {"status": "done", "experiment": "act", "mechanism": "view_stable", "method": "act+view_stable",
+         "task": "insertion", "seed": 0}))  # fmt: skip
+    rows = ablations([tmp_path / "sweep", tmp_path / "old.json"])
+    assert [(r["task"], r["seed"], r["ablated"]["same"]) for r in rows] == [
+        ("transfer_cube", 0, [1, 20]), ("transfer_cube", 5, [3, 20]), ("insertion", 0, [0, 20])]  # fmt: skip
+    md = "\n".join(_ablation_md(rows))
+    assert md.index("### cube") < md.index("| 0 | left | 20/20 → 1/20") < md.index("### insertion")
+    assert md.index("### insertion") < md.index("| 0 | left | 6/20 → 0/20 | 6/20 → 0/20 | 6/20 → 0/20 |")
 
 
 def test_the_committed_archive_alone_reproduces_the_measured_cells_a_fresh_clone_reports(tmp_path):
@@ -196,6 +210,9 @@ def test_the_committed_archive_alone_reproduces_the_measured_cells_a_fresh_clone
     r13 = {x["hypothesis"]: x for x in res["verdicts"]}["R13"]
     assert r13["verdict"] == "refuted" and r13["provisional"]
     assert {(r["method"], r["seed"]) for r in res["ablation"]} >= {("act+view_stable", 0), ("act", 1)}
+    # insertion's ablations (2026-12-15): act seed 1 and act+hires seed 0 drop to 0/20 on every view
+    ins = {(r["method"], r["seed"]): r["ablated"] for r in res["ablation"] if r["task"] == "insertion"}
+    assert ins[("act+hires", 0)] == {v: [0, 20] for v in views} == ins[("act", 1)]
     assert "act+view_stable" in res["grid"] and (tmp_path / "out" / "grid.png").stat().st_size > 1000
 
 

@@ -10,8 +10,8 @@ cells back there). Writes into `--out`
   (vil.table's robustness layout);
 - grid.png / grid.json: the pooled success-vs-azimuth curves of the methods whose cells were
   evaluated on the viewpoint grid (`sweep.conditions=[same,symmetric,novel,grid]`);
-- ablation.json (and a section of verdicts.md): cells also evaluated with their exocentric features
-  replaced by the training mean (`python -m vil.eval run_dir=<cell> ablate=[exocentric]`), beside the
+- ablation.json (and a section of verdicts.md, one table per task): cells also evaluated with their
+  exocentric features replaced by the training mean (`python -m vil.eval run_dir=<cell> ablate=[exocentric]`), beside the
   same cells' plain figures: does the policy use the exocentric camera at all?
 - costs.md / costs.json: what each method's cells really cost on the machine that trained them
   (training samples/s, feature set-up and wall time per cell: medians and ranges over cells, and the
@@ -362,16 +362,17 @@ def grid_curves(cells: Sequence[Mapping[str, Any]], task: str = "transfer_cube")
     return out
 
 
-def ablations(dirs: Sequence[Path], task: str = "transfer_cube") -> list[dict[str, Any]]:
-    """One row per (method, training seed, ablated cameras) of the cells of sweep folders `dirs` that
-    were also evaluated under feature ablation: {view: [successes, n]} plain and ablated. A table JSON
-    in `dirs` (an archive of cells whose folders are gone) contributes the rows of the
-    `<stem>.ablation.json` beside it, if any."""
+def ablations(dirs: Sequence[Path]) -> list[dict[str, Any]]:
+    """One row per (task, method, training seed, ablated cameras) of the cells of sweep folders `dirs`
+    that were also evaluated under feature ablation: {view: [successes, n]} plain and ablated. A table
+    JSON in `dirs` (an archive of cells whose folders are gone) contributes the rows of the
+    `<stem>.ablation.json` beside it, if any (rows archived without a task are the cube's)."""
     rows: list[dict[str, Any]] = []
-    seen: set[tuple] = set()  # (method, seed, ablate): earlier sources win, as in load_cells
+    seen: set[tuple] = set()  # (task, method, seed, ablate): earlier sources win, as in load_cells
 
     def take(row: dict[str, Any]) -> None:
-        key = (row["method"], row["seed"], row["ablate"])
+        row = {"task": "transfer_cube", **row}
+        key = (row["task"], row["method"], row["seed"], row["ablate"])
         if key not in seen:
             seen.add(key)
             rows.append(row)
@@ -383,12 +384,12 @@ def ablations(dirs: Sequence[Path], task: str = "transfer_cube") -> list[dict[st
                 take(row)
             continue
         for c in load_cells(d):
-            if c.get("status") != "done" or c.get("task") != task:
+            if c.get("status") != "done":
                 continue
             ev = d / c["cell_dir"] / "eval"
             for ab in sorted(ev.glob("ablate-*")):
-                row = {"method": method_of(c), "seed": c.get("seed"), "ablate": ab.name[len("ablate-"):],
-                       "plain": {}, "ablated": {}}  # fmt: skip
+                row = {"task": c["task"], "method": method_of(c), "seed": c.get("seed"),
+                       "ablate": ab.name[len("ablate-"):], "plain": {}, "ablated": {}}  # fmt: skip
                 for view in ("same", *SHIFTED):
                     for key, base in (("plain", ev), ("ablated", ab)):
                         m = base / view / "metrics.json"
@@ -397,7 +398,10 @@ def ablations(dirs: Sequence[Path], task: str = "transfer_cube") -> list[dict[st
                             row[key][view] = [r["successes"], r["n"]]
                 if row["ablated"]:
                     take(row)
-    return sorted(rows, key=lambda r: (r["method"], r["seed"], r["ablate"]))
+    # the cube first (the study's task), then the others
+    return sorted(
+        rows, key=lambda r: (r["task"] != "transfer_cube", r["task"], r["method"], r["seed"], r["ablate"])
+    )
 
 
 def _ablation_md(rows: Sequence[Mapping[str, Any]]) -> list[str]:
@@ -407,15 +411,19 @@ def _ablation_md(rows: Sequence[Mapping[str, Any]]) -> list[str]:
            "The cell's exocentric trunk features replaced by their training mean at every query "
            "(`python -m vil.eval run_dir=<cell> viewpoints=[same,symmetric,novel] ablate=[exocentric]`), "
            "successes of the same evaluation seeds, plain → ablated. A policy that ignores the camera "
-           "keeps its figures; one that relies on it drops.", "",
-           "| method | training seed | ablated | same | symmetric | novel |", "|---|---|---|---|---|---|"]  # fmt: skip
+           "keeps its figures; one that relies on it drops."]  # fmt: skip
 
     def cell(r, v):
         a, b = r["plain"].get(v), r["ablated"].get(v)
         fmt = lambda x: f"{x[0]}/{x[1]}" if x else "—"  # noqa: E731
         return f"{fmt(a)} → {fmt(b)}"
 
+    task = None
     for r in rows:
+        if r["task"] != task:
+            task = r["task"]
+            out += ["", f"### {'cube' if task == 'transfer_cube' else task}", "",
+                    "| method | training seed | ablated | same | symmetric | novel |", "|---|---|---|---|---|---|"]  # fmt: skip
         out.append(f"| `{r['method']}` | {r['seed']} | {r['ablate']} | "
                    + " | ".join(cell(r, v) for v in ("same", *SHIFTED)) + " |")  # fmt: skip
     return out
