@@ -82,7 +82,7 @@ def test_robustness_layout_merges_folders_and_keeps_mechanisms_apart(tmp_path):
     rows = {(r["method"], r["view"]): r for r in t["rows"]}
     assert {m for m, _ in rows} == {"act", "vil"} | {f"act+{m}" for m in
         ("augment", "plucker", "view_stable", "pretrain", "pretrain_wide", "pretrain_appearance",
-         "pretrain_wide_appearance", "multiview", "arm_removal", "view_stable_objects")}  # fmt: skip
+         "pretrain_wide_appearance", "multiview", "arm_removal", "view_stable_objects", "hires")}  # fmt: skip
     assert rows[("act+plucker", "symmetric")]["successes"] == 20 and rows[("act+plucker", "symmetric")][
         "seeds"
     ] == [0, 1]
