@@ -209,7 +209,8 @@ def test_the_committed_archive_alone_reproduces_the_measured_cells_a_fresh_clone
     assert [pi["act+hires"][v]["successes"] for v in views] == [9, 3, 2]
     r13 = {x["hypothesis"]: x for x in res["verdicts"]}["R13"]
     assert r13["verdict"] == "refuted" and r13["provisional"]
-    assert {(r["method"], r["seed"]) for r in res["ablation"]} >= {("act+view_stable", 0), ("act", 1)}
+    cube = {(r["method"], r["seed"]) for r in res["ablation"] if r["task"] == "transfer_cube"}
+    assert cube >= {("act+view_stable", 0), ("act", 1)}  # the cube's rows, not insertion's act seed 1
     # insertion's ablations (2026-12-15): act seed 1 and act+hires seed 0 drop to 0/20 on every view
     ins = {(r["method"], r["seed"]): r["ablated"] for r in res["ablation"] if r["task"] == "insertion"}
     assert ins[("act+hires", 0)] == {v: [0, 20] for v in views} == ins[("act", 1)]
