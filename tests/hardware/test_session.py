@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 from vil.hardware.calibration import load_calibration
 from vil.hardware.recorder import write_handheld_dataset
 from vil.hardware.session import record_session, session_to_demo
-from vil.hardware.slam import write_tum
+from vil.hardware.slam import UsabilityRule, write_tum
 from vil.hardware.tracking import render_marker
 
 RIG = load_calibration("d435i_rig")
@@ -91,10 +91,19 @@ def test_session_to_demo_to_episode(tmp_path, monkeypatch):
     keep = np.abs(ts - ts.mean()) > 0.15
     slam = [map_T_cam @ cam_T_tcp(x - t0) for x in ts[keep]]
     write_tum(tmp_path / "slam.txt", PoseTrajectory3D(poses_se3=slam, timestamps=ts[keep]))
-    demo = session_to_demo(sess, tmp_path / "slam.txt", RIG)
-    # SLAM's 0.3 s gap is within the rule; the ArUco track of this rig (4 cm marker, 16 cm lever arm
-    # to the TCP) is too noisy to be trusted (RMS residual > 15 mm): SLAM alone, gap interpolated
+    # SLAM's 0.3 s gap is within the rule. The ArUco track of this rig (4 cm marker, 16 cm lever arm
+    # to the TCP) has an RMS residual against SLAM of about 15 mm, right at the default rule's bar
+    # (measured 14.8 mm once: which branch the default takes depends on frame timing), so each branch
+    # is tested with a bar far from it: 5 mm distrusts ArUco (SLAM alone, gap interpolated) ...
+    demo = session_to_demo(sess, tmp_path / "slam.txt", RIG, rule=UsabilityRule(max_rmse_mm=5.0))
     assert demo.usable and "SLAM alone is complete enough" in demo.reason, demo.reason
+    assert "ArUco not used: alignment residual" in demo.reason
+    # ... 50 mm trusts it: ArUco fills SLAM's gap, and the demonstration stays usable and complete
+    fused = session_to_demo(sess, tmp_path / "slam.txt", RIG, rule=UsabilityRule(max_rmse_mm=50.0))
+    assert fused.usable and fused.reason.startswith("longest gap") and "residual" in fused.reason, (
+        fused.reason
+    )
+    assert not np.isnan(fused.tcp).any()
     truth = np.stack([map_T_cam @ cam_T_tcp(x - t0) for x in t])
     err = 1e3 * np.linalg.norm(demo.tcp[:, :3, 3] - truth[:, :3, 3], axis=1)
     assert not np.isnan(demo.tcp).any() and np.median(err) < 10
