@@ -205,10 +205,11 @@ def test_the_committed_archive_alone_reproduces_the_measured_cells_a_fresh_clone
     pi = res["pooled_insertion"]
     assert [pi["act+multiview"][v]["successes"] for v in views] == [20, 26, 16]
     assert {x["hypothesis"]: x["verdict"] for x in res["verdicts"]}["R12"] == "supported"
-    # insertion act+hires (192x256), seed 0 (2026-12-15): 9/3/2, R13 refuted on one seed (provisional)
-    assert [pi["act+hires"][v]["successes"] for v in views] == [9, 3, 2]
+    # insertion act+hires (192x256), seed 0 (2026-12-15) 9/3/2, seeds 1-2 (2026-12-16) 9/4/0, 10/4/6:
+    # shifted 19/120 against act's 17/120, R13 refuted on its 3 seeds (no longer provisional)
+    assert [pi["act+hires"][v]["successes"] for v in views] == [28, 11, 8]
     r13 = {x["hypothesis"]: x for x in res["verdicts"]}["R13"]
-    assert r13["verdict"] == "refuted" and r13["provisional"]
+    assert r13["verdict"] == "refuted" and not r13["provisional"]
     cube = {(r["method"], r["seed"]) for r in res["ablation"] if r["task"] == "transfer_cube"}
     assert cube >= {("act+view_stable", 0), ("act", 1)}  # the cube's rows, not insertion's act seed 1
     # insertion's ablations (2026-12-15): act seed 1 and act+hires seed 0 drop to 0/20 on every view
