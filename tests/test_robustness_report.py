@@ -215,6 +215,9 @@ def test_the_committed_archive_alone_reproduces_the_measured_cells_a_fresh_clone
     # insertion's ablations (2026-12-15): act seed 1 and act+hires seed 0 drop to 0/20 on every view
     ins = {(r["method"], r["seed"]): r["ablated"] for r in res["ablation"] if r["task"] == "insertion"}
     assert ins[("act+hires", 0)] == {v: [0, 20] for v in views} == ins[("act", 1)]
+    # act+hires seeds 1-2 ablated (2026-12-16): 0/20 and 1/20 on every view
+    assert ins[("act+hires", 1)] == {v: [0, 20] for v in views}
+    assert ins[("act+hires", 2)] == {v: [1, 20] for v in views}
     assert "act+view_stable" in res["grid"] and (tmp_path / "out" / "grid.png").stat().st_size > 1000
 
 
