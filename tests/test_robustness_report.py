@@ -201,12 +201,17 @@ def test_the_committed_archive_alone_reproduces_the_measured_cells_a_fresh_clone
     # act+pretrain_appearance, seed 0 on 2026-12-14 and seeds 1-2 on 2026-12-15: 20/0/0, 18/7/0, 19/0/0
     views = ("same", "symmetric", "novel")
     assert [p["act+pretrain_appearance"][v]["successes"] for v in views] == [57, 7, 0]
-    # insertion act+multiview, 3 seeds (2026-12-15): 3/8/5, 5/6/3, 12/12/8; R12 reads it from the archive
+    # insertion act+multiview, seeds 0-2 (2026-12-15) 3/8/5, 5/6/3, 12/12/8 and seeds 3-4 (2026-12-16)
+    # 7/10/6, 10/11/3; act seeds 3-4 13/1/2, 6/4/2 beside its 28/12/5 of seeds 0-2. R12 re-read on the
+    # 5 seeds: shifted 72/200 against 26/200 (+23 pp), supported and not provisional
     pi = res["pooled_insertion"]
-    assert [pi["act+multiview"][v]["successes"] for v in views] == [20, 26, 16]
-    assert {x["hypothesis"]: x["verdict"] for x in res["verdicts"]}["R12"] == "supported"
+    assert [pi["act+multiview"][v]["successes"] for v in views] == [37, 47, 25]
+    assert [pi["act"][v]["successes"] for v in views] == [47, 17, 9]
+    assert pi["act"]["same"]["trials"] == pi["act+multiview"]["novel"]["trials"] == 100
+    r12 = {x["hypothesis"]: x for x in res["verdicts"]}["R12"]
+    assert r12["verdict"] == "supported" and not r12["provisional"] and "72/200" in r12["evidence"]
     # insertion act+hires (192x256), seed 0 (2026-12-15) 9/3/2, seeds 1-2 (2026-12-16) 9/4/0, 10/4/6:
-    # shifted 19/120 against act's 17/120, R13 refuted on its 3 seeds (no longer provisional)
+    # shifted 19/120 against act's 17/120 (26/200 on act's 5 seeds), R13 refuted on its 3 seeds (no longer provisional)
     assert [pi["act+hires"][v]["successes"] for v in views] == [28, 11, 8]
     r13 = {x["hypothesis"]: x for x in res["verdicts"]}["R13"]
     assert r13["verdict"] == "refuted" and not r13["provisional"]
@@ -218,6 +223,9 @@ def test_the_committed_archive_alone_reproduces_the_measured_cells_a_fresh_clone
     # act+hires seeds 1-2 ablated (2026-12-16): 0/20 and 1/20 on every view
     assert ins[("act+hires", 1)] == {v: [0, 20] for v in views}
     assert ins[("act+hires", 2)] == {v: [1, 20] for v in views}
+    # act seeds 3-4 ablated (2026-12-16): 0/20 and 1/20 on every view
+    assert ins[("act", 3)] == {v: [0, 20] for v in views}
+    assert ins[("act", 4)] == {v: [1, 20] for v in views}
     assert "act+view_stable" in res["grid"] and (tmp_path / "out" / "grid.png").stat().st_size > 1000
 
 
