@@ -7,16 +7,20 @@ another view, the authors' leaky protocol, opt-in only).
 
 Frozen-feature path: a slot whose backbone trunk is frozen (and no augmentation) is served from a
 cache of trunk features computed once per (dataset, camera, backbone, weights, init_seed, image size)
-and stored in `<dataset>/features/`; any change of those inputs changes the cache key.
+and stored in `<dataset>/features/`; any change of those inputs changes the cache key. Building a
+cache holds an exclusive lock on `<cache>.lock`, so cells of a parallel sweep (Hydra's joblib
+launcher, several SLURM jobs on one file system) that need the same cache wait for the first
+builder and load its file instead of computing it again.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -105,20 +109,51 @@ def cache_key(info: DatasetInfo, cam: str, bb: Backbone, hw: tuple[int, int]) ->
     }
 
 
+@contextlib.contextmanager
+def build_lock(path: Path) -> Iterator[None]:
+    """Hold an exclusive advisory lock on `path` (created if absent) for the block: processes that
+    build the same file take turns. No-op where `fcntl` is missing (Windows); the caller's atomic
+    rename still keeps the file whole there, at the cost of duplicated work."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    with open(path, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def feature_cache_path(info: DatasetInfo, cam: str, bb: Backbone) -> tuple[Path, dict[str, Any]]:
+    """Where `feature_cache` keeps the features of (`info`, `cam`, `bb`), and the key it names."""
+    with EpisodeReader(info.episodes[0]) as r:
+        hw = tuple(r.images(cam).shape[:2])
+    key = cache_key(info, cam, bb, hw)
+    digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
+    return info.root / "features" / f"{cam}-{bb.name}-s{bb.init_seed}-{hw[0]}x{hw[1]}-{digest}.npy", key
+
+
 @torch.no_grad()
 def feature_cache(
     info: DatasetInfo, cam: str, bb: Backbone, batch: int = 64, progress: bool = True
 ) -> np.ndarray:
     """Trunk features of every frame of `cam` (all episodes, in order) as a read-only fp16 memmap."""
-    with EpisodeReader(info.episodes[0]) as r:
-        hw = tuple(r.images(cam).shape[:2])
-    key = cache_key(info, cam, bb, hw)
-    digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
-    d = info.root / "features"
-    d.mkdir(exist_ok=True)
-    path = d / f"{cam}-{bb.name}-s{bb.init_seed}-{hw[0]}x{hw[1]}-{digest}.npy"
+    path, key = feature_cache_path(info, cam, bb)
+    path.parent.mkdir(exist_ok=True)
     if path.exists():
         return np.load(path, mmap_mode="r")
+    with build_lock(path.with_suffix(".lock")):
+        if path.exists():  # another process built it while this one waited
+            return np.load(path, mmap_mode="r")
+        return _build_feature_cache(info, cam, bb, key, path, batch, progress)
+
+
+def _build_feature_cache(
+    info: DatasetInfo, cam: str, bb: Backbone, key: dict[str, Any], path: Path, batch: int, progress: bool
+) -> np.ndarray:
     from tqdm import tqdm
 
     was_training = bb.training
