@@ -54,6 +54,7 @@ bench: $(STAMP)  ## simulation, collection, policy, evaluation, deployment, alig
 	$(BIN)/python -m experiments.bench.deploy_bench
 	$(BIN)/python -m experiments.bench.align_bench
 	$(BIN)/python -m experiments.bench.mechanism_bench
+	$(BIN)/python -m experiments.bench.parallel_bench
 	$(BIN)/python -m experiments.bench.sweep_bench --sweep outputs/sweeps/table1_$(PRESET)
 
 reproduce-table: $(STAMP)  ## the main job: collect (reused) -> Table I sweep -> experiments/table1/$(PRESET)/
