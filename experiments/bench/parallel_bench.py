@@ -68,7 +68,7 @@ def worker(threads: int, steps: int, sync_dir: Path, rank: int) -> dict:
         step()
         ts.append(time.perf_counter() - t)
     return {"start": t0, "end": time.time(), "median_step_s": statistics.median(ts),
-            "samples": steps * len(batch["qpos"])}  # fmt: skip
+            "batch": len(batch["qpos"]), "samples": steps * len(batch["qpos"])}  # fmt: skip
 
 
 def layout(n_procs: int, threads: int, steps: int) -> dict:
@@ -92,10 +92,9 @@ def layout(n_procs: int, threads: int, steps: int) -> dict:
             if p.returncode:
                 raise RuntimeError(f"a bench worker exited with {p.returncode}")
             outs.append(json.loads(out.strip().splitlines()[-1]))
-    len_steps = steps
     span = max(o["end"] for o in outs) - min(o["start"] for o in outs)
     return {"processes": n_procs, "threads": threads, "throughput_samples_per_s": sum(o["samples"] for o in outs) / span,
-            "per_process_samples_per_s": [o["samples"] / len_steps / o["median_step_s"] for o in outs]}  # fmt: skip
+            "per_process_samples_per_s": [o["batch"] / o["median_step_s"] for o in outs]}  # fmt: skip
 
 
 def main() -> None:
