@@ -38,7 +38,7 @@ OUT = Path(__file__).resolve().parent / "parallel.json"
 def worker(threads: int, steps: int, sync_dir: Path, rank: int) -> dict:
     import torch
 
-    from experiments.bench.train_bench import _batch, _cfg, _policy
+    from experiments.bench.train_bench import _batch, _cfg, _policy, optimizer, train_step
 
     torch.set_num_threads(threads)
     r = _cfg("act", "quick", "freeze_backbones=true")
@@ -46,17 +46,11 @@ def worker(threads: int, steps: int, sync_dir: Path, rank: int) -> dict:
     batch = _batch(
         policy, int(r["trainer"]["batch_size"]), int(r["policy"]["chunk_size"]), (96, 128), "trunk"
     )
-    from vil.models.lit import param_groups
-
-    opt = torch.optim.AdamW(param_groups(policy, 1e-4, 1e-5))
+    opt = optimizer(policy)
     policy.train()
 
     def step() -> None:
-        with torch.autocast("cpu", dtype=torch.bfloat16):
-            loss = policy(batch, "trunk")["loss"]
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
+        train_step(policy, opt, batch, "trunk", bf16=True)
 
     step()  # warm-up, before the barrier
     (sync_dir / f"ready-{rank}").touch()

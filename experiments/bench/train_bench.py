@@ -66,19 +66,29 @@ def _batch(policy, B: int, K: int, hw: tuple[int, int], kind: str):
     }
 
 
-def samples_per_s(policy, batch, kind: str, steps: int, bf16: bool) -> float:
+def optimizer(policy) -> torch.optim.Optimizer:
+    """The bench's AdamW over the policy's parameter groups (backbone at its own rate)."""
     from vil.models.lit import param_groups
 
-    opt = torch.optim.AdamW(param_groups(policy, 1e-4, 1e-5))
+    return torch.optim.AdamW(param_groups(policy, 1e-4, 1e-5))
+
+
+def train_step(policy, opt, batch, kind, bf16: bool) -> None:
+    """One optimisation step of `policy` on `batch`, as training runs it (bf16 autocast on the CPU)."""
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        loss = policy(batch, kind)["loss"]
+    opt.zero_grad()
+    loss.backward()
+    opt.step()
+
+
+def samples_per_s(policy, batch, kind: str, steps: int, bf16: bool) -> float:
+    opt = optimizer(policy)
     policy.train()
     ts = []
     for i in range(steps + 1):
         t = time.perf_counter()
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-            loss = policy(batch, kind)["loss"]
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
+        train_step(policy, opt, batch, kind, bf16)
         if i:  # first step warms up
             ts.append(time.perf_counter() - t)
     return len(batch["qpos"]) / statistics.median(ts)
