@@ -20,6 +20,10 @@ defaults:
   - mechanism: none     # a robustness mechanism overlay (experiments/robustness/), after the preset
 
 seed: 0
+# Pretrained weights of every backbone of every experiment (unless an experiment or mechanism sets a
+# side's own): null (each backbone's default: random init), random, imagenet (torchvision / timm
+# weight enums; needs them downloaded), or a folder holding <backbone name>.pth files.
+weights: null
 threads: 2              # torch threads per job; sweep jobs x threads <= cores
 resume: true            # an existing run folder continues from its last checkpoint
 freeze_backbones: null  # null: each experiment's own choice; true: a preset freezes all (says so in outputs)

@@ -121,6 +121,8 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
                 )
             },
             weights=train_metrics.get("weights"),
+            precision=train_metrics.get("precision"),
+            device=train_metrics.get("device"),
             image_hw=[run["data"]["height"], run["data"]["width"]],
             max_steps=run["trainer"]["max_steps_resolved"],
             eval={k: {m: v.get(m) for m in SUMMARY_KEYS} for k, v in evals.items()},

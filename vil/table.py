@@ -104,7 +104,7 @@ def _cells_of_table_json(path: Path) -> list[dict[str, Any]]:
     # what an older file's caption says of all its cells (one preset, size and step count; weights)
     said = re.search(
         r"preset (?P<preset>[^,]+), images (?P<h>\d+)x(?P<w>\d+), (?P<steps>\d+) training steps, .*?"
-        r"backbone weights: (?P<weights>.*?)\. Cells:",
+        r"backbone weights: (?P<weights>.*?)(?:; precision: [^.]*)?\. Cells:",
         t.get("caption", ""),
     )
     cells = []
@@ -275,6 +275,11 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
         {c.get("weights") or "?" for c in done if "weights" in c or not c.get("untimed")}
         | {w for c in done for w in c.get("weights_in_table", [])}
     )
+    precisions = sorted({c["precision"] for c in done if c.get("precision")})
+    unrecorded = sum(not c.get("precision") for c in done)
+    precision_text = ", ".join(precisions) or "not recorded"
+    if precisions and unrecorded:
+        precision_text += f" ({unrecorded} older cells did not record theirs)"
     trials = sorted({c["protocol"]["n_trials"] for c in done if c["protocol"].get("n_trials")})
     seeds = sorted({c["seed"] for c in done})
     wall = sum(c.get("wall_seconds", 0) for c in cells)
@@ -296,7 +301,7 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
         f"VIL paper (3 seeds x 20 trials, ImageNet-pretrained backbones). Ours: preset {', '.join(presets)}, "
         f"images {', '.join(sizes) or '?'}, {', '.join(map(str, steps)) or '?'} training steps, "
         f"{', '.join(map(str, trials)) or '?'} trials per view and seed (evaluation seeds from 1000), "
-        f"backbone weights: {'; '.join(weights)}. Cells: {len(done)} done, {n_fail} failed, "
+        f"backbone weights: {'; '.join(weights)}; precision: {precision_text}. Cells: {len(done)} done, {n_fail} failed, "
         f"{n_missing} view cells missing. Compute recorded by the done cells: {fit / 3600:.2f} h training, "
         f"{setup / 3600:.2f} h data set-up and feature caches, {ev / 3600:.2f} h evaluation (2 CPU cores "
         f"where run here); sweep wall time {wall / 3600:.2f} h (cells trained before the sweep count only "

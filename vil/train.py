@@ -19,16 +19,21 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from vil.config import to_dict
+from vil.runtime import precision_for, provenance
 
 __all__ = ["train", "build_policy", "load_policy"]
 
 
 def _encoder_cfg(cfg: DictConfig) -> dict[str, Any]:
     enc = to_dict(cfg.encoder)
-    if cfg.get("freeze_backbones") is not None:
-        for side in ("egocentric", "exocentric"):
-            if enc.get(side):
-                enc[side]["freeze"] = bool(cfg.freeze_backbones)
+    for side in ("egocentric", "exocentric"):
+        b = enc.get(side)
+        if not b:
+            continue
+        if cfg.get("freeze_backbones") is not None:
+            b["freeze"] = bool(cfg.freeze_backbones)
+        if b.get("weights") in ("random", "none", "null", ""):
+            b["weights"] = None  # one spelling of random init (runs' fingerprints and caches agree)
     return enc
 
 
@@ -124,6 +129,10 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     resolved = to_dict(cfg)
     resolved["encoder_resolved"] = _encoder_cfg(cfg)
     resolved["weights"] = _describe_weights(resolved["encoder_resolved"])
+    tr = cfg.trainer
+    precision, reason, caps = precision_for(str(tr.precision), str(tr.accelerator))
+    resolved["trainer"]["precision"] = precision  # what ran (and what the fingerprint hashes), not "auto"
+    resolved["runtime"] = {"precision_requested": str(tr.precision), "precision_reason": reason, **provenance(caps)}
     resolved["dataset"] = {
         "dir": str(info.root),
         "state_dim": info.state_dim,
@@ -158,7 +167,6 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     if cfg.data.get("val_exocentric") and enc.exocentric:
         val_slots[enc.exocentric] = str(cfg.data.val_exocentric)  # opt-in: the authors' leaky protocol
     backbones = {c: enc.backbone_for(c) for c in enc.cameras}
-    tr = cfg.trainer
     dm = EpisodeDataModule(
         info,
         slots,
@@ -203,6 +211,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         total_steps=max_steps,
         augment=to_dict(cfg.policy.augment) if cfg.policy.get("augment") else None,
     )
+    if tr.get("compile"):
+        policy.compile()  # in place: parameter names (and so checkpoints) are unchanged
     ckpt_dir = run_dir / "checkpoints"
     callbacks = [
         ModelCheckpoint(
@@ -228,8 +238,10 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     trainer = L.Trainer(
         max_steps=max_steps,
         accelerator=str(tr.accelerator),
-        devices=1,
-        precision=str(tr.precision),
+        devices=tr.get("devices", 1),
+        num_nodes=int(tr.get("num_nodes", 1)),
+        strategy=str(tr.get("strategy", "auto")),
+        precision=precision,
         logger=logger,
         callbacks=callbacks,
         val_check_interval=int(dm.steps_per_epoch) if tr.epoch_mode == "steps" else None,
@@ -272,6 +284,9 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         "setup_seconds": setup_s,
         "samples_per_second": (trainer.global_step - start) * int(tr.batch_size) / max(fit_s, 1e-9),
         "weights": resolved["weights"],
+        "precision": precision,
+        "precision_reason": reason,
+        **provenance(caps),
         "n_parameters": sum(p.numel() for p in policy.parameters()),
         "n_trainable": sum(p.numel() for p in policy.parameters() if p.requires_grad),
         **metrics,
@@ -315,6 +330,7 @@ def _aligned(cfg: DictConfig, info, enc, resolved: dict[str, Any]):
 
 _VOLATILE = (
     "run_dir",
+    "runtime",
     "threads",
     "resume",
     "trainer.progress",
@@ -342,6 +358,10 @@ def _fingerprint(resolved: dict[str, Any]) -> str:
     # options added after runs existed, at their neutral value: such a run's weights are unchanged
     if d.get("data", {}).get("appearance") == "robot":
         d["data"].pop("appearance")
+    neutral = {"devices": 1, "num_nodes": 1, "strategy": "auto", "compile": False}
+    for k, v in neutral.items():  # how the steps are run, at the single-process default
+        if d.get("trainer", {}).get(k, v) == v:
+            d.get("trainer", {}).pop(k, None)
     if (d.get("preprocess") or {}).get("name", "none") == "none":
         d.pop("preprocess", None)
     if (d.get("mechanism") or {}).get("name", "none") == "none":

@@ -1,6 +1,7 @@
 # @package _global_
 # The paper's scale: 50 demos at 480x640 with shadows (a GPU machine for training).
 preset_name: paper
+weights: imagenet       # every backbone ImageNet-pretrained, as the paper (weights=random: random init)
 data:
   num_episodes: 50
   height: 480
@@ -18,4 +19,4 @@ trainer:
   batch_size: 32
   steps_per_epoch: 500
   ckpt_every: 1000
-  precision: bf16-mixed
+  precision: auto        # bf16 only where the device computes it natively (vil/runtime.py)

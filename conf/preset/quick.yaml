@@ -24,4 +24,4 @@ trainer:
   batch_size: 32
   steps_per_epoch: 250
   ckpt_every: 250
-  precision: bf16-mixed
+  precision: auto        # bf16 only where the device computes it natively (vil/runtime.py)

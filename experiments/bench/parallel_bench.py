@@ -6,7 +6,7 @@ A sweep's cells can run one after another at every core's thread (Hydra's `basic
 `threads=<cores>`) or side by side at one thread each (`hydra/launcher=joblib
 hydra.launcher.n_jobs=<cores> threads=1`). Which gives more training per hour depends on how well
 one cell's PyTorch step uses several threads. This measures it on the step a quick cell really
-runs: `act` at the quick preset (96x128, batch 32, bf16 autocast) on cached frozen trunk features,
+runs: `act` at the quick preset (96x128, batch 32, the precision `auto` picks here) on cached frozen trunk features,
 random-init backbones, synthetic batches (the step's cost does not depend on the values).
 
 Layouts, alternated `--repeats` times in one run so the machine's drift hits both alike:
@@ -38,9 +38,10 @@ OUT = Path(__file__).resolve().parent / "parallel.json"
 def worker(threads: int, steps: int, sync_dir: Path, rank: int) -> dict:
     import torch
 
-    from experiments.bench.train_bench import _batch, _cfg, _policy, optimizer, train_step
+    from experiments.bench.train_bench import _batch, _cfg, _policy, auto_precision, optimizer, train_step
 
     torch.set_num_threads(threads)
+    precision = auto_precision()
     r = _cfg("act", "quick", "freeze_backbones=true")
     policy = _policy(r)
     batch = _batch(
@@ -50,7 +51,7 @@ def worker(threads: int, steps: int, sync_dir: Path, rank: int) -> dict:
     policy.train()
 
     def step() -> None:
-        train_step(policy, opt, batch, "trunk", bf16=True)
+        train_step(policy, opt, batch, "trunk", precision)
 
     step()  # warm-up, before the barrier
     (sync_dir / f"ready-{rank}").touch()
@@ -101,6 +102,8 @@ def main() -> None:
     ap.add_argument("--sync", type=Path, help=argparse.SUPPRESS)
     ap.add_argument("--rank", type=int, default=0, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    from experiments.bench.train_bench import auto_precision
+
     if args.worker:
         print(json.dumps(worker(args.worker, args.steps, args.sync, args.rank)), flush=True)
         return
@@ -111,7 +114,8 @@ def main() -> None:
             runs[name].append(layout(n, t, args.steps))
             print(f"repeat {i + 1}/{args.repeats} {name}: {runs[name][-1]['throughput_samples_per_s']:.1f} samples/s", flush=True)  # fmt: skip
     res = {"date": time.strftime("%Y-%m-%d %H:%M:%S"), "cores": args.cores, "steps": args.steps,
-           "repeats": args.repeats, "what": "act, quick preset, cached trunk features, bf16, random-init"}  # fmt: skip
+           "repeats": args.repeats, "what": "act, quick preset, cached trunk features, random-init",
+           "precision": auto_precision()}  # fmt: skip
     for name, rs in runs.items():
         res[name] = {
             "processes": rs[0]["processes"],

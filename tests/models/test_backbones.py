@@ -7,7 +7,9 @@ from vil.models.backbones import BACKBONES, build_backbone
 
 
 def _cfg(name):
-    return OmegaConf.to_container(OmegaConf.load(CONF_DIR / "backbone" / f"{name}.yaml"))
+    # as composed under a root whose `weights` switch is unset (the default)
+    root = OmegaConf.create({"weights": None, "bb": OmegaConf.load(CONF_DIR / "backbone" / f"{name}.yaml")})
+    return OmegaConf.to_container(root.bb, resolve=True)
 
 
 def test_every_backbone_has_a_config_and_vice_versa():
@@ -66,6 +68,21 @@ def test_weights_from_a_local_file(tmp_path):
     assert torch.allclose(bb.trunk[0].weight, torch.full_like(bb.trunk[0].weight, 0.123))
     with pytest.raises(FileNotFoundError, match="does not exist"):
         build_backbone("resnet18", weights=str(tmp_path / "missing.pth"))
+
+
+def test_weights_from_a_folder_pick_each_backbones_file(tmp_path):
+    """`weights=<folder>`: every backbone loads <folder>/<its name>.pth (or .safetensors)."""
+    import torchvision
+    from safetensors.torch import save_file
+
+    net = torchvision.models.resnet18(weights=None)
+    torch.nn.init.constant_(net.conv1.weight, 0.25)
+    save_file({k: v.contiguous() for k, v in net.state_dict().items()}, tmp_path / "resnet18.safetensors")
+    bb = build_backbone("resnet18", weights=str(tmp_path))
+    assert torch.equal(bb.trunk[0].weight, torch.full_like(bb.trunk[0].weight, 0.25))
+    assert bb.weights == str(tmp_path / "resnet18.safetensors")  # what the feature cache key records
+    with pytest.raises(FileNotFoundError, match=r"has no resnet50\{.pth,.pt,.safetensors\}; it holds \['resnet18"):
+        build_backbone("resnet50", weights=str(tmp_path))
 
 
 def test_unknown_backbone_names_valid_ones():

@@ -86,7 +86,9 @@ def centre_crop(images: Tensor, size: tuple[int, int]) -> Tensor:
 def _missing_weights(name: str, what: str, where: str) -> RuntimeError:
     return RuntimeError(
         f"backbone {name!r}: pretrained weights could not be loaded ({what}). This machine may have no "
-        f"internet. Download them and pass the file: backbone.weights=<path>. Expected file: {where}"
+        f"internet. Download them and pass them as a file, encoder.<egocentric|exocentric>.weights=<file>, "
+        f"or as a folder of <backbone name>.pth files for every backbone, weights=<folder>; weights=random "
+        f"trains from random init. Expected file: {where}"
     )
 
 
@@ -183,7 +185,12 @@ class Backbone(nn.Module):
         p = Path(path)
         if not p.is_file():
             raise FileNotFoundError(f"backbone {self.name!r}: weights file {p} does not exist")
-        state = torch.load(p, map_location="cpu", weights_only=True)
+        if p.suffix == ".safetensors":
+            from safetensors.torch import load_file
+
+            state = load_file(p)
+        else:
+            state = torch.load(p, map_location="cpu", weights_only=True)
         if isinstance(state, dict) and "state_dict" in state:
             state = state["state_dict"]
         missing, unexpected = module.load_state_dict(state, strict=False)
@@ -268,6 +275,20 @@ class ViTS(Backbone):
 BACKBONES: dict[str, type[Backbone]] = {c.name: c for c in (ResNet18, ResNet50, SwinT, ViTS)}
 
 
+WEIGHT_SUFFIXES = (".pth", ".pt", ".safetensors")
+
+
+def weights_in_folder(folder: Path, name: str) -> Path:
+    """`<folder>/<name>.pth` (or .pt / .safetensors): one backbone's file in a folder of weights."""
+    for suffix in WEIGHT_SUFFIXES:
+        if (folder / f"{name}{suffix}").is_file():
+            return folder / f"{name}{suffix}"
+    have = sorted(p.name for p in folder.iterdir() if p.suffix in WEIGHT_SUFFIXES)
+    raise FileNotFoundError(
+        f"backbone {name!r}: weights folder {folder} has no {name}{{{','.join(WEIGHT_SUFFIXES)}}}; it holds {have}"
+    )
+
+
 def build_backbone(
     name: str,
     weights: str | None = None,
@@ -279,6 +300,8 @@ def build_backbone(
         raise ValueError(f"unknown backbone {name!r}; valid backbones: {sorted(BACKBONES)}")
     if weights in ("none", "null", "random", ""):
         weights = None
+    elif weights and Path(weights).is_dir():  # a folder of weights (the `weights=<folder>` switch)
+        weights = str(weights_in_folder(Path(weights), name))
     if crop is not None and (len(crop) != 2 or min(crop) <= 0):
         raise ValueError(f"crop must be [height, width] with positive sizes, got {crop!r}")
     return BACKBONES[name](weights=weights, freeze=freeze, init_seed=init_seed, crop=crop)

@@ -1,0 +1,111 @@
+"""Every `python -m vil.<entry> ...` line of the README composes (each cell of a multirun too), and the
+top-level `weights=` switch reaches every backbone of every Table I column."""
+
+from __future__ import annotations
+
+import itertools
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.override_parser.overrides_parser import OverridesParser
+
+from vil.config import CONF_DIR
+
+README = Path(__file__).resolve().parent.parent / "README.md"
+HYDRA_ENTRIES = {"train", "collect", "eval", "pretrain", "calibrate"}  # their root config is conf/<entry>.yaml
+OTHER_ENTRIES = {"table": "argparse (tests/test_table.py runs it)"}
+
+
+def readme_commands() -> list[tuple[str, list[str]]]:
+    out = []
+    for line in README.read_text().splitlines():
+        m = re.match(r"^\s{4}python -m vil\.(\w+)\s*(.*)$", line)
+        if not m:
+            continue
+        args = shlex.split(m.group(2).split("  #")[0].split(" # ")[0])
+        out.append((m.group(1), [a for a in args if a != "-m"]))
+    return out
+
+
+def expand(overrides: list[str]) -> list[list[str]]:
+    """The jobs of a multirun: one override list per combination of swept values."""
+    parsed = OverridesParser.create().parse_overrides(overrides)
+    choices = [
+        [f"{o.get_key_element()}={v}" for v in o.sweep_string_iterator()] if o.is_sweep_override() else [o.input_line]
+        for o in parsed
+    ]
+    return [list(c) for c in itertools.product(*choices)]
+
+
+def _compose(entry: str, overrides: list[str], tmp: Path):
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return compose(entry, [f"paths.root_dir={tmp}", *overrides], return_hydra_config=True)
+
+
+def test_the_readme_has_commands_of_every_entry():
+    entries = {e for e, _ in readme_commands()}
+    assert {"train", "collect", "eval"} <= entries
+    assert entries <= HYDRA_ENTRIES | set(OTHER_ENTRIES), entries
+
+
+@pytest.mark.parametrize(
+    "entry, args", [c for c in readme_commands() if c[0] in HYDRA_ENTRIES], ids=[" ".join([e, *a]) for e, a in readme_commands() if e in HYDRA_ENTRIES]
+)
+def test_readme_command_composes(entry, args, tmp_path):
+    from hydra.core.hydra_config import HydraConfig
+
+    for job in expand(args):
+        cfg = _compose(entry, job, tmp_path)
+        HydraConfig.instance().set_config(cfg)  # ${hydra:...} interpolations, as in a real job
+        _resolve(cfg)
+        sweep = cfg.hydra.sweeper.get("params") or {}
+        for cell in expand([f"{k}={v}" for k, v in sweep.items()]) if "+sweep=table1" in args else []:
+            _resolve(_compose(entry, [*job, *cell], tmp_path))
+    GlobalHydra.instance().clear()
+
+
+def _resolve(cfg) -> None:
+    """Every interpolation of the job's config resolves (Hydra's own logging paths aside)."""
+    from omegaconf import OmegaConf
+
+    for k in cfg:
+        if k != "hydra":
+            OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k]) else cfg[k]
+
+
+def _table1_experiments(tmp: Path) -> list[str]:
+    cfg = _compose("train", ["+sweep=table1"], tmp)
+    return str(cfg.hydra.sweeper.params.experiment).split(",")
+
+
+@pytest.mark.parametrize("switch, want", [("imagenet", "imagenet"), ("random", None), (None, "imagenet")])
+def test_the_weights_switch_reaches_every_backbone_at_the_paper_preset(switch, want, tmp_path):
+    """`make reproduce-table PRESET=paper ARGS=weights=...` composes for all seven columns, and every
+    backbone follows the switch (default at the paper preset: imagenet)."""
+    from vil.train import _encoder_cfg
+
+    experiments = _table1_experiments(tmp_path)
+    assert len(experiments) == 7
+    for e in experiments:
+        ovr = ["+sweep=table1", "preset=paper", f"experiment={e}", *([f"weights={switch}"] if switch else [])]
+        enc = _encoder_cfg(_compose("train", ovr, tmp_path))
+        sides = [s for s in ("egocentric", "exocentric") if enc.get(s)]
+        assert sides and all(enc[s]["weights"] == want for s in sides), (e, enc)
+    GlobalHydra.instance().clear()
+
+
+def test_a_side_can_still_set_its_own_weights(tmp_path):
+    from vil.train import _encoder_cfg
+
+    enc = _encoder_cfg(
+        _compose("train", ["experiment=vil", "weights=random", "encoder.exocentric.weights=imagenet"], tmp_path)
+    )
+    assert enc["egocentric"]["weights"] is None and enc["exocentric"]["weights"] == "imagenet"
+    quick = _encoder_cfg(_compose("train", ["experiment=act"], tmp_path))  # quick preset: random init
+    assert quick["egocentric"]["weights"] is None and quick["exocentric"]["weights"] is None
+    GlobalHydra.instance().clear()

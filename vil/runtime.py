@@ -1,0 +1,171 @@
+"""What the machine can do, and the numeric precision that follows from it.
+
+`trainer.precision: auto` (every preset's default) trains in bf16-mixed only where the device computes
+bfloat16 natively, and in fp32 elsewhere:
+
+| device | rule | why |
+|---|---|---|
+| CPU with `avx512_bf16` or `amx_bf16` | `bf16-mixed` | native bf16 dot products (AVX512-BF16 / AMX tiles) |
+| CPU without them (AVX2, plain AVX512, ARM, ...) | `32-true` | bf16 is emulated: measured on an AVX2 machine of this project's kind, a 3200x256 @ 256x1024 matmul takes 3.2 s in bf16 against 70 ms in fp32, and a quick `act` step 17.9 s against 1.17 s |
+| CUDA GPU with bf16 (compute capability >= 8.0) | `bf16-mixed` | |
+| CUDA GPU without bf16 | `16-mixed` | fp16 tensor cores, loss scaling by Lightning |
+| anything else (MPS, ...) | `32-true` | |
+
+`resolve_precision` is a pure function of a `DeviceCaps` record, so the rule is tested over every kind
+of machine without having one; `device_caps()` reads the record off the machine it runs on. An explicit
+precision (`trainer.precision=bf16-mixed`) always wins over the rule.
+"""
+
+from __future__ import annotations
+
+import logging
+import platform
+from dataclasses import asdict, dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "DeviceCaps",
+    "PRECISIONS",
+    "device_caps",
+    "resolve_accelerator",
+    "resolve_precision",
+    "precision_for",
+    "provenance",
+]
+
+log = logging.getLogger(__name__)
+
+# Lightning's precision names this project accepts, plus the rule
+PRECISIONS = ("auto", "32-true", "bf16-mixed", "16-mixed", "bf16-true", "16-true", "64-true")
+NATIVE_BF16_CPU_FLAGS = ("avx512_bf16", "amx_bf16")
+
+
+@dataclass(frozen=True)
+class DeviceCaps:
+    """The facts about one training device that decide its precision."""
+
+    kind: str  # "cpu" | "cuda" | "mps" | ...
+    name: str = ""  # CPU model / GPU name, for the record
+    cpu_capability: str = ""  # torch.backends.cpu.get_cpu_capability(): "AVX2", "AVX512", ...
+    cpu_flags: frozenset[str] = field(default_factory=frozenset)
+    cuda_bf16: bool = False  # torch.cuda.is_bf16_supported() (compute capability >= 8.0)
+
+    def native_bf16(self) -> bool:
+        if self.kind == "cpu":
+            return any(f in self.cpu_flags for f in NATIVE_BF16_CPU_FLAGS)
+        if self.kind == "cuda":
+            return self.cuda_bf16
+        return False
+
+    def describe(self) -> str:
+        if self.kind == "cpu":
+            native = sorted(f for f in self.cpu_flags if f in NATIVE_BF16_CPU_FLAGS)
+            return f"cpu ({self.cpu_capability or '?'}; native bf16: {', '.join(native) or 'none'})"
+        return f"{self.kind} ({self.name or '?'}; bf16: {'yes' if self.cuda_bf16 else 'no'})"
+
+
+def resolve_precision(requested: str, caps: DeviceCaps) -> tuple[str, str]:
+    """(Lightning precision, the reason) for `requested` on a device with `caps`. Pure."""
+    req = str(requested)
+    if req not in PRECISIONS:
+        raise ValueError(f"trainer.precision={req!r}; valid: {list(PRECISIONS)}")
+    if req != "auto":
+        return req, f"set explicitly to {req}"
+    if caps.kind == "cpu":
+        if caps.native_bf16():
+            return "bf16-mixed", f"auto: {caps.describe()} computes bf16 natively"
+        return "32-true", f"auto: {caps.describe()} emulates bf16 (~15-40x slower than fp32), so fp32"
+    if caps.kind == "cuda":
+        if caps.cuda_bf16:
+            return "bf16-mixed", f"auto: {caps.describe()} supports bf16"
+        return "16-mixed", f"auto: {caps.describe()} has no bf16, so fp16 mixed precision"
+    return "32-true", f"auto: no reduced-precision rule for {caps.kind}, so fp32"
+
+
+def _cpu_flags() -> frozenset[str]:
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:  # not Linux: no flag list, so no native-bf16 claim
+        return frozenset()
+    for line in text.splitlines():
+        if line.startswith(("flags", "Features")):
+            return frozenset(line.split(":", 1)[1].split())
+    return frozenset()
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+@lru_cache(maxsize=8)
+def device_caps(kind: str = "auto", index: int = 0) -> DeviceCaps:
+    """The capabilities of this machine's `kind` device ("auto": CUDA when present, else the CPU)."""
+    import torch
+
+    kind = resolve_accelerator(kind)
+    if kind == "cuda":
+        return DeviceCaps(
+            "cuda",
+            name=torch.cuda.get_device_name(index),
+            cpu_capability=torch.backends.cpu.get_cpu_capability(),
+            cpu_flags=_cpu_flags(),
+            cuda_bf16=bool(torch.cuda.is_bf16_supported()),
+        )
+    return DeviceCaps(
+        kind, name=_cpu_name(), cpu_capability=torch.backends.cpu.get_cpu_capability(), cpu_flags=_cpu_flags()
+    )
+
+
+def resolve_accelerator(accelerator: str) -> str:
+    """Lightning's accelerator name as the device kind it will train on ("auto" -> cuda | mps | cpu)."""
+    import torch
+
+    a = str(accelerator)
+    if a in ("auto", "gpu"):
+        if torch.cuda.is_available():
+            return "cuda"
+        if a == "auto" and getattr(torch.backends, "mps", None) and torch.backends.mps.is_available():
+            return "mps"
+        if a == "gpu":
+            raise RuntimeError("trainer.accelerator=gpu but no CUDA device is visible; use auto or cpu")
+        return "cpu"
+    if a not in ("cpu", "cuda", "mps"):
+        raise ValueError(f"trainer.accelerator={a!r}; valid: ['auto', 'cpu', 'cuda', 'gpu', 'mps']")
+    return a
+
+
+_logged: set[tuple[str, str]] = set()
+
+
+def precision_for(requested: str, accelerator: str = "auto") -> tuple[str, str, DeviceCaps]:
+    """(precision, reason, caps) on this machine; logged once per distinct decision."""
+    caps = device_caps(accelerator)
+    precision, reason = resolve_precision(requested, caps)
+    if (precision, reason) not in _logged:
+        _logged.add((precision, reason))
+        log.info("precision %s (%s)", precision, reason)
+    return precision, reason, caps
+
+
+def provenance(caps: DeviceCaps | None = None) -> dict[str, Any]:
+    """Where a result came from: package versions and the device (for metrics / result files)."""
+    import importlib.metadata as md
+
+    caps = caps or device_caps()
+    versions = {}
+    for pkg in ("torch", "lightning", "mujoco", "hydra-core"):
+        try:
+            versions[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            versions[pkg] = None
+    d = asdict(caps)
+    d["cpu_flags"] = sorted(f for f in caps.cpu_flags if f.startswith(("avx", "amx")))
+    return {"device": d, "versions": versions}
