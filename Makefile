@@ -13,7 +13,7 @@ ARGS ?=
 PRESET ?= quick
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-all lint collect train eval bench reproduce-table robustness clean
+.PHONY: help install test test-all lint collect train eval bench reproduce-table robustness clean gpu-wheels gpu-check
 
 help:  ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  \033[36m%-16s\033[0m %s\n", $$1, $$2}'
@@ -33,6 +33,28 @@ test: $(STAMP)  ## run the test suite CI runs (everything not marked slow/gpu/ha
 
 test-all: $(STAMP)  ## run every test, slow ones included
 	$(BIN)/python -m pytest -m "not gpu and not hardware" -q
+
+# The GPU check: `make gpu-wheels` here (network) fills $(WHEELS) with what a bare GPU machine lacks
+# (mujoco, hydra, omegaconf, diffusers, gym-aloha, ...: wheels for CPython $(GPU_PY)); `make gpu-check`
+# there uses its system python (torch, lightning, timm, h5py preinstalled) and installs them offline.
+WHEELS ?= .whl
+GPU_PY ?= 3.12
+GPU_WHEELS := mujoco==3.8.1 hydra-core==1.3.8 omegaconf==2.3.1 diffusers==0.43.0 gymnasium==1.4.0 \
+	gym-aloha==0.1.5 PyOpenGL==4.0.0 farama-notifications==0.0.6 importlib-metadata==10.2.0
+gpu-wheels:  ## download the wheels `make gpu-check` installs on a GPU machine without network -> .whl/
+	mkdir -p $(WHEELS)
+	$(PY) -m pip download -q --no-deps --only-binary=:all: --python-version $(GPU_PY) --implementation cp \
+		--platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64 \
+		--platform manylinux2014_x86_64 -d $(WHEELS) $(GPU_WHEELS)
+	$(PY) -m pip wheel -q --no-deps -w $(WHEELS) antlr4-python3-runtime==4.9.3   # an sdist: built here, pure Python
+
+gpu-check:  ## GPU machine: gpu tests + a short 480x640 paper-scale cell -> experiments/bench/gpu.json (DRY_RUN=1: CPU, smoke size)
+ifeq ($(DRY_RUN),1)
+	$(MAKE) --no-print-directory $(STAMP)
+	$(BIN)/python -m experiments.bench.gpu_check --dry-run $(GPU_CHECK_ARGS)
+else
+	$(PY) -m experiments.bench.gpu_check --wheels $(WHEELS) $(GPU_CHECK_ARGS)
+endif
 
 lint: $(STAMP)  ## ruff lint + format check
 	$(BIN)/ruff check vil tests experiments

@@ -27,6 +27,11 @@ appearance: robot        # how the arms look at test time (robot | handheld); no
 ablate: []               # feature ablation: camera slots (or `exocentric`) whose frozen trunk features are
                          # replaced by their training mean at every query; results under eval/ablate-<slots>/
 overwrite: false
+workers: 0               # 0: episodes one after another in this process; N: N simulations in worker
+                         # processes, one batched policy query per control step across them (threads=1 then)
+device: null             # where the policy runs: null = cuda when available, else cpu (rendering stays on MuJoCo's side)
+exact: false             # workers > 0: query one row at a time, bit-identical to workers=0 (batched kernels
+                         # differ from batch-1 ones in the last bits; outcomes agree either way)
 threads: 2
 progress: true
 

@@ -16,7 +16,13 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from vil.config import CONF_DIR
 
 README = Path(__file__).resolve().parent.parent / "README.md"
-HYDRA_ENTRIES = {"train", "collect", "eval", "pretrain", "calibrate"}  # their root config is conf/<entry>.yaml
+HYDRA_ENTRIES = {
+    "train",
+    "collect",
+    "eval",
+    "pretrain",
+    "calibrate",
+}  # their root config is conf/<entry>.yaml
 OTHER_ENTRIES = {"table": "argparse (tests/test_table.py runs it)"}
 
 
@@ -35,7 +41,9 @@ def expand(overrides: list[str]) -> list[list[str]]:
     """The jobs of a multirun: one override list per combination of swept values."""
     parsed = OverridesParser.create().parse_overrides(overrides)
     choices = [
-        [f"{o.get_key_element()}={v}" for v in o.sweep_string_iterator()] if o.is_sweep_override() else [o.input_line]
+        [f"{o.get_key_element()}={v}" for v in o.sweep_string_iterator()]
+        if o.is_sweep_override()
+        else [o.input_line]
         for o in parsed
     ]
     return [list(c) for c in itertools.product(*choices)]
@@ -54,7 +62,9 @@ def test_the_readme_has_commands_of_every_entry():
 
 
 @pytest.mark.parametrize(
-    "entry, args", [c for c in readme_commands() if c[0] in HYDRA_ENTRIES], ids=[" ".join([e, *a]) for e, a in readme_commands() if e in HYDRA_ENTRIES]
+    "entry, args",
+    [c for c in readme_commands() if c[0] in HYDRA_ENTRIES],
+    ids=[" ".join([e, *a]) for e, a in readme_commands() if e in HYDRA_ENTRIES],
 )
 def test_readme_command_composes(entry, args, tmp_path):
     from hydra.core.hydra_config import HydraConfig
@@ -103,7 +113,9 @@ def test_a_side_can_still_set_its_own_weights(tmp_path):
     from vil.train import _encoder_cfg
 
     enc = _encoder_cfg(
-        _compose("train", ["experiment=vil", "weights=random", "encoder.exocentric.weights=imagenet"], tmp_path)
+        _compose(
+            "train", ["experiment=vil", "weights=random", "encoder.exocentric.weights=imagenet"], tmp_path
+        )
     )
     assert enc["egocentric"]["weights"] is None and enc["exocentric"]["weights"] == "imagenet"
     quick = _encoder_cfg(_compose("train", ["experiment=act"], tmp_path))  # quick preset: random init

@@ -19,7 +19,10 @@ AVX512 = AVX2 | {"avx512f", "avx512bw", "avx512vl", "avx512_vnni"}
         (DeviceCaps("cpu", cpu_capability="AVX2", cpu_flags=AVX2), "32-true"),
         (DeviceCaps("cpu", cpu_capability="AVX512", cpu_flags=AVX512), "32-true"),  # no bf16 dot products
         (DeviceCaps("cpu", cpu_capability="AVX512", cpu_flags=AVX512 | {"avx512_bf16"}), "bf16-mixed"),
-        (DeviceCaps("cpu", cpu_capability="AVX512", cpu_flags=AVX512 | {"amx_tile", "amx_bf16"}), "bf16-mixed"),
+        (
+            DeviceCaps("cpu", cpu_capability="AVX512", cpu_flags=AVX512 | {"amx_tile", "amx_bf16"}),
+            "bf16-mixed",
+        ),
         (DeviceCaps("cpu", cpu_capability="DEFAULT", cpu_flags=frozenset({"neon", "asimd"})), "32-true"),
         (DeviceCaps("cpu"), "32-true"),  # no flag list (not Linux): no native-bf16 claim
         (DeviceCaps("cuda", name="A100", cuda_bf16=True), "bf16-mixed"),
@@ -41,7 +44,9 @@ def test_an_explicit_precision_wins_on_every_machine(explicit):
 
 
 def test_unknown_precision_names_the_valid_ones():
-    with pytest.raises(ValueError, match=r"trainer.precision='bf16'; valid: \['auto', '32-true', 'bf16-mixed'"):
+    with pytest.raises(
+        ValueError, match=r"trainer.precision='bf16'; valid: \['auto', '32-true', 'bf16-mixed'"
+    ):
         resolve_precision("bf16", DeviceCaps("cpu"))
 
 

@@ -49,7 +49,8 @@ def _table(root: Path) -> dict:
     return json.loads((root / "outputs" / "sweeps" / "table1_smoke" / "table1.json").read_text())
 
 
-@pytest.mark.timeout(1800)  # the whole 14-cell grid; ~5 min alone on 2 cores
+@pytest.mark.slow  # the whole 14-cell grid: ~7 min on 2 cores (`make test-all`)
+@pytest.mark.timeout(1800)
 def test_full_smoke_sweep_on_joblib_fills_table_one(sweep_root):
     _cli("hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "threads=1", root=sweep_root)
     sweep = sweep_root / "outputs" / "sweeps" / "table1_smoke"
@@ -104,6 +105,9 @@ def test_failed_cell_keeps_the_sweep_going_and_a_rerun_completes_only_it(sweep_r
     }
     assert rows[("transfer_cube", "same")] == "ok" and rows[("insertion", "same")] == "failed"
     assert rows[("transfer_cube", "novel")] == "n/a"
+    from vil.runtime import device_caps, resolve_precision
+
+    assert f"precision: {resolve_precision('auto', device_caps('cpu'))[0]}." in _table(root)["caption"]
     cube_before = cube.read_text()
     shutil.copytree(sweep_root / "data" / "insertion", root / "data" / "insertion")
     p = _cli(*args, root=root)
@@ -117,6 +121,7 @@ def test_failed_cell_keeps_the_sweep_going_and_a_rerun_completes_only_it(sweep_r
     }
 
 
+@pytest.mark.slow  # ~1 min (`make test-all`); the short multiruns above keep the CLI in `make test`
 def test_robustness_sweep_labels_mechanisms_and_reports_verdicts(sweep_root, tmp_path):
     """conf/sweep/robustness.yaml through the CLI: each mechanism overlay is its own cell and table
     row (`act+plucker`), a mechanism that cannot start fails with the command that fixes it, and the

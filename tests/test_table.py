@@ -142,7 +142,10 @@ def test_a_table_json_is_an_archive_that_merges_with_new_cells(tmp_path):
     assert "1 done cells restored from an older table file" in t["caption"]
     alone = build_table(tmp_path / "legacy.json", tmp_path / "t_alone")  # its caption's facts carry over
     assert "preset quick, images 96x128, 2000 training steps" in alone["caption"]
-    assert "backbone weights: random-init; precision: not recorded." in alone["caption"] and "Cells: 1 done" in alone["caption"]
+    assert (
+        "backbone weights: random-init; precision: not recorded." in alone["caption"]
+        and "Cells: 1 done" in alone["caption"]
+    )
     # the sweep bench lists restored cells as untimed and takes their table's recorded totals instead
     from experiments.bench.sweep_bench import summarise
 

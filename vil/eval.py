@@ -51,6 +51,7 @@ def _protocol_key(res: dict[str, Any]) -> dict[str, Any]:
         "appearance": p.get("appearance", "robot"),
         "preprocess": p.get("preprocess", "none"),
         "ablate": p.get("ablate", []),
+        "noise": p.get("noise"),
     }
 
 
@@ -60,7 +61,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
 
     from vil.align import is_active
     from vil.evaluate.conditions import expand_conditions, grid_summary
-    from vil.evaluate.rollout import evaluate_policy
+    from vil.evaluate.rollout import NOISE, evaluate_policy
     from vil.sim import get_task
     from vil.sim.env import ViewpointError
     from vil.sim.viewpoints import path_from_config
@@ -98,6 +99,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
                 if is_active(run_cfg.get("preprocess"))
                 else "none",
                 "ablate": ablate,
+                "noise": NOISE if run_cfg["policy"]["name"] == "diffusion" else None,
             }
             if _protocol_key(old) == want:
                 print(f"{cond.label}: done before ({old['successes']}/{old['n']}), skipped")
@@ -121,6 +123,9 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
                 video_stride=int(cfg.video_stride),
                 appearance=look,
                 ablate=ablate,
+                workers=int(cfg.get("workers", 0)),
+                device=cfg.get("device"),
+                exact=bool(cfg.get("exact", False)),
             )
         except ViewpointError as e:
             if cond.group != "grid":

@@ -87,6 +87,8 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
     result: dict[str, Any] = {"status": "running", **ident, "protocol": protocol}
     try:
         train_metrics = train(cfg)
+        if train_metrics.get("rank", 0) != 0:  # DDP under SLURM: every task trains, rank 0 evaluates
+            return train_metrics
         ecfg = OmegaConf.create(
             {
                 "run_dir": str(cell),
@@ -103,6 +105,8 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
                 "overwrite": False,
                 "threads": int(cfg.threads),
                 "progress": bool(cfg.trainer.progress),
+                "workers": int(cfg.sweep.get("eval_workers", 0)),
+                "device": None,
             }
         )
         evals = run_eval(ecfg)

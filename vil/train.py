@@ -132,7 +132,11 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     tr = cfg.trainer
     precision, reason, caps = precision_for(str(tr.precision), str(tr.accelerator))
     resolved["trainer"]["precision"] = precision  # what ran (and what the fingerprint hashes), not "auto"
-    resolved["runtime"] = {"precision_requested": str(tr.precision), "precision_reason": reason, **provenance(caps)}
+    resolved["runtime"] = {
+        "precision_requested": str(tr.precision),
+        "precision_reason": reason,
+        **provenance(caps),
+    }
     resolved["dataset"] = {
         "dir": str(info.root),
         "state_dim": info.state_dim,
@@ -186,6 +190,10 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         pose_slots=enc.pose_slots,
         seed=int(cfg.seed),
         progress=bool(tr.progress),
+        num_workers=int(cfg.data.get("loader_workers", 0)),
+        device=_feature_device(caps),
+        feature_batch=int(cfg.data.get("feature_batch", 64)),
+        frame_source=str(cfg.data.get("frame_source", "cache")),
     )
     t_setup = time.perf_counter()
     dm.setup("fit")
@@ -196,7 +204,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     resolved["trainer"]["max_steps_resolved"] = max_steps
     resolved["feature_kinds"] = dm.kinds()
     resolved["split"] = {"train": dm.train_eps, "val": dm.val_eps, "val_cameras": val_slots}
-    (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.create(resolved)))
+    if _global_rank() == 0:  # DDP: every process composes the same config; one writes it
+        _atomic_write_text(run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(resolved)))
 
     optimizer = instantiate(cfg.policy.optimizer)
     lit = LitPolicy(
@@ -235,6 +244,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         ),
     ]
     logger = _logger(cfg)
+    _check_launch(tr)
     trainer = L.Trainer(
         max_steps=max_steps,
         accelerator=str(tr.accelerator),
@@ -248,6 +258,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         check_val_every_n_epoch=None if tr.epoch_mode == "steps" else 1,
         enable_progress_bar=bool(tr.progress),
         enable_model_summary=False,
+        use_distributed_sampler=False,  # DDP: the sampler slices each global batch itself (same batches)
         log_every_n_steps=10,
         num_sanity_val_steps=0,
         default_root_dir=str(run_dir),
@@ -261,7 +272,11 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     trainer.save_checkpoint(last)  # final state, also when max_steps is not a multiple of ckpt_every
     from vil.models.frozen import frozen_keys, strip_frozen
 
-    state, frozen = strip_frozen(lit.eval_state_dict(), frozen_keys(policy))
+    in_sync = _ranks_in_sync(policy, trainer.world_size)
+    eval_state = lit.eval_state_dict()
+    if not trainer.is_global_zero:  # DDP: rank 0 writes the run's files
+        return {"status": "done", "global_step": trainer.global_step, "rank": trainer.global_rank}
+    state, frozen = strip_frozen(eval_state, frozen_keys(policy))
     atomic_torch_save(
         {
             "config": resolved,
@@ -283,6 +298,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         "fit_seconds": fit_s,
         "setup_seconds": setup_s,
         "samples_per_second": (trainer.global_step - start) * int(tr.batch_size) / max(fit_s, 1e-9),
+        "world_size": trainer.world_size,
+        **({"ddp_weights_in_sync": in_sync} if trainer.world_size > 1 else {}),
         "weights": resolved["weights"],
         "precision": precision,
         "precision_reason": reason,
@@ -297,6 +314,70 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     tmp.write_text(json.dumps(out, indent=2))
     os.replace(tmp, run_dir / "metrics.json")
     return out
+
+
+def _feature_device(caps) -> str:
+    """Where the frozen trunks compute the feature caches and statistics: the training device (under
+    DDP this process's GPU)."""
+    if caps.kind == "cuda":
+        return f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}"
+    return caps.kind
+
+
+def _n_processes(tr) -> int:
+    d = tr.get("devices", 1)
+    n = len(d) if OmegaConf.is_list(d) or isinstance(d, list) else (int(d) if str(d).isdigit() else 1)
+    return n * int(tr.get("num_nodes", 1))
+
+
+def _check_launch(tr) -> None:
+    """Several processes per run: Lightning starts the others by re-running this command, which a local
+    Hydra multirun cannot take (each would start the whole sweep again); SLURM starts them itself."""
+    if _n_processes(tr) <= 1 or "SLURM_NTASKS" in os.environ:
+        return
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        multirun = HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+    except ValueError:
+        multirun = False
+    if multirun:
+        raise ValueError(
+            f"trainer.devices={tr.get('devices')} x trainer.num_nodes={tr.get('num_nodes', 1)} in a local "
+            "multirun: run each cell on its own (`python -m vil.train ... trainer.devices=N`), or sweep "
+            "through hydra/launcher=slurm with hydra.launcher.tasks_per_node=N, which starts the processes"
+        )
+
+
+def _global_rank() -> int:
+    """This process's rank before the Trainer exists (Lightning's launchers and SLURM set these)."""
+    from lightning.pytorch.utilities.rank_zero import rank_zero_only
+
+    return int(getattr(rank_zero_only, "rank", 0) or 0)
+
+
+def _ranks_in_sync(policy, world_size: int) -> bool | None:
+    """DDP: do all processes hold bit-identical weights? (all-gathered digests; None with one process)"""
+    import torch
+
+    if world_size <= 1 or not torch.distributed.is_initialized():
+        return None
+    import hashlib
+
+    h = hashlib.sha1()
+    for k, v in policy.state_dict().items():
+        h.update(k.encode())
+        h.update(v.detach().cpu().contiguous().view(torch.uint8).numpy().tobytes())
+    digests: list[str | None] = [None] * world_size
+    torch.distributed.all_gather_object(digests, h.hexdigest())
+    return len(set(digests)) == 1
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + f".partial-{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 def _augment_active(cfg: DictConfig) -> bool:
@@ -339,6 +420,9 @@ _VOLATILE = (
     "hydra",
     "sweep",
     "data.dir",
+    "data.loader_workers",  # the batches are the same for any number of loader processes
+    "data.frame_source",  # ... and whichever copy of the frames they are read from
+    "data.feature_batch",
 )
 
 
@@ -423,11 +507,12 @@ def atomic_torch_save(obj: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def load_policy(run_dir: str | Path, checkpoint: str = "final"):
+def load_policy(run_dir: str | Path, checkpoint: str = "final", device: str | None = None):
     """(policy in eval mode, normaliser, run config) from a run folder alone.
 
     checkpoint: "final" (policy.pt), or the name of a Lightning checkpoint of the same run
-    ("last", "best", or any other file in checkpoints/)."""
+    ("last", "best", or any other file in checkpoints/). device: where the policy and normaliser go
+    (default: the CPU); files are always read onto the CPU first, so a GPU-trained run loads anywhere."""
     import torch
 
     run_dir = Path(run_dir)
@@ -456,6 +541,8 @@ def load_policy(run_dir: str | Path, checkpoint: str = "final"):
             {k[len("normalizer.") :]: v for k, v in sd.items() if k.startswith("normalizer.")}
         )
         cfg = {**cfg, "checkpoint_step": int(ck.get("global_step", -1))}
+    if device is not None:
+        policy, norm = policy.to(device), norm.to(device)
     return policy.eval(), norm.eval(), cfg
 
 

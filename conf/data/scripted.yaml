@@ -21,3 +21,7 @@ val_exocentric: null    # e.g. right: validate on another view (the authors' pro
 val_frames_per_episode: 10
 cache_features: true    # frozen backbones: compute trunk features once, store them beside the data
 feature_stat_frames: 512  # training frames sampled for the per-channel feature statistics
+feature_batch: 64       # frames per trunk batch when building feature caches (on the training device)
+loader_workers: 0       # DataLoader processes gathering batches (the batches are the same for any number)
+frame_source: cache     # live frames from an uncompressed uint8 copy beside the data (built once; as large
+                        # as the raw frames) | episodes: read from the HDF5 files (no copy, slower)

@@ -14,6 +14,7 @@ sweep:
   max_steps: ${oc.select:preset_eval.max_steps,null}  # null: the task's eval_len
   videos: ${oc.select:preset_eval.videos,1}           # mp4 of the first trial per condition
   grid: null            # null: vil.eval's default grid (used only when `grid` is a condition)
+  eval_workers: 0       # vil.eval's `workers`: simulations stepped in parallel processes (outcomes unchanged)
 
 run_dir: ${hydra:sweep.dir}/${hydra:sweep.subdir}
 
@@ -26,7 +27,8 @@ hydra:
       override_dirname:
         # what names a cell: its identity overrides; run-time knobs do not move it
         exclude_keys: [sweep, preset, threads, resume, paths.root_dir, paths.output_dir, trainer.progress,
-                       sweep.n_trials, sweep.videos, sweep.conditions, sweep.max_steps, hydra.launcher.n_jobs]
+                       sweep.n_trials, sweep.videos, sweep.conditions, sweep.max_steps, sweep.eval_workers,
+                       hydra.launcher.n_jobs]
   sweeper:
     params:
       experiment: act,dp,act_res18_res50,act_res_vit,act_all_swin,vil,act_ego_only

@@ -81,7 +81,9 @@ def test_weights_from_a_folder_pick_each_backbones_file(tmp_path):
     bb = build_backbone("resnet18", weights=str(tmp_path))
     assert torch.equal(bb.trunk[0].weight, torch.full_like(bb.trunk[0].weight, 0.25))
     assert bb.weights == str(tmp_path / "resnet18.safetensors")  # what the feature cache key records
-    with pytest.raises(FileNotFoundError, match=r"has no resnet50\{.pth,.pt,.safetensors\}; it holds \['resnet18"):
+    with pytest.raises(
+        FileNotFoundError, match=r"has no resnet50\{.pth,.pt,.safetensors\}; it holds \['resnet18"
+    ):
         build_backbone("resnet50", weights=str(tmp_path))
 
 

@@ -1,21 +1,35 @@
-"""Training data: episodes in RAM, batches gathered by tensor indexing, frozen-feature cache.
+"""Training data: episodes streamed from disk, batches gathered by index, frozen-feature cache.
 
 A sample is (inputs of the configured cameras at t, qpos at t, actions t..t+K with a pad mask).
 Splits are by episode (80/20, seeded). Camera slots are the policy's camera names; each slot reads
 a source camera of the dataset (the same name by default; `val_exocentric` lets validation read
 another view, the authors' leaky protocol, opt-in only).
 
+Memory is bounded by design: qpos / actions (small) are held in RAM, frames are not. A live-image
+slot reads its frames from a frame cache beside the data, `<dataset>/frames/<camera>-<H>x<W>-<digest>.npy`
+(every frame of the camera, all episodes in order, uint8 (N, H, W, 3) as recorded), written once from
+the episode files; a frozen-trunk slot reads the feature cache. Rows are read per batch with positional reads
+(`os.preadv`), not mapped: what a batch needs is read into the batch and nothing else stays resident
+(file pages live in the kernel's page cache, shared by every process, not in any process's RSS).
+`frame_source="episodes"` reads live frames straight from the episode files instead (no copy on
+disk; one HDF5 chunk, i.e. one frame, decompressed per read).
+Batches are gathered in DataLoader worker processes (`num_workers`); the sampler draws every batch's
+(episode, t, view) indices in the main process, so batches are the same whatever the worker count.
+
 Frozen-feature path: a slot whose backbone trunk is frozen (and no augmentation) is served from a
 cache of trunk features computed once per (dataset, camera, backbone, weights, init_seed, image size)
-and stored in `<dataset>/features/`; any change of those inputs changes the cache key. Building a
-cache holds an exclusive lock on `<cache>.lock`, so cells of a parallel sweep (Hydra's joblib
-launcher, several SLURM jobs on one file system) that need the same cache wait for the first
-builder and load its file instead of computing it again.
+and stored in `<dataset>/features/`; any change of those inputs changes the cache key. The cache is
+computed on the training device (`device`), in batches. Building a cache (features or frames) holds
+an exclusive lock on `<cache>.lock`, so cells of a parallel sweep (Hydra's joblib launcher, several
+SLURM jobs on one file system) that need the same cache wait for the first builder and load its file
+instead of computing it again. Caches are written to a temporary file, block by block, and renamed
+into place once complete.
 """
 
 from __future__ import annotations
 
 import contextlib
+import copy
 import hashlib
 import json
 import math
@@ -29,16 +43,18 @@ import lightning as L
 import numpy as np
 import torch
 from torch import Tensor
-from torch.utils.data import DataLoader, IterableDataset
+from torch.utils.data import DataLoader, Dataset, Sampler
 
-from vil.data.episode import EpisodeReader
+from vil.data.episode import EpisodeError, EpisodeReader
 from vil.data.normalizer import Normalizer
 from vil.models.backbones import Backbone
 from vil.models.plucker import pose_key
 
-__all__ = ["DatasetInfo", "EpisodeDataModule", "feature_cache", "load_dataset_info"]
+__all__ = ["DatasetInfo", "EpisodeDataModule", "feature_cache", "frame_cache", "load_dataset_info"]
 
 CACHE_VERSION = 1
+FRAME_CACHE_VERSION = 1
+FRAME_SOURCES = ("cache", "episodes")
 
 
 @dataclass
@@ -136,11 +152,86 @@ def feature_cache_path(info: DatasetInfo, cam: str, bb: Backbone) -> tuple[Path,
     return info.root / "features" / f"{cam}-{bb.name}-s{bb.init_seed}-{hw[0]}x{hw[1]}-{digest}.npy", key
 
 
+def default_device() -> torch.device:
+    """The training device: CUDA where there is one, else the CPU."""
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def _module_device(m: torch.nn.Module) -> torch.device:
+    for t in [*m.parameters(), *m.buffers()]:
+        return t.device
+    return torch.device("cpu")
+
+
+@contextlib.contextmanager
+def _on_device(m: torch.nn.Module, device: torch.device) -> Iterator[None]:
+    """Run the block with `m` on `device`, then put it back where it was."""
+    before = _module_device(m)
+    m.to(device)
+    try:
+        yield
+    finally:
+        m.to(before)
+
+
+class _NpyWriter:
+    """A C-order .npy file written block by block (only the block in RAM) to a temporary file, renamed
+    onto `path` by `commit` once every row is written; `abort` removes the temporary file."""
+
+    def __init__(self, path: Path, shape: tuple[int, ...], dtype: np.dtype):
+        self.path, self.shape, self.dtype, self.rows = path, tuple(int(n) for n in shape), np.dtype(dtype), 0
+        self.tmp = path.with_name(path.name + f".partial-{os.getpid()}.npy")
+        self.fh = open(self.tmp, "wb")
+        header = {
+            "descr": np.lib.format.dtype_to_descr(self.dtype),
+            "fortran_order": False,
+            "shape": self.shape,
+        }
+        np.lib.format.write_array_header_1_0(self.fh, header)
+
+    def write(self, block: np.ndarray) -> None:
+        if block.shape[1:] != self.shape[1:] or block.dtype != self.dtype:
+            raise ValueError(
+                f"{self.path.name}: block {block.shape} {block.dtype}, file rows {self.shape[1:]}"
+            )
+        np.ascontiguousarray(block).tofile(self.fh)
+        self.rows += len(block)
+
+    def commit(self) -> None:
+        self.fh.close()
+        if self.rows != self.shape[0]:
+            self.abort()
+            raise RuntimeError(f"{self.path.name}: wrote {self.rows} rows of {self.shape[0]}")
+        os.replace(self.tmp, self.path)
+
+    def abort(self) -> None:
+        self.fh.close()
+        self.tmp.unlink(missing_ok=True)
+
+
+def _read_frames(ims, i: int, j: int) -> np.ndarray:
+    """Frames i..j-1 (uint8 (n, H, W, 3)) of one camera of an open episode."""
+    if ims.lens is not None:  # JPEG: decoded one by one
+        return np.stack([ims[t] for t in range(i, j)])
+    try:
+        return ims.ds[i:j]
+    except OSError as e:
+        raise EpisodeError(f"{ims.path}: frames {i}..{j - 1} of {ims.ds.name} are corrupt ({e})") from e
+
+
 @torch.no_grad()
 def feature_cache(
-    info: DatasetInfo, cam: str, bb: Backbone, batch: int = 64, progress: bool = True
+    info: DatasetInfo,
+    cam: str,
+    bb: Backbone,
+    batch: int = 64,
+    progress: bool = True,
+    device: torch.device | str | None = None,
 ) -> np.ndarray:
-    """Trunk features of every frame of `cam` (all episodes, in order) as a read-only fp16 memmap."""
+    """Trunk features of every frame of `cam` (all episodes, in order) as a read-only fp16 memmap.
+
+    Built (once) on `device` (default: CUDA if available, else the CPU), `batch` frames at a time; the
+    backbone is moved there for the build and back afterwards."""
     path, key = feature_cache_path(info, cam, bb)
     path.parent.mkdir(exist_ok=True)
     if path.exists():
@@ -148,35 +239,285 @@ def feature_cache(
     with build_lock(path.with_suffix(".lock")):
         if path.exists():  # another process built it while this one waited
             return np.load(path, mmap_mode="r")
-        return _build_feature_cache(info, cam, bb, key, path, batch, progress)
+        dev = torch.device(device) if device is not None else default_device()
+        return _build_feature_cache(info, cam, bb, key, path, batch, progress, dev)
 
 
 def _build_feature_cache(
-    info: DatasetInfo, cam: str, bb: Backbone, key: dict[str, Any], path: Path, batch: int, progress: bool
+    info: DatasetInfo,
+    cam: str,
+    bb: Backbone,
+    key: dict[str, Any],
+    path: Path,
+    batch: int,
+    progress: bool,
+    device: torch.device | None = None,
 ) -> np.ndarray:
     from tqdm import tqdm
 
+    device = device or torch.device("cpu")
+    total = sum(_episode_lengths(info))
+    writer = None
     was_training = bb.training
-    bb.eval()
-    chunks = []
-    for ep in tqdm(info.episodes, desc=f"features {cam}/{bb.name}", disable=not progress, leave=False):
-        with EpisodeReader(ep) as r:
-            frames = r.images(cam).all()
-        for i in range(0, len(frames), batch):
-            x = torch.from_numpy(frames[i : i + batch]).permute(0, 3, 1, 2).float().div_(255)
-            chunks.append(bb.trunk_forward(x).to(torch.float16).numpy())
-    bb.train(was_training)
-    arr = np.concatenate(chunks)
-    tmp = path.with_name(path.name + f".partial-{os.getpid()}.npy")
-    np.save(tmp, arr)
-    os.replace(tmp, path)
+    try:
+        with _on_device(bb, device):
+            bb.eval()
+            for ep in tqdm(
+                info.episodes, desc=f"features {cam}/{bb.name}", disable=not progress, leave=False
+            ):
+                with EpisodeReader(ep) as r:
+                    ims = r.images(cam)
+                    for i in range(0, len(ims), batch):  # batches within an episode, as always
+                        frames = _read_frames(ims, i, min(i + batch, len(ims)))
+                        x = torch.from_numpy(frames).to(device).permute(0, 3, 1, 2).float().div_(255)
+                        f = bb.trunk_forward(x).to(torch.float16).cpu().numpy()
+                        if writer is None:
+                            writer = _NpyWriter(path, (total, *f.shape[1:]), np.float16)
+                        writer.write(f)
+        if writer is None:
+            raise ValueError(f"{info.root}: camera {cam!r} has no frames")
+        writer.commit()
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        raise
+    finally:
+        bb.train(was_training)
     path.with_suffix(".json").write_text(json.dumps(key, indent=1))
     return np.load(path, mmap_mode="r")
 
 
+# ---------------------------------------------------------------------------------- frame cache
+def _file_id(p: Path) -> list:
+    st = p.stat()
+    return [p.name, st.st_size, int(st.st_mtime)]
+
+
+def frame_cache_path(info: DatasetInfo, cam: str) -> tuple[Path, dict[str, Any]]:
+    """Where `frame_cache` keeps the uint8 frames of `cam`, and the key it names (the episode files by
+    name, size and modification time: re-recorded episodes make a new cache)."""
+    with EpisodeReader(info.episodes[0]) as r:
+        hw = tuple(r.images(cam).shape[:2])
+    key = {
+        "version": FRAME_CACHE_VERSION,
+        "kind": "frames uint8 (N, H, W, 3)",
+        "dataset": info.identity,
+        "camera": cam,
+        "image_hw": list(hw),
+        "episodes": [_file_id(p) for p in info.episodes],
+    }
+    digest = hashlib.sha1(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
+    return info.root / "frames" / f"{cam}-{hw[0]}x{hw[1]}-{digest}.npy", key
+
+
+def frame_cache(info: DatasetInfo, cam: str, progress: bool = True, block: int = 64) -> Path:
+    """Path of the frame cache of `cam`: every frame (all episodes, in order) as a uint8 (N, H, W, 3)
+    .npy file, built once from the episode files (`block` frames in RAM at a time), under the same
+    lock and atomic rename as the feature cache."""
+    path, key = frame_cache_path(info, cam)
+    if path.exists():
+        return path
+    path.parent.mkdir(exist_ok=True)
+    with build_lock(path.with_suffix(".lock")):
+        if path.exists():  # another process built it while this one waited
+            return path
+        _build_frame_cache(info, cam, key, path, progress, block)
+    return path
+
+
+def _build_frame_cache(
+    info: DatasetInfo, cam: str, key: dict[str, Any], path: Path, progress: bool, block: int
+) -> None:
+    from tqdm import tqdm
+
+    total = sum(_episode_lengths(info))
+    H, W = key["image_hw"]
+    writer = _NpyWriter(path, (total, H, W, 3), np.uint8)
+    try:
+        for ep in tqdm(info.episodes, desc=f"frames {cam}", disable=not progress, leave=False):
+            with EpisodeReader(ep) as r:
+                ims = r.images(cam)
+                if tuple(ims.shape) != (H, W, 3):
+                    raise ValueError(f"{ep}: camera {cam!r} frames are {ims.shape}, episode 0's {(H, W, 3)}")
+                for i in range(0, len(ims), block):
+                    writer.write(_read_frames(ims, i, min(i + block, len(ims))))
+        writer.commit()
+    except BaseException:
+        writer.abort()
+        raise
+    path.with_suffix(".json").write_text(json.dumps(key, indent=1))
+
+
+class RowReader:
+    """Rows of an array (all frames or features of one camera) read by index into a fresh array.
+
+    A whole C-order .npy file (a path, or a memmap of one as `np.load(..., mmap_mode="r")` gives) is
+    read with positional reads, nothing mapped: a process holds only the rows it asked for. It pickles
+    as its path (DataLoader workers reopen the file). Any other array is indexed in RAM."""
+
+    def __init__(self, source: str | Path | np.ndarray):
+        self.path: Path | None = None
+        self.array: np.ndarray | None = None
+        if isinstance(source, np.memmap) and getattr(source, "filename", None):
+            whole = np.load(source.filename, mmap_mode="r")
+            if whole.shape == source.shape and whole.dtype == source.dtype and source.flags.c_contiguous:
+                source = Path(source.filename)
+        if isinstance(source, (str, Path)):
+            m = np.load(source, mmap_mode="r")
+            if not m.flags.c_contiguous:
+                raise ValueError(f"{source}: not a C-order array")
+            self.path, self.offset = Path(source), int(m.offset)
+            self.shape, self.dtype = tuple(m.shape), m.dtype
+            del m
+        else:
+            self.array = np.asarray(source)
+            self.shape, self.dtype = tuple(self.array.shape), self.array.dtype
+        self.row_bytes = int(np.prod(self.shape[1:], dtype=np.int64)) * self.dtype.itemsize
+        self._fd: int | None = None
+        self._pid = -1
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_fd": None, "_pid": -1}
+
+    def __del__(self) -> None:
+        try:
+            if self._fd is not None and self._pid == os.getpid():
+                os.close(self._fd)
+        except Exception:  # interpreter shutdown, or a half-built reader
+            pass
+
+    def _file(self) -> int:
+        if self._fd is None or self._pid != os.getpid():  # a forked worker opens its own
+            self._fd, self._pid = os.open(self.path, os.O_RDONLY), os.getpid()
+        return self._fd
+
+    def take(self, rows: np.ndarray) -> np.ndarray:
+        """Rows `rows` (int array) as a new C-order array (len(rows), *row shape)."""
+        rows = np.asarray(rows, np.int64).reshape(-1)
+        if len(rows) and (rows.min() < 0 or rows.max() >= self.shape[0]):
+            raise IndexError(f"rows out of range [0, {self.shape[0]})")
+        if self.array is not None:
+            return np.ascontiguousarray(self.array[rows])
+        out = np.empty((len(rows), *self.shape[1:]), self.dtype)
+        if not hasattr(os, "preadv"):  # pragma: no cover - not POSIX
+            out[:] = np.load(self.path, mmap_mode="r")[rows]
+            return out
+        buf = memoryview(out.reshape(-1).view(np.uint8))
+        fd, rb, i = self._file(), self.row_bytes, 0
+        while i < len(rows):  # one read per run of consecutive rows
+            j = i + 1
+            while j < len(rows) and rows[j] == rows[j - 1] + 1:
+                j += 1
+            view, off = buf[i * rb : j * rb], self.offset + int(rows[i]) * rb
+            while len(view):
+                n = os.preadv(fd, [view], off)
+                if n <= 0:
+                    raise EOFError(f"{self.path}: short read at byte {off}")
+                view, off = view[n:], off + n
+            i = j
+        return out
+
+
+class EpisodeRows:
+    """Frames of one camera read straight from the episode files, no frame cache on disk (`frame_source=
+    "episodes"`): dataset row r is step t of the episode holding it, one HDF5 chunk (one frame) read and
+    decompressed per row. Same interface as `RowReader`; each process opens the files it reads itself
+    (HDF5 handles are not shared across fork) and it pickles without them."""
+
+    def __init__(self, info: DatasetInfo, cam: str):
+        self.paths, self.cam = list(info.episodes), cam
+        lens = _episode_lengths(info)
+        self.starts = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
+        with EpisodeReader(self.paths[0]) as r:
+            H, W, C = r.images(cam).shape
+        self.shape, self.dtype = (int(self.starts[-1]), H, W, C), np.dtype(np.uint8)
+        self._open: dict[int, Any] = {}
+        self._pid = -1
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getstate__(self) -> dict:
+        return {**self.__dict__, "_open": {}, "_pid": -1}
+
+    def _images(self, e: int):
+        if self._pid != os.getpid():  # a forked worker opens its own files
+            self._open, self._pid = {}, os.getpid()
+        if e not in self._open:
+            r = EpisodeReader(self.paths[e])
+            self._open[e] = (r, r.images(self.cam))
+            if tuple(self._open[e][1].shape) != self.shape[1:]:
+                raise ValueError(f"{self.paths[e]}: camera {self.cam!r} frames are not {self.shape[1:]}")
+        return self._open[e][1]
+
+    def take(self, rows: np.ndarray) -> np.ndarray:
+        rows = np.asarray(rows, np.int64).reshape(-1)
+        if len(rows) and (rows.min() < 0 or rows.max() >= self.shape[0]):
+            raise IndexError(f"rows out of range [0, {self.shape[0]})")
+        out = np.empty((len(rows), *self.shape[1:]), self.dtype)
+        eps = np.searchsorted(self.starts, rows, side="right") - 1
+        for i, (e, r) in enumerate(zip(eps.tolist(), rows.tolist(), strict=True)):
+            out[i] = self._images(e)[r - int(self.starts[e])]
+        return out
+
+
+class SlotFrames:
+    """A slot's frames or trunk features over a store's frames, read on demand.
+
+    Indexes like the tensors the store once held: (N, ...) for one camera; (V, N, ...) for a multi-view
+    slot, where `[v]` reads (materialises) all of view v and `[views, flat]` reads per sample. Frames
+    (`images`: rows (H, W, 3) on disk) come as uint8 (n, 3, H, W) views of (n, H, W, 3) arrays, the
+    channels-last strides the in-RAM store served (convolutions see the same memory format)."""
+
+    def __init__(self, views: Sequence[RowReader | EpisodeRows], rows: np.ndarray, images: bool = False):
+        self.views, self.rows, self.images = list(views), rows, images  # rows: store frame -> file row
+        self.row_shape = self.views[0].shape[1:]
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        r = self.row_shape
+        n = (len(self.rows), *((r[2], r[0], r[1]) if self.images else r))
+        return n if len(self.views) == 1 else (len(self.views), *n)
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def read(self, flat: Tensor | np.ndarray, view: Tensor | np.ndarray | None = None) -> Tensor:
+        """Frames `flat` (store frame indices) of view `view` per sample (default: view 0)."""
+        flat = np.asarray(flat, np.int64).reshape(-1)
+        rows = self.rows[flat]
+        if view is None or len(self.views) == 1:
+            out = self.views[0].take(rows)
+        else:
+            view = np.asarray(view, np.int64).reshape(-1)
+            out = np.empty((len(rows), *self.row_shape), self.views[0].dtype)
+            for v in np.unique(view):
+                m = view == v
+                out[m] = self.views[int(v)].take(rows[m])
+        x = torch.from_numpy(out)
+        return x.permute(0, 3, 1, 2) if self.images else x
+
+    def __getitem__(self, key) -> Tensor:
+        n = len(self.rows)
+        if len(self.views) > 1:
+            if isinstance(key, tuple):
+                view, flat = key
+                return self.read(flat, view)
+            return self.read(np.arange(n), np.full(n, int(key)))
+        if isinstance(key, (int, np.integer)):
+            return self.read(np.array([np.arange(n)[key]]))[0]
+        if isinstance(key, slice):
+            return self.read(np.arange(n)[key])
+        return self.read(key)
+
+
 # ------------------------------------------------------------------------------------ the store
 class EpisodeStore:
-    """qpos / actions of a set of episodes and, per slot, uint8 frames or cached features, in RAM."""
+    """qpos / actions of a set of episodes in RAM; per slot, uint8 frames (from the frame cache) or
+    cached trunk features (from the feature cache), read from disk per batch (`SlotFrames`)."""
 
     def __init__(
         self,
@@ -186,7 +527,11 @@ class EpisodeStore:
         chunk: int,
         features: Mapping[str, np.ndarray] | None = None,  # source camera -> all-frame cache
         poses: Sequence[str] = (),  # slots that also serve their camera pose per frame (`<slot>@pose`)
+        progress: bool = False,
+        frame_source: str = "cache",  # live frames from the frame cache, or "episodes": the HDF5 files
     ):
+        if frame_source not in FRAME_SOURCES:
+            raise ValueError(f"unknown frame_source {frame_source!r}; valid: {list(FRAME_SOURCES)}")
         self.chunk = chunk
         spec = info.action_spec or {}
         self.relative = spec.get("frame") == "relative_to_current"
@@ -194,8 +539,14 @@ class EpisodeStore:
         self.serve_state = spec.get("serve_state")
         cams = {s: [c] if isinstance(c, str) else list(c) for s, c in slots.items()}
         self.n_views = {s: len(c) for s, c in cams.items()}
-        qpos, act, lens = [], [], []
-        frames: dict[str, list[list[np.ndarray]]] = {s: [[] for _ in c] for s, c in cams.items()}
+        kinds = {}
+        for s, cs in cams.items():
+            cached = {features is not None and c in features for c in cs}
+            if len(cached) > 1:
+                raise ValueError(f"slot {s!r}: cameras {cs} mix cached features and raw images")
+            kinds[s] = "trunk" if cached.pop() else "image"
+        self.kinds = kinds
+        qpos, act, lens, rows = [], [], [], []
         pose_parts: dict[str, list[list[np.ndarray]]] = {s: [[] for _ in cams[s]] for s in poses}
         starts = _episode_starts(info)
         for e in episodes:
@@ -204,18 +555,14 @@ class EpisodeStore:
                 for s in poses:
                     for v, cam in enumerate(cams[s]):
                         pose_parts[s][v].append(episode_camera_poses(r, cam))
-                for s, cs in cams.items():
-                    for v, cam in enumerate(cs):
-                        if features is not None and cam in features:
-                            frames[s][v].append(np.asarray(features[cam][starts[e] : starts[e] + len(a)]))
-                        else:
-                            frames[s][v].append(r.images(cam).all().transpose(0, 3, 1, 2))
             qpos.append(q)
             act.append(a)
             lens.append(len(a))
+            rows.append(np.arange(starts[e], starts[e] + len(a)))
         T = max(lens)
         self.lengths = torch.tensor(lens)
         self.offsets = torch.tensor(np.concatenate([[0], np.cumsum(lens)[:-1]]))
+        self.rows = np.concatenate(rows)  # store frame -> row of the dataset-wide frame/feature files
         self.qpos = torch.from_numpy(np.concatenate(qpos))  # (N, P) flat over frames
         A = act[0].shape[1]
         padded = np.zeros((len(episodes), T + chunk, A), np.float32)
@@ -227,12 +574,19 @@ class EpisodeStore:
         self.full_qpos = self.qpos
         if self.serve_state is not None:
             self.qpos = self.qpos[:, list(self.serve_state)].contiguous()
-        # (N, ...) per slot; a multi-view slot holds (V, N, ...), view 0 = the training view
+        # per slot, read on demand: (N, ...); a multi-view slot (V, N, ...), view 0 = the training view
+        readers: dict[str, RowReader] = {}
+        for cs in cams.values():
+            for c in cs:
+                if c not in readers:
+                    if features is not None and c in features:
+                        readers[c] = RowReader(features[c])
+                    elif frame_source == "episodes":
+                        readers[c] = EpisodeRows(info, c)
+                    else:
+                        readers[c] = RowReader(frame_cache(info, c, progress))
         self.frames = {
-            s: torch.from_numpy(np.concatenate(v[0]))
-            if len(v) == 1
-            else torch.from_numpy(np.stack([np.concatenate(x) for x in v]))
-            for s, v in frames.items()
+            s: SlotFrames([readers[c] for c in cs], self.rows, kinds[s] == "image") for s, cs in cams.items()
         }
         self.poses = {
             s: torch.from_numpy(np.concatenate(v[0]))
@@ -240,13 +594,6 @@ class EpisodeStore:
             else torch.from_numpy(np.stack([np.concatenate(x) for x in v]))
             for s, v in pose_parts.items()
         }
-        kinds = {}
-        for s, cs in cams.items():
-            cached = {features is not None and c in features for c in cs}
-            if len(cached) > 1:
-                raise ValueError(f"slot {s!r}: cameras {cs} mix cached features and raw images")
-            kinds[s] = "trunk" if cached.pop() else "image"
-        self.kinds = kinds
         self.raw_qpos, self.raw_actions = self.qpos.numpy(), np.concatenate(act)
         if self.relative:  # the normaliser sees what the policy predicts: chunks relative to t
             g = torch.Generator().manual_seed(0)
@@ -279,11 +626,8 @@ class EpisodeStore:
         is_pad = steps >= self.lengths[ep][:, None]
         obs = {}
         for s, fr in self.frames.items():
-            if self.n_views[s] > 1:
-                v = views[s] if views is not None and s in views else torch.zeros_like(flat)
-                x = fr[v, flat]
-            else:
-                x = fr[flat]
+            v = views.get(s) if views is not None and self.n_views[s] > 1 else None
+            x = fr.read(flat, v)  # view 0 by default
             obs[s] = x.float().div_(255) if self.kinds[s] == "image" else x.float()
         for s, ps in self.poses.items():
             if self.n_views[s] > 1:
@@ -334,27 +678,49 @@ def episode_camera_poses(reader: EpisodeReader, cam: str) -> np.ndarray:
     return np.tile(pose_vector(c["position"], c["xmat"], c["fovy"]), (T, 1))
 
 
-def _episode_starts(info: DatasetInfo) -> list[int]:
-    starts, n = [], 0
+def _episode_lengths(info: DatasetInfo) -> list[int]:
+    out = []
     for p in info.episodes:
-        starts.append(n)
         with EpisodeReader(p) as r:
-            n += len(r)
-    return starts
+            out.append(len(r))
+    return out
 
 
-class RandomFrames(IterableDataset):
-    """`steps` batches of random (episode, t); mode "episodes" = one random frame per episode per pass."""
+def _episode_starts(info: DatasetInfo) -> list[int]:
+    return np.concatenate([[0], np.cumsum(_episode_lengths(info))[:-1]]).astype(int).tolist()
 
-    def __init__(self, store: EpisodeStore, norm: Normalizer, batch: int, steps: int, mode: str, seed: int):
-        self.store, self.norm, self.batch, self.steps, self.mode, self.seed = (
-            store,
-            norm,
-            batch,
-            steps,
-            mode,
-            seed,
-        )
+
+class Batches(Dataset):
+    """Whole batches by key: a key is (episode indices, steps, views) drawn by a sampler in the main
+    process (`RandomFrames`, `FixedFrames`); `batch_size=None` DataLoaders gather them, in worker
+    processes or not, into the same tensors."""
+
+    def __init__(self, store: EpisodeStore, norm: Normalizer):
+        self.store, self.norm = store, norm
+
+    def __getitem__(self, key: tuple[Tensor, Tensor, dict[str, Tensor] | None]) -> dict[str, Any]:
+        ep, t, views = key
+        return self.store.gather(ep, t, self.norm, views)
+
+
+class RandomFrames(Sampler):
+    """`steps` batch keys of random (episode, t[, views]); mode "episodes" = one random frame per
+    episode per pass. Epoch k's keys depend only on (seed, k); `epoch` (a plain attribute, settable)
+    is the epoch the next iteration draws, and each iteration advances it by one."""
+
+    def __init__(
+        self, store: EpisodeStore, batch: int, steps: int, mode: str, seed: int, rank: int = 0, world: int = 1
+    ):
+        if batch % world:
+            raise ValueError(
+                f"trainer.batch_size={batch} is the global batch of {world} processes: it must divide by "
+                f"{world} (e.g. {batch - batch % world or world})"
+            )
+        self.lengths, self.n_views = store.lengths, dict(store.n_views)
+        self.batch, self.steps, self.mode, self.seed = batch, steps, mode, seed
+        # DDP: every process draws the one-process keys of the global batch and keeps its own slice,
+        # so the averaged gradient is that of the one-process batch
+        self.rank, self.world = rank, world
         self.epoch = 0
 
     def __len__(self) -> int:
@@ -363,40 +729,50 @@ class RandomFrames(IterableDataset):
     def __iter__(self):
         g = torch.Generator().manual_seed(self.seed * 100003 + self.epoch)
         self.epoch += 1
-        E = len(self.store.lengths)
+        E = len(self.lengths)
         for _ in range(self.steps):
             if self.mode == "episodes":
                 ep = torch.randperm(E, generator=g)[: self.batch]
             else:
                 ep = torch.randint(E, (self.batch,), generator=g)
-            t = (torch.rand(len(ep), generator=g) * self.store.lengths[ep]).long()
-            views = {
-                s: torch.randint(n, (len(ep),), generator=g) for s, n in self.store.n_views.items() if n > 1
-            }
-            yield self.store.gather(ep, t, self.norm, views)
+            t = (torch.rand(len(ep), generator=g) * self.lengths[ep]).long()
+            views = {s: torch.randint(n, (len(ep),), generator=g) for s, n in self.n_views.items() if n > 1}
+            if self.world > 1:
+                b = len(ep) // self.world
+                part = slice(self.rank * b, (self.rank + 1) * b)
+                ep, t, views = ep[part], t[part], {s: v[part] for s, v in views.items()}
+            yield ep, t, views
 
 
-class FixedFrames(IterableDataset):
-    """Deterministic validation batches: `per_episode` evenly spaced frames of every episode."""
+class FixedFrames(Sampler):
+    """Deterministic validation batch keys: `per_episode` evenly spaced frames of every episode."""
 
-    def __init__(self, store: EpisodeStore, norm: Normalizer, batch: int, per_episode: int):
+    def __init__(self, store: EpisodeStore, batch: int, per_episode: int):
         eps, ts = [], []
         for e, n in enumerate(store.lengths.tolist()):
             for t in np.linspace(0, n - 1, per_episode).astype(int):
                 eps.append(e)
                 ts.append(int(t))
-        self.ep, self.t = torch.tensor(eps), torch.tensor(ts)
-        self.store, self.norm, self.batch = store, norm, batch
+        self.ep, self.t, self.batch = torch.tensor(eps), torch.tensor(ts), batch
 
     def __len__(self) -> int:
         return math.ceil(len(self.ep) / self.batch)
 
     def __iter__(self):
         for i in range(0, len(self.ep), self.batch):
-            yield self.store.gather(self.ep[i : i + self.batch], self.t[i : i + self.batch], self.norm)
+            yield self.ep[i : i + self.batch], self.t[i : i + self.batch], None
 
 
 class EpisodeDataModule(L.LightningDataModule):
+    """Train / validation loaders over an episode dataset.
+
+    `num_workers` DataLoader processes gather the batches (0: the main process); the batches are the
+    same for any number. `device` (default: CUDA if available, else the CPU) runs the backbones for the
+    feature caches and feature statistics, `feature_batch` frames at a time. Live frames come from the
+    frame cache (`frame_source="cache"`: an uncompressed copy beside the data, built once) or straight
+    from the episode files (`"episodes"`: no copy on disk, a chunk decompressed per frame read); the
+    batches are the same either way."""
+
     def __init__(
         self,
         info: DatasetInfo,
@@ -416,11 +792,17 @@ class EpisodeDataModule(L.LightningDataModule):
         progress: bool = True,
         feature_stat_frames: int = 512,
         pose_slots: Sequence[str] = (),
+        num_workers: int = 0,
+        device: torch.device | str | None = None,
+        feature_batch: int = 64,
+        frame_source: str = "cache",
     ):
         super().__init__()
         self.pose_slots = list(pose_slots)
         if epoch_mode not in ("steps", "episodes"):
             raise ValueError(f"unknown epoch_mode {epoch_mode!r}; valid: ['episodes', 'steps']")
+        if int(num_workers) < 0:
+            raise ValueError(f"num_workers must be >= 0, got {num_workers}")
 
         def flat(m):
             return [c for v in (m or {}).values() for c in ([v] if isinstance(v, str) else v)]
@@ -438,7 +820,14 @@ class EpisodeDataModule(L.LightningDataModule):
         self.val_frames = val_frames_per_episode
         self.cache = cache_features
         self.stat_frames = int(feature_stat_frames)  # training frames sampled for the feature statistics
+        self.num_workers = int(num_workers)
+        self.device = torch.device(device) if device is not None else default_device()
+        self.feature_batch = int(feature_batch)
+        if frame_source not in FRAME_SOURCES:
+            raise ValueError(f"unknown frame_source {frame_source!r}; valid: {list(FRAME_SOURCES)}")
+        self.frame_source = frame_source
         self.train_eps, self.val_eps = split_episodes(len(info.episodes), train_split, split_seed)
+        self.train_sampler: RandomFrames | None = None  # the last train_dataloader's
         self._setup_done = False
 
     def cached_slots(self) -> dict[str, bool]:
@@ -453,10 +842,17 @@ class EpisodeDataModule(L.LightningDataModule):
             for s, cams in slots.items():
                 for cam in [cams] if isinstance(cams, str) else cams:
                     if use.get(s, False) and cam not in feats:
-                        feats[cam] = feature_cache(self.info, cam, self.backbones[s], progress=self.progress)
-        P = self.pose_slots
-        self.train_store = EpisodeStore(self.info, self.train_eps, self.slots, self.chunk, feats, P)
-        self.val_store = EpisodeStore(self.info, self.val_eps, self.val_slots, self.chunk, feats, P)
+                        feats[cam] = feature_cache(
+                            self.info,
+                            cam,
+                            self.backbones[s],
+                            batch=self.feature_batch,
+                            progress=self.progress,
+                            device=self.device,
+                        )
+        kw = {"poses": self.pose_slots, "progress": self.progress, "frame_source": self.frame_source}
+        self.train_store = EpisodeStore(self.info, self.train_eps, self.slots, self.chunk, feats, **kw)
+        self.val_store = EpisodeStore(self.info, self.val_eps, self.val_slots, self.chunk, feats, **kw)
         self.norm.fit(self.train_store.raw_qpos, self.train_store.raw_actions)
         self._fit_feature_stats(feats)
         if self.epoch_mode == "episodes":
@@ -465,7 +861,8 @@ class EpisodeDataModule(L.LightningDataModule):
 
     @torch.no_grad()
     def _fit_feature_stats(self, feats: Mapping[str, np.ndarray]) -> None:
-        """Per-channel mean/std of trunk features over (a sample of) training frames, per backbone."""
+        """Per-channel mean/std of trunk features over (a sample of) training frames, per backbone;
+        live frames go through the backbone on `self.device`, `feature_batch` at a time."""
         done = set()
         for s in self.slots:
             bb = self.backbones[s]
@@ -473,29 +870,49 @@ class EpisodeDataModule(L.LightningDataModule):
                 continue
             done.add(id(bb))
             g = torch.Generator().manual_seed(0)
-            fr = self.train_store.frames[s]
-            if self.train_store.n_views[s] > 1:
-                fr = fr.flatten(0, 1)  # every training view of a multi-view slot
-            idx = torch.randperm(len(fr), generator=g)[: self.stat_frames]
-            if self.train_store.kinds[s] == "trunk":
-                x = fr[idx].float()
-            else:
-                imgs = fr[idx].float().div(255)
-                x = torch.cat([bb.trunk_forward(imgs[i : i + 64]) for i in range(0, len(imgs), 64)])
-            x = x.transpose(0, 1).reshape(x.shape[1], -1)
-            bb.feat_mean.copy_(x.mean(1))
-            bb.feat_std.copy_(x.std(1).clamp_min(1e-3))
+            fr, n = self.train_store.frames[s], len(self.train_store.rows)
+            # every training view of a multi-view slot: sample i = view * n + frame
+            idx = torch.randperm(self.train_store.n_views[s] * n, generator=g)[: self.stat_frames]
+            view, flat, B = idx // n, idx % n, self.feature_batch
+            parts = [(flat[i : i + B], view[i : i + B]) for i in range(0, len(idx), B)]
+            live = self.train_store.kinds[s] == "image"
+            with _on_device(bb, self.device) if live else contextlib.nullcontext():
+                if live:
+                    x = torch.cat(
+                        [bb.trunk_forward(fr.read(*p).to(self.device).float().div(255)) for p in parts]
+                    )
+                else:
+                    x = torch.cat([fr.read(*p) for p in parts]).float()
+                x = x.transpose(0, 1).reshape(x.shape[1], -1)
+                mean, std = x.mean(1), x.std(1).clamp_min(1e-3)
+            bb.feat_mean.copy_(mean)
+            bb.feat_std.copy_(std)
 
     def kinds(self) -> dict[str, str]:
         return dict(self.train_store.kinds)
 
-    def train_dataloader(self) -> DataLoader:
-        ds = RandomFrames(
-            self.train_store, self.norm, self.batch_size, self.steps_per_epoch, self.epoch_mode, self.seed
+    def _loader(self, store: EpisodeStore, sampler: Sampler, persistent: bool) -> DataLoader:
+        # the batches are normalised with a CPU snapshot of the normaliser as it stands now (the
+        # policy's copy may move to the GPU; workers get their own copy anyway)
+        norm = copy.deepcopy(self.norm).cpu()
+        n = self.num_workers
+        return DataLoader(
+            Batches(store, norm),
+            sampler=sampler,
+            batch_size=None,
+            num_workers=n,
+            persistent_workers=persistent and n > 0,
         )
-        return DataLoader(ds, batch_size=None, num_workers=0)
+
+    def train_dataloader(self) -> DataLoader:
+        t = getattr(self, "trainer", None)
+        rank, world = (t.global_rank, t.world_size) if t is not None else (0, 1)
+        self.train_sampler = RandomFrames(
+            self.train_store, self.batch_size, self.steps_per_epoch, self.epoch_mode, self.seed, rank, world
+        )
+        return self._loader(self.train_store, self.train_sampler, persistent=True)
 
     def val_dataloader(self) -> DataLoader:
-        return DataLoader(
-            FixedFrames(self.val_store, self.norm, 64, self.val_frames), batch_size=None, num_workers=0
+        return self._loader(
+            self.val_store, FixedFrames(self.val_store, 64, self.val_frames), persistent=False
         )

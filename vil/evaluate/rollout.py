@@ -5,151 +5,105 @@ exocentric slot of the policy is fed the evaluation viewpoint's camera; wrist ca
 Chunk execution (the authors' sim protocol): query, execute the first `query_every` actions, re-query.
 Temporal ensembling (ACT's option): query every step and average the overlapping predictions for the
 current step with weights exp(-m·i), i = 0 the oldest. Frames are rendered only at query steps.
+Each episode's sampling noise (Diffusion Policy) comes from a generator seeded with the episode's seed,
+so its rollout does not depend on the episodes before it. `evaluate_policy(workers=N)` steps N envs in
+worker processes and queries the policy once per step for all of them (`vil.evaluate.batched`); the
+policy runs on `device` (cuda when available), rendering stays with the simulator.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from vil.evaluate.episode import GripperFilter, run_episode
 from vil.evaluate.metrics import aggregate
-from vil.sim import DT, AlohaEnv, CameraPath
+from vil.sim import AlohaEnv, CameraPath, get_task
 
-__all__ = ["GripperFilter", "PolicyRunner", "run_episode", "evaluate_policy"]
+__all__ = ["GripperFilter", "NOISE", "PolicyRunner", "default_device", "run_episode", "evaluate_policy"]
+
+# How a stochastic policy's sampling noise is drawn (the protocol of its results): from a generator
+# seeded by each episode's own seed. Diffusion results recorded before had one generator for a whole
+# condition, so they do not count as the same protocol.
+NOISE = "per_episode_seed"
 
 
 class PolicyRunner:
-    """Wraps policy + normaliser: raw observations in, raw action chunks out."""
+    """Wraps policy + normaliser: raw observations in, raw action chunks out.
 
-    def __init__(self, policy, normalizer, slots: list[str], seed: int = 0):
+    The policy is queried on `device` (default: where its parameters are); observations go there,
+    actions come back as CPU numpy arrays. The normaliser stays where it is (the CPU). `generator`
+    (Diffusion Policy's sampling noise, drawn on the CPU) is re-seeded by `reset(seed)` at the start
+    of every episode (`run_episode`), so an episode's outcome depends only on its own seed."""
+
+    def __init__(self, policy, normalizer, slots: list[str], seed: int = 0, device=None):
         self.policy, self.norm, self.slots = policy, normalizer, slots
-        self.generator = torch.Generator().manual_seed(seed)  # diffusion sampling noise, reproducible
+        self.device = torch.device(device) if device is not None else _module_device(policy)
+        self.norm_device = _module_device(normalizer)
+        self.reset(seed)
 
-    @torch.no_grad()
+    def reset(self, seed: int) -> None:
+        self.generator = torch.Generator().manual_seed(int(seed))
+
+    @property
+    def pose_slots(self) -> list[str]:
+        return list(getattr(self.policy.encoder, "pose_slots", []))
+
     def chunk(
         self,
         qpos: np.ndarray,
         frames: Mapping[str, np.ndarray],
         poses: Mapping[str, np.ndarray] | None = None,
     ) -> np.ndarray:
-        obs = {s: torch.from_numpy(frames[s]).permute(2, 0, 1)[None].float().div_(255) for s in self.slots}
-        for s, p in (poses or {}).items():  # camera-pose conditioning (vil.models.plucker)
-            obs[f"{s}@pose"] = torch.as_tensor(p, dtype=torch.float32)[None]
-        q = self.norm.norm_qpos(torch.as_tensor(qpos, dtype=torch.float32)[None])
-        a = self.policy.control_chunk(obs, q, "image", generator=self.generator)
-        return self.norm.unnorm_action(a)[0].numpy()
+        return self.chunk_batch([qpos], [frames], [poses], [self.generator])[0]
+
+    @torch.no_grad()
+    def chunk_batch(
+        self,
+        qpos: Sequence[np.ndarray],
+        frames: Sequence[Mapping[str, np.ndarray]],
+        poses: Sequence[Mapping[str, np.ndarray] | None],
+        generators: Sequence[torch.Generator],
+        rowwise: bool = False,
+    ) -> list[np.ndarray]:
+        """One policy query for B observations; row i's sampling noise comes from `generators[i]`.
+        `rowwise`: B batch-1 queries instead (bit-identical to `chunk`, whose numerics a batched
+        matmul or convolution may differ from in the last bits)."""
+        if rowwise and len(qpos) > 1:
+            return [
+                self.chunk_batch([q], [f], [p], [g])[0]
+                for q, f, p, g in zip(qpos, frames, poses, generators, strict=True)
+            ]
+        dev = self.device
+        obs = {
+            s: torch.from_numpy(np.stack([f[s] for f in frames]))
+            .to(dev)
+            .permute(0, 3, 1, 2)
+            .float()
+            .div_(255)
+            for s in self.slots
+        }
+        for s in poses[0] or {}:  # camera-pose conditioning (vil.models.plucker)
+            obs[f"{s}@pose"] = torch.as_tensor(np.stack([p[s] for p in poses]), dtype=torch.float32).to(dev)
+        q = torch.as_tensor(np.stack(qpos), dtype=torch.float32).to(self.norm_device)
+        q = self.norm.norm_qpos(q).to(dev)
+        a = self.policy.control_chunk(obs, q, "image", generator=list(generators))
+        return list(self.norm.unnorm_action(a.to(self.norm_device)).cpu().numpy())
 
 
-class GripperFilter:
-    """Binarise gripper commands with hysteresis: open above `open_above`, close below `close_below`,
-    otherwise keep the previous command (the authors' fix for Diffusion Policy's noisy grippers)."""
-
-    def __init__(self, indices: list[int], close_below: float = 0.5, open_above: float = 0.7):
-        self.idx, self.lo, self.hi = list(indices), close_below, open_above
-        self.state: np.ndarray | None = None
-
-    def reset(self) -> None:
-        self.state = None
-
-    def __call__(self, action: np.ndarray) -> np.ndarray:
-        a = action.copy()
-        g = a[self.idx]
-        if self.state is None:
-            self.state = (g > (self.lo + self.hi) / 2).astype(float)
-        self.state = np.where(g > self.hi, 1.0, np.where(g < self.lo, 0.0, self.state))
-        a[self.idx] = self.state
-        return a
+def _module_device(m) -> torch.device:
+    for t in (*m.parameters(), *m.buffers()):
+        return t.device
+    return torch.device("cpu")
 
 
-def run_episode(
-    env: AlohaEnv,
-    runner: PolicyRunner,
-    seed: int,
-    slot_to_camera: Mapping[str, str],
-    max_steps: int,
-    query_every: int,
-    temporal_ensemble: bool = False,
-    ensemble_m: float = 0.01,
-    on_frame: Callable[[int, dict[str, np.ndarray]], None] | None = None,
-    gripper_filter: GripperFilter | None = None,
-    record_every: int | None = None,
-    aligners: Mapping[str, Any] | None = None,
-) -> dict[str, Any]:
-    """One closed-loop episode. Cameras are rendered at query steps only, unless `record_every` is set:
-    then every `record_every`-th step is rendered too and handed to `on_frame` (videos; the policy
-    still sees frames at query steps only). `aligners`: slot -> `vil.align.Aligner` applied to that
-    slot's frame at every query (videos show the raw frames)."""
-    t_start = time.perf_counter()
-    obs = env.reset(seed=seed)
-    cam_names = list(dict.fromkeys(slot_to_camera.values()))
-    aligners = dict(aligners or {})
-    for al in aligners.values():
-        al.reset()
-    if gripper_filter is not None:
-        gripper_filter.reset()
-    max_r, chunk, t_q, queries = 0, None, 0, 0
-    K = None
-    history: list[tuple[int, np.ndarray]] = []
-    for t in range(max_steps):
-        query = temporal_ensemble or t % query_every == 0
-        recording = record_every is not None and t % record_every == 0
-        if query or recording:
-            cams = env.render(cam_names)
-            frames = {s: cams[c] for s, c in slot_to_camera.items()}
-            if on_frame is not None and (recording or record_every is None):
-                on_frame(t, frames)
-        if query:
-            if aligners:
-                frames = _align(env, aligners, slot_to_camera, frames, t)
-            poses = None
-            pose_slots = getattr(runner.policy.encoder, "pose_slots", [])
-            if pose_slots:
-                from vil.models.plucker import pose_vector
-
-                poses = {s: pose_vector(*env.camera_pose(slot_to_camera[s])) for s in pose_slots}
-            chunk = runner.chunk(obs["qpos"], frames, poses)
-            K = len(chunk)
-            t_q, queries = t, queries + 1
-            if temporal_ensemble:
-                history.append((t, chunk))
-                history = [(tq, c) for tq, c in history if t - tq < K]
-        if temporal_ensemble:
-            preds = np.stack([c[t - tq] for tq, c in history])  # oldest first
-            w = np.exp(-ensemble_m * np.arange(len(preds)))
-            action = (w[:, None] * preds).sum(0) / w.sum()
-        else:
-            action = chunk[min(t - t_q, K - 1)]
-        if gripper_filter is not None:
-            action = gripper_filter(action)
-        max_r = max(max_r, env.step(action))
-        obs = env.observe()
-        if max_r >= env.task.max_reward:
-            break  # the outcome is decided: success is the episode's max reward reaching 4
-    return {
-        "seed": seed,
-        "success": max_r >= env.task.max_reward,
-        "max_reward": int(max_r),
-        "steps": t + 1,
-        "queries": queries,
-        "wall_seconds": time.perf_counter() - t_start,
-    }
-
-
-def _align(env: AlohaEnv, aligners, slot_to_camera, frames, t: int) -> dict[str, np.ndarray]:
-    out = dict(frames)
-    need = [slot_to_camera[s] for s, al in aligners.items() if al.needs_classes]
-    classes = env.segment(need, *frames[next(iter(aligners))].shape[:2]) if need else {}
-    for s, al in aligners.items():
-        aux = {"t": t * DT}
-        if slot_to_camera[s] in classes:
-            aux["classes"] = classes[slot_to_camera[s]]
-        out[s] = al(frames[s], aux)
-    return out
+def default_device() -> str:
+    return "cuda" if torch.cuda.is_available() else "cpu"
 
 
 def evaluate_policy(
@@ -172,6 +126,10 @@ def evaluate_policy(
     appearance: str = "robot",
     preprocess: Mapping[str, Any] | None = None,
     ablate: list[str] | None = None,
+    workers: int = 0,
+    device: str | torch.device | None = None,
+    exact: bool = False,
+    record_actions: bool = False,
 ) -> dict[str, Any]:
     """Roll out `n_trials` episodes (seeds seed, seed+1, ...) under one viewpoint; metrics dict.
 
@@ -181,16 +139,31 @@ def evaluate_policy(
     benchmark). `appearance`: how the arms look at evaluation (robot by default, whatever the
     training data looked like). `preprocess`: the alignment config applied at every query (default:
     the run's own `preprocess`). `ablate`: camera slots whose frozen features are replaced by their
-    training mean for these trials (`ImageEncoder.set_ablation`)."""
+    training mean for these trials (`ImageEncoder.set_ablation`).
+
+    workers: 0 runs the episodes one after another in this process; N >= 1 steps N envs in N worker
+    processes ('spawn'; each renders its own frames and runs the aligners and gripper filter) while
+    this process holds the policy and answers every env waiting for a chunk with one batched query.
+    Each episode samples from its own generator seeded with its seed, in both modes, so a seed's
+    rollout does not depend on the other episodes. A batched query's numerics may differ from a
+    batch-1 query's in the last float bits (CPU/GPU matmul and convolution kernels depend on the batch
+    size); `exact=True` queries the batch row by row, so that every executed action is bit-identical
+    to `workers=0`'s (`episodes[i]["action_digest"]`). `on_frame(i, t, frames)` is then called in this
+    process, interleaved across episodes. `device`: where the policy is queried (default: cuda when
+    available); rendering stays in the simulator's processes. `record_actions`: each episode record
+    also keeps its executed actions (`actions`, (steps, A) numpy), for comparisons."""
     from vil.align import build_aligner, is_active
 
+    workers = int(workers)
+    if workers < 0:
+        raise ValueError(f"workers={workers}: 0 (serial, in this process) or the number of env processes")
     data = run_cfg["data"]
     task = run_cfg["task"]
     slots = list(policy.encoder.cameras)
     exo = policy.encoder.exocentric
     slot_to_camera = {s: (viewpoint_name if s == exo else s) for s in slots}
-    env = AlohaEnv(
-        task["name"],
+    env_kwargs = dict(
+        task=task["name"],
         viewpoints={viewpoint_name: viewpoint},
         height=data["height"],
         width=data["width"],
@@ -203,55 +176,99 @@ def evaluate_policy(
     if is_active(pre):
         which = pre.get("cameras", "exocentric")
         aligners = {s: build_aligner(pre) for s in slots if which == "all" or s == exo}
-    runner = PolicyRunner(policy, normalizer, slots, seed)
-    before = sorted(policy.encoder.ablated)
-    ablate = policy.encoder.set_ablation(ablate if ablate is not None else before)
     pcfg = run_cfg["policy"]
     query_every = int(query_every or pcfg.get("query_every") or 35)
     gf = None
     if pcfg.get("gripper_filter"):
         lo, hi = pcfg["gripper_filter"]
         gf = GripperFilter(run_cfg["dataset"]["action_spec"].get("gripper_indices", [6, 13]), lo, hi)
-    T = int(max_steps or task.get("eval_len", env.task.eval_len))
-    episodes = []
-    t0 = time.perf_counter()
+    T = int(max_steps or task.get("eval_len") or get_task(task["name"]).eval_len)
+    dev = torch.device(device if device is not None else default_device())
+    home = _module_device(policy)
+    before = sorted(policy.encoder.ablated)
     from tqdm import tqdm
 
     order = ([exo] if exo else []) + [s for s in slots if s != exo]
-    video_files = []
-    for i in tqdm(range(n_trials), desc=f"eval {viewpoint_name}", disable=not progress, leave=False):
-        clip: list[np.ndarray] = []
-        rec = record_every
-        if i < videos and video_dir is not None:
-            rec = video_stride
+    clips: dict[int, list[np.ndarray]] = {}
+    video_files: dict[int, str] = {}
 
-            def cb(t, f, i=i, clip=clip):
+    def frame_cb(i: int):
+        """on_frame of episode i (None: its frames are not wanted), and its record_every."""
+        if i < videos and video_dir is not None:
+            clip = clips.setdefault(i, [])
+
+            def cb(t, f):
                 clip.append(np.concatenate([f[s] for s in order], axis=1))
                 if on_frame:
                     on_frame(i, t, f)
-        else:
-            cb = (lambda t, f, i=i: on_frame(i, t, f)) if on_frame else None
-        ep = run_episode(
-            env,
-            runner,
-            seed + i,
-            slot_to_camera,
-            T,
-            query_every,
-            temporal_ensemble,
-            on_frame=cb,
-            gripper_filter=gf,
-            record_every=rec,
-            aligners=aligners,
-        )
-        episodes.append(ep)
+
+            return cb, video_stride
+        return ((lambda t, f: on_frame(i, t, f)) if on_frame else None), record_every
+
+    def finished(i: int) -> None:
+        clip = clips.pop(i, None)
         if clip:
-            video_files.append(
-                _write_video(Path(video_dir) / f"trial{i}_seed{seed + i}.mp4", clip, 50 / video_stride)
+            video_files[i] = _write_video(
+                Path(video_dir) / f"trial{i}_seed{seed + i}.mp4", clip, 50 / video_stride
             )
+
+    episode_kwargs = dict(
+        slot_to_camera=slot_to_camera,
+        max_steps=T,
+        query_every=query_every,
+        temporal_ensemble=temporal_ensemble,
+        gripper_filter=gf,
+        record_actions=record_actions,
+    )
+    batch_info: dict[str, Any] = {}
+    t0 = time.perf_counter()
+    bar = tqdm(total=n_trials, desc=f"eval {viewpoint_name}", disable=not progress, leave=False)
+    try:
+        policy.to(dev)
+        ablate = policy.encoder.set_ablation(ablate if ablate is not None else before)
+        runner = PolicyRunner(policy, normalizer, slots, seed, device=dev)
+        if workers == 0:
+            episodes = []
+            with AlohaEnv(**env_kwargs) as env:
+                for i in range(n_trials):
+                    cb, rec = frame_cb(i)
+                    ep = run_episode(
+                        env,
+                        runner,
+                        seed + i,
+                        on_frame=cb,
+                        record_every=rec,
+                        aligners=aligners,
+                        **episode_kwargs,
+                    )
+                    episodes.append(ep)
+                    finished(i)
+                    bar.update()
+        else:
+            from vil.evaluate.batched import run_batched
+
+            episodes = run_batched(
+                runner,
+                min(workers, n_trials),
+                [seed + i for i in range(n_trials)],
+                env_kwargs,
+                episode_kwargs,
+                setup={
+                    "preprocess": pre,
+                    "aligned_slots": list(aligners),
+                    "pose_slots": runner.pose_slots,
+                },
+                frame_cb=frame_cb,
+                finished=lambda i: (finished(i), bar.update()),
+                aligners=aligners,
+                rowwise=exact,
+                info=batch_info,
+            )
+    finally:
+        bar.close()
+        policy.encoder.set_ablation(before)
+        policy.to(home)
     wall = time.perf_counter() - t0
-    env.close()
-    policy.encoder.set_ablation(before)
     return {
         "viewpoint": viewpoint_name,
         "viewpoint_path": viewpoint.describe(),
@@ -265,12 +282,17 @@ def evaluate_policy(
             **({"appearance": appearance} if appearance != "robot" else {}),
             **({"preprocess": pre.get("name")} if aligners else {}),
             **({"ablate": ablate} if ablate else {}),
+            **({"noise": NOISE} if pcfg.get("name") == "diffusion" else {}),
         },
         **({"alignment": {s: al.summary() for s, al in aligners.items()}} if aligners else {}),
         "episodes": episodes,
         **aggregate(episodes),
         "wall_seconds": wall,
-        "videos": video_files,
+        "videos": [video_files[i] for i in sorted(video_files)],
+        "workers": workers,
+        **batch_info,
+        "device": str(dev),
+        **({"exact": True} if exact and workers else {}),
     }
 
 

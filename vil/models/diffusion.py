@@ -14,6 +14,7 @@ Shapes: qpos (B, P), actions (B, K = horizon * stride, A) at control rate, is_pa
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -22,6 +23,8 @@ from torch import Tensor, nn
 from .encoder import ImageEncoder
 
 __all__ = ["DiffusionPolicy", "ConditionalUnet1D"]
+
+Generators = torch.Generator | Sequence[torch.Generator] | None
 
 
 class SinusoidalEmbedding(nn.Module):
@@ -122,6 +125,8 @@ class ConditionalUnet1D(nn.Module):
 
 
 class DiffusionPolicy(nn.Module):
+    ddim_eta = 0.0  # DDIM's stochasticity (0: deterministic given the initial noise, the authors' setting)
+
     def __init__(
         self,
         encoder: ImageEncoder,
@@ -172,21 +177,40 @@ class DiffusionPolicy(nn.Module):
         mse = ((pred.float() - noise) ** 2 * valid).sum() / (valid.sum() * self.action_dim)
         return {"loss": mse, "mse": mse}
 
+    @staticmethod
+    def _noise(shape, generator: Generators, device) -> Tensor:
+        """Standard normal noise of `shape` (B, ...), drawn on the CPU (so that CPU and GPU runs see the
+        same noise). `generator`: one generator for the whole batch, or a sequence of B, row i drawn
+        from generator i (a row's noise is then that of a batch-1 draw from its own generator, whatever
+        the rest of the batch: the batched evaluator's per-episode generators)."""
+        if generator is None or isinstance(generator, torch.Generator):
+            return torch.randn(*shape, generator=generator).to(device)
+        gens = list(generator)
+        if len(gens) != shape[0]:
+            raise ValueError(f"{len(gens)} generators for a batch of {shape[0]}")
+        return torch.cat([torch.randn(1, *shape[1:], generator=g) for g in gens]).to(device)
+
     @torch.no_grad()
-    def predict(self, obs, qpos: Tensor, kind="image", generator: torch.Generator | None = None) -> Tensor:
-        """Denoised normalised actions (B, H, A) at the strided times t, t+stride, ..."""
+    def predict(self, obs, qpos: Tensor, kind="image", generator: Generators = None) -> Tensor:
+        """Denoised normalised actions (B, H, A) at the strided times t, t+stride, ...
+
+        `generator`: a `torch.Generator` for the batch or one per batch row (see `_noise`). It seeds
+        the initial noise; DDIM with eta = 0 draws nothing else (diffusers' `DDIMScheduler.step` uses
+        its generator only for eta > 0, whose per-step noise is then drawn here the same way)."""
         cond = self._cond(obs, qpos, kind)
-        x = torch.randn(qpos.shape[0], self.horizon, self.action_dim, generator=generator).to(qpos.device)
+        shape = (qpos.shape[0], self.horizon, self.action_dim)
+        x = self._noise(shape, generator, qpos.device)
         self.infer_sched.set_timesteps(self.inference_steps)
         for t in self.infer_sched.timesteps:
             eps = self.unet(x, t.expand(x.shape[0]).to(x.device), cond)
-            x = self.infer_sched.step(eps, t, x).prev_sample
+            kw = {}
+            if self.ddim_eta > 0:
+                kw = {"eta": self.ddim_eta, "variance_noise": self._noise(shape, generator, x.device)}
+            x = self.infer_sched.step(eps, t, x, **kw).prev_sample
         return x.float()
 
     @torch.no_grad()
-    def control_chunk(
-        self, obs, qpos: Tensor, kind="image", generator: torch.Generator | None = None
-    ) -> Tensor:
+    def control_chunk(self, obs, qpos: Tensor, kind="image", generator: Generators = None) -> Tensor:
         """(B, horizon * stride, A): the strided prediction linearly interpolated to every control step."""
         x = self.predict(obs, qpos, kind, generator)
         return F.interpolate(

@@ -70,6 +70,12 @@ class LitPolicy(L.LightningModule):
     def _trainable(self) -> list:
         return [p for p in self.policy.parameters() if p.requires_grad]
 
+    def on_train_start(self):
+        # the EMA's shadow copies were made on the CPU (and a resumed checkpoint loads them there):
+        # keep them beside the parameters they average, on the training device
+        if self.ema is not None:
+            self.ema.to(device=self.device)
+
     def on_train_batch_end(self, outputs, batch, batch_idx):
         if self.ema is not None:
             self.ema.step(self._trainable())
@@ -109,7 +115,10 @@ class LitPolicy(L.LightningModule):
             batch = {**batch, "obs": obs}
         out = self.policy(batch, self.kinds)
         self.log_dict(
-            {f"train/{k}": v.detach() for k, v in out.items()}, prog_bar=True, batch_size=len(batch["qpos"])
+            {f"train/{k}": v.detach() for k, v in out.items()},
+            prog_bar=True,
+            batch_size=len(batch["qpos"]),
+            sync_dist=self._distributed(),  # DDP: the mean over every process's share of the batch
         )
         return out["loss"]
 
@@ -119,7 +128,10 @@ class LitPolicy(L.LightningModule):
         pred = self.policy.control_chunk(batch["obs"], batch["qpos"], self.kinds, generator=g)
         valid = (~batch["is_pad"]).unsqueeze(-1).float()
         l1 = ((pred - batch["actions"]).abs() * valid).sum() / (valid.sum() * pred.shape[-1])
-        self.log("val/l1", l1, prog_bar=True, batch_size=len(batch["qpos"]))
+        self.log("val/l1", l1, prog_bar=True, batch_size=len(batch["qpos"]), sync_dist=self._distributed())
+
+    def _distributed(self) -> bool:
+        return self._trainer is not None and self.trainer.world_size > 1
 
     def lr_factor(self, step: int) -> float:
         """Linear warm-up, then constant or cosine decay to zero at `total_steps`."""

@@ -7,8 +7,11 @@ defaults:
   - submitit_slurm
 
 partition: gpu              # your cluster's GPU partition
-gpus_per_node: 1            # GPUs per job (one cell per job)
-tasks_per_node: 1
+# GPUs per job, one process each: DDP across them (and across nodes with `nodes`) follows the run's
+# trainer.devices / trainer.num_nodes, so `trainer.devices=4 trainer.strategy=ddp` is the whole switch
+gpus_per_node: ${trainer.devices}
+tasks_per_node: ${trainer.devices}
+nodes: ${trainer.num_nodes}
 cpus_per_task: 8            # data loading + rendering for the evaluation
 mem_gb: 48
 timeout_min: 720            # paper preset: 20k steps at 480x640 plus 3 x 20 rollouts

@@ -1,0 +1,38 @@
+"""Data-parallel training through the real CLI: two CPU processes (gloo) against one, same global batch."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import torch
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _train(root: Path, out: Path, *extra: str) -> dict:
+    env = {**os.environ, "MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl", "HYDRA_FULL_ERROR": "1"}
+    cmd = [sys.executable, "-m", "vil.train", f"paths.root_dir={root}", f"run_dir={out}", "preset=smoke",
+           "experiment=act", "trainer.accelerator=cpu", "trainer.precision=32-true", "trainer.max_steps=30",
+           "trainer.batch_size=8", "trainer.steps_per_epoch=15", "trainer.ckpt_every=15",
+           "trainer.progress=false", "threads=1", *extra]  # fmt: skip
+    p = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    return json.loads((out / "metrics.json").read_text())
+
+
+def test_two_ddp_processes_train_like_one_at_the_same_global_batch(smoke_data_root, tmp_path):
+    one = _train(smoke_data_root, tmp_path / "one")
+    two = _train(smoke_data_root, tmp_path / "two", "trainer.devices=2", "trainer.strategy=ddp")
+    assert one["world_size"] == 1 and two["world_size"] == 2
+    assert two["ddp_weights_in_sync"] is True  # every rank ends with bit-identical weights
+    assert two["global_step"] == one["global_step"] == 30
+    for k in ("train/loss", "val/l1"):  # same batches, split across the processes; only the noise differs
+        print(f"{k}: one process {one[k]:.4f}, two processes {two[k]:.4f}")
+        assert abs(two[k] - one[k]) <= 0.05 * abs(one[k]), (k, one[k], two[k])
+    # rank 0 alone wrote the run: one policy, loadable like any other
+    blob = torch.load(tmp_path / "two" / "policy.pt", map_location="cpu", weights_only=False)
+    assert blob["global_step"] == 30 and not list((tmp_path / "two").glob("*.partial*"))

@@ -1,0 +1,160 @@
+"""The batched evaluator's main-process side: N env worker processes, one batched policy query per step.
+
+Each worker (`vil.evaluate.episode.env_worker`) runs `run_episode` on its own `AlohaEnv` and blocks
+whenever it needs an action chunk. This process waits until every worker with an episode in flight is
+blocked on a query (or has finished its episode and taken the next seed), then answers them all with
+one `PolicyRunner.chunk_batch` call, rows in episode order. With chunk execution every env queries at
+t % query_every == 0 and finished episodes drop out (their worker starts the next seed, which then
+queries at its own steps); with temporal ensembling every env queries every step. Each episode's
+sampling noise comes from its own generator seeded with its seed, as in the serial loop.
+
+Workers are started with the 'spawn' context: a forked child would inherit this process's EGL and
+CUDA state (MuJoCo's EGL contexts and CUDA do not survive fork), and 'spawn' imports no torch there.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import torch
+
+from vil.evaluate.episode import env_worker
+
+__all__ = ["run_batched"]
+
+START_METHOD = "spawn"
+
+
+class _WorkerDied(RuntimeError):
+    pass
+
+
+def _recv(conn, proc, what: str):
+    try:
+        msg = conn.recv()
+    except EOFError:
+        proc.join(timeout=5)
+        raise _WorkerDied(f"env worker {proc.name} exited (code {proc.exitcode}) while {what}") from None
+    if msg[0] == "error":
+        exc, tb = msg[1], msg[2]
+        if isinstance(exc, BaseException):
+            exc.add_note(f"raised in env worker {proc.name}:\n{tb}")
+            raise exc
+        raise RuntimeError(f"env worker {proc.name} failed:\n{tb}")
+    return msg
+
+
+def run_batched(
+    runner,
+    n_workers: int,
+    seeds: Sequence[int],
+    env_kwargs: dict[str, Any],
+    episode_kwargs: dict[str, Any],
+    setup: dict[str, Any],
+    frame_cb: Callable[[int], tuple[Callable | None, int | None]],
+    finished: Callable[[int], Any],
+    aligners: Mapping[str, Any] | None = None,
+    rowwise: bool = False,
+    info: dict[str, Any] | None = None,
+) -> list[dict[str, Any]]:
+    """Episodes i = 0..len(seeds)-1 (seed seeds[i]) over `n_workers` env processes; records in order.
+
+    `frame_cb(i)` -> (on_frame(t, frames) or None, record_every) of episode i; `finished(i)` is called
+    when it is done. `aligners`: this process's aligner objects, whose counters (`stats`, `seconds`)
+    get the workers' added. `rowwise`: batch-1 queries (bit-identical to the serial loop). `info`
+    (optional dict) receives `worker_start_seconds` (until every env was built) and `batches` (the
+    number of batched queries)."""
+    t0 = time.perf_counter()
+    ctx = mp.get_context(START_METHOD)
+    procs, conns = [], []
+    for w in range(n_workers):
+        parent, child = ctx.Pipe()
+        p = ctx.Process(
+            target=env_worker,
+            args=(child, env_kwargs, episode_kwargs, setup),
+            name=f"vil-env-{w}",
+            daemon=True,
+        )
+        p.start()
+        child.close()
+        procs.append(p)
+        conns.append(parent)
+    n = len(seeds)
+    episodes: list[dict[str, Any] | None] = [None] * n
+    gens: dict[int, torch.Generator] = {}
+    callbacks: dict[int, Callable | None] = {}
+    busy: dict[int, int] = {}  # worker -> episode in flight
+    todo = list(range(n))
+    ok = False
+    try:
+        for w in range(n_workers):
+            _recv(conns[w], procs[w], "starting")
+        if info is not None:
+            info.update(worker_start_seconds=time.perf_counter() - t0, batches=0)
+
+        def assign(w: int) -> None:
+            if not todo:
+                busy.pop(w, None)
+                return
+            i = todo.pop(0)
+            busy[w] = i
+            gens[i] = torch.Generator().manual_seed(int(seeds[i]))
+            cb, rec = frame_cb(i)
+            callbacks[i] = cb
+            conns[w].send(("episode", i, int(seeds[i]), cb is not None, rec))
+
+        for w in range(n_workers):
+            assign(w)
+        while busy:
+            waiting: dict[int, tuple] = {}  # worker -> its query message
+            for w in list(busy):
+                while w in busy and w not in waiting:
+                    msg = _recv(conns[w], procs[w], f"running episode {busy[w]}")
+                    if msg[0] == "query":
+                        waiting[w] = msg
+                    elif msg[0] == "frame":
+                        callbacks[msg[1]](msg[2], msg[3])
+                    elif msg[0] == "done":
+                        i = msg[1]
+                        episodes[i] = msg[2]
+                        gens.pop(i, None)
+                        callbacks.pop(i, None)
+                        finished(i)
+                        assign(w)
+                    else:
+                        raise RuntimeError(f"env worker {procs[w].name}: unexpected message {msg[0]!r}")
+            if waiting:
+                rows = sorted(waiting.items(), key=lambda kv: kv[1][1])  # episode order: deterministic
+                chunks = runner.chunk_batch(
+                    [m[2] for _, m in rows],
+                    [m[3] for _, m in rows],
+                    [m[4] for _, m in rows],
+                    [gens[m[1]] for _, m in rows],
+                    rowwise=rowwise,
+                )
+                for (w, _), c in zip(rows, chunks, strict=True):
+                    conns[w].send(("chunk", c))
+                if info is not None:
+                    info["batches"] += 1
+        for w in range(n_workers):
+            conns[w].send(("close",))
+            _, stats = _recv(conns[w], procs[w], "closing")
+            for s, counters in stats.items():
+                al = (aligners or {}).get(s)
+                for k, vals in counters.items():
+                    target = getattr(al, k, None)
+                    if isinstance(target, dict):
+                        for key, v in vals.items():
+                            target[key] = target.get(key, 0) + v
+        ok = True
+    finally:
+        for p, c in zip(procs, conns, strict=True):
+            p.join(timeout=10 if ok else 0.1)
+            if p.is_alive():
+                p.terminate()
+                p.join(timeout=5)
+            c.close()
+    return episodes  # type: ignore[return-value]

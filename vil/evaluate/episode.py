@@ -1,0 +1,225 @@
+"""One closed-loop episode, and the env worker process of the batched evaluator.
+
+Nothing here imports torch: an env worker (`env_worker`, started by `vil.evaluate.rollout` with the
+'spawn' context) owns one `AlohaEnv`, steps and renders it, runs the aligners and the gripper filter,
+and asks the main process for every action chunk (`RemoteRunner`); the main process holds the policy
+and answers all waiting workers with one batched query.
+
+Worker protocol (a `multiprocessing` Pipe per worker; worker -> main):
+    ("ready",)                          env built
+    ("query", i, qpos, frames, poses)   episode i needs a chunk; the worker waits for ("chunk", array)
+    ("frame", i, t, frames)             a frame for on_frame / videos (only if the episode asked)
+    ("done", i, record)                 episode i finished (`run_episode`'s record)
+    ("closed", aligner_stats)           answer to ("close",)
+    ("error", exception, traceback)     anything raised in the worker (it then exits)
+main -> worker: ("episode", i, seed, send_frames, record_every), ("chunk", array), ("close",).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+import time
+import traceback
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from vil.sim import DT, AlohaEnv
+
+__all__ = ["GripperFilter", "RemoteRunner", "env_worker", "run_episode"]
+
+
+class GripperFilter:
+    """Binarise gripper commands with hysteresis: open above `open_above`, close below `close_below`,
+    otherwise keep the previous command (the authors' fix for Diffusion Policy's noisy grippers)."""
+
+    def __init__(self, indices: list[int], close_below: float = 0.5, open_above: float = 0.7):
+        self.idx, self.lo, self.hi = list(indices), close_below, open_above
+        self.state: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self.state = None
+
+    def __call__(self, action: np.ndarray) -> np.ndarray:
+        a = action.copy()
+        g = a[self.idx]
+        if self.state is None:
+            self.state = (g > (self.lo + self.hi) / 2).astype(float)
+        self.state = np.where(g > self.hi, 1.0, np.where(g < self.lo, 0.0, self.state))
+        a[self.idx] = self.state
+        return a
+
+
+def run_episode(
+    env: AlohaEnv,
+    runner,
+    seed: int,
+    slot_to_camera: Mapping[str, str],
+    max_steps: int,
+    query_every: int,
+    temporal_ensemble: bool = False,
+    ensemble_m: float = 0.01,
+    on_frame: Callable[[int, dict[str, np.ndarray]], None] | None = None,
+    gripper_filter: GripperFilter | None = None,
+    record_every: int | None = None,
+    aligners: Mapping[str, Any] | None = None,
+    record_actions: bool = False,
+) -> dict[str, Any]:
+    """One closed-loop episode. Cameras are rendered at query steps only, unless `record_every` is set:
+    then every `record_every`-th step is rendered too and handed to `on_frame` (videos; the policy
+    still sees frames at query steps only). `aligners`: slot -> `vil.align.Aligner` applied to that
+    slot's frame at every query (videos show the raw frames).
+
+    `runner`: `chunk(qpos, frames, poses) -> (K, A)` raw actions, `pose_slots`, and `reset(seed)`,
+    called first so that the policy's sampling noise depends on this episode's seed only
+    (`vil.evaluate.rollout.PolicyRunner`, or `RemoteRunner` in an env worker). The record's
+    `action_digest` hashes the executed actions (float64 bytes): equal digests, equal rollouts;
+    `record_actions` also keeps them (`actions`, (steps, A))."""
+    t_start = time.perf_counter()
+    if hasattr(runner, "reset"):
+        runner.reset(seed)
+    obs = env.reset(seed=seed)
+    cam_names = list(dict.fromkeys(slot_to_camera.values()))
+    aligners = dict(aligners or {})
+    for al in aligners.values():
+        al.reset()
+    if gripper_filter is not None:
+        gripper_filter.reset()
+    pose_slots = list(getattr(runner, "pose_slots", None) or [])
+    max_r, chunk, t_q, queries = 0, None, 0, 0
+    K = None
+    history: list[tuple[int, np.ndarray]] = []
+    digest = hashlib.sha256()
+    executed: list[np.ndarray] = []
+    for t in range(max_steps):
+        query = temporal_ensemble or t % query_every == 0
+        recording = record_every is not None and t % record_every == 0
+        if query or recording:
+            cams = env.render(cam_names)
+            frames = {s: cams[c] for s, c in slot_to_camera.items()}
+            if on_frame is not None and (recording or record_every is None):
+                on_frame(t, frames)
+        if query:
+            if aligners:
+                frames = _align(env, aligners, slot_to_camera, frames, t)
+            poses = None
+            if pose_slots:
+                from vil.models.plucker import pose_vector
+
+                poses = {s: pose_vector(*env.camera_pose(slot_to_camera[s])) for s in pose_slots}
+            chunk = runner.chunk(obs["qpos"], frames, poses)
+            K = len(chunk)
+            t_q, queries = t, queries + 1
+            if temporal_ensemble:
+                history.append((t, chunk))
+                history = [(tq, c) for tq, c in history if t - tq < K]
+        if temporal_ensemble:
+            preds = np.stack([c[t - tq] for tq, c in history])  # oldest first
+            w = np.exp(-ensemble_m * np.arange(len(preds)))
+            action = (w[:, None] * preds).sum(0) / w.sum()
+        else:
+            action = chunk[min(t - t_q, K - 1)]
+        if gripper_filter is not None:
+            action = gripper_filter(action)
+        a64 = np.asarray(action, np.float64)
+        digest.update(a64.tobytes())
+        if record_actions:
+            executed.append(a64)
+        max_r = max(max_r, env.step(action))
+        obs = env.observe()
+        if max_r >= env.task.max_reward:
+            break  # the outcome is decided: success is the episode's max reward reaching 4
+    return {
+        "seed": seed,
+        "success": max_r >= env.task.max_reward,
+        "max_reward": int(max_r),
+        "steps": t + 1,
+        "queries": queries,
+        "wall_seconds": time.perf_counter() - t_start,
+        "action_digest": digest.hexdigest()[:16],
+        **({"actions": np.stack(executed)} if record_actions else {}),
+    }
+
+
+def _align(env: AlohaEnv, aligners, slot_to_camera, frames, t: int) -> dict[str, np.ndarray]:
+    out = dict(frames)
+    need = [slot_to_camera[s] for s, al in aligners.items() if al.needs_classes]
+    classes = env.segment(need, *frames[next(iter(aligners))].shape[:2]) if need else {}
+    for s, al in aligners.items():
+        aux = {"t": t * DT}
+        if slot_to_camera[s] in classes:
+            aux["classes"] = classes[slot_to_camera[s]]
+        out[s] = al(frames[s], aux)
+    return out
+
+
+class RemoteRunner:
+    """An env worker's stand-in for `PolicyRunner`: each chunk is asked of the main process."""
+
+    def __init__(self, conn, episode: int, pose_slots: list[str]):
+        self.conn, self.episode, self.pose_slots = conn, episode, list(pose_slots)
+
+    def chunk(self, qpos, frames, poses=None) -> np.ndarray:
+        self.conn.send(("query", self.episode, qpos, frames, poses))
+        kind, chunk = self.conn.recv()
+        if kind != "chunk":
+            raise RuntimeError(f"env worker: expected a chunk from the main process, got {kind!r}")
+        return chunk
+
+
+def aligner_stats(aligners: Mapping[str, Any]) -> dict[str, dict[str, dict[str, float]]]:
+    """The additive counters of each aligner (`stats`, `seconds`), to be summed across workers."""
+    return {
+        s: {k: dict(getattr(al, k)) for k in ("stats", "seconds") if isinstance(getattr(al, k, None), dict)}
+        for s, al in aligners.items()
+    }
+
+
+def env_worker(conn, env_kwargs: dict[str, Any], episode_kwargs: dict[str, Any], setup: dict[str, Any]):
+    """Entry point of an env worker process ('spawn' context): builds the env (and the aligners from
+    `setup["preprocess"]` for `setup["aligned_slots"]`), then runs the episodes it is sent."""
+    env = None
+    try:
+        env = AlohaEnv(**env_kwargs)
+        aligners = {}
+        if setup.get("aligned_slots"):
+            from vil.align import build_aligner
+
+            aligners = {s: build_aligner(setup["preprocess"]) for s in setup["aligned_slots"]}
+        if setup.get("pose_slots"):
+            import vil.models.plucker  # noqa: F401  (pose vectors; imports torch)
+        if "torch" in sys.modules:  # pulled in by an aligner or plucker: one thread, main has the rest
+            sys.modules["torch"].set_num_threads(1)
+        conn.send(("ready",))
+        while True:
+            msg = conn.recv()
+            if msg[0] == "close":
+                conn.send(("closed", aligner_stats(aligners)))
+                return
+            _, i, seed, send_frames, record_every = msg
+            on_frame = None
+            if send_frames:
+
+                def on_frame(t, frames, i=i):
+                    conn.send(("frame", i, t, frames))
+
+            ep = run_episode(
+                env,
+                RemoteRunner(conn, i, setup.get("pose_slots", [])),
+                seed,
+                on_frame=on_frame,
+                record_every=record_every,
+                aligners=aligners,
+                **episode_kwargs,
+            )
+            conn.send(("done", i, ep))
+    except BaseException as e:  # noqa: BLE001 - reported to the main process, which re-raises it
+        try:
+            conn.send(("error", e, traceback.format_exc()))
+        except Exception:
+            conn.send(("error", RuntimeError(repr(e)), traceback.format_exc()))
+    finally:
+        if env is not None:
+            env.close()
