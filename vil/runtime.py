@@ -33,6 +33,8 @@ __all__ = [
     "resolve_precision",
     "precision_for",
     "provenance",
+    "default_device",
+    "module_device",
 ]
 
 log = logging.getLogger(__name__)
@@ -140,6 +142,22 @@ def resolve_accelerator(accelerator: str) -> str:
     if a not in ("cpu", "cuda", "mps"):
         raise ValueError(f"trainer.accelerator={a!r}; valid: ['auto', 'cpu', 'cuda', 'gpu', 'mps']")
     return a
+
+
+def default_device():
+    """The device training and evaluation use unless told otherwise: CUDA where there is one."""
+    import torch
+
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def module_device(m):
+    """Where a module's first parameter or buffer lives (the CPU for an empty module)."""
+    import torch
+
+    for t in (*m.parameters(), *m.buffers()):
+        return t.device
+    return torch.device("cpu")
 
 
 _logged: set[tuple[str, str]] = set()

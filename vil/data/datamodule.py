@@ -49,6 +49,7 @@ from vil.data.episode import EpisodeError, EpisodeReader
 from vil.data.normalizer import Normalizer
 from vil.models.backbones import Backbone
 from vil.models.plucker import pose_key
+from vil.runtime import default_device, module_device
 
 __all__ = ["DatasetInfo", "EpisodeDataModule", "feature_cache", "frame_cache", "load_dataset_info"]
 
@@ -152,21 +153,10 @@ def feature_cache_path(info: DatasetInfo, cam: str, bb: Backbone) -> tuple[Path,
     return info.root / "features" / f"{cam}-{bb.name}-s{bb.init_seed}-{hw[0]}x{hw[1]}-{digest}.npy", key
 
 
-def default_device() -> torch.device:
-    """The training device: CUDA where there is one, else the CPU."""
-    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-
-
-def _module_device(m: torch.nn.Module) -> torch.device:
-    for t in [*m.parameters(), *m.buffers()]:
-        return t.device
-    return torch.device("cpu")
-
-
 @contextlib.contextmanager
 def _on_device(m: torch.nn.Module, device: torch.device) -> Iterator[None]:
     """Run the block with `m` on `device`, then put it back where it was."""
-    before = _module_device(m)
+    before = module_device(m)
     m.to(device)
     try:
         yield

@@ -23,9 +23,10 @@ import torch
 
 from vil.evaluate.episode import GripperFilter, run_episode
 from vil.evaluate.metrics import aggregate
+from vil.runtime import default_device, module_device
 from vil.sim import AlohaEnv, CameraPath, get_task
 
-__all__ = ["GripperFilter", "NOISE", "PolicyRunner", "default_device", "run_episode", "evaluate_policy"]
+__all__ = ["GripperFilter", "NOISE", "PolicyRunner", "run_episode", "evaluate_policy"]
 
 # How a stochastic policy's sampling noise is drawn (the protocol of its results): from a generator
 # seeded by each episode's own seed. Diffusion results recorded before had one generator for a whole
@@ -43,8 +44,8 @@ class PolicyRunner:
 
     def __init__(self, policy, normalizer, slots: list[str], seed: int = 0, device=None):
         self.policy, self.norm, self.slots = policy, normalizer, slots
-        self.device = torch.device(device) if device is not None else _module_device(policy)
-        self.norm_device = _module_device(normalizer)
+        self.device = torch.device(device) if device is not None else module_device(policy)
+        self.norm_device = module_device(normalizer)
         self.reset(seed)
 
     def reset(self, seed: int) -> None:
@@ -94,16 +95,6 @@ class PolicyRunner:
         q = self.norm.norm_qpos(q).to(dev)
         a = self.policy.control_chunk(obs, q, "image", generator=list(generators))
         return list(self.norm.unnorm_action(a.to(self.norm_device)).cpu().numpy())
-
-
-def _module_device(m) -> torch.device:
-    for t in (*m.parameters(), *m.buffers()):
-        return t.device
-    return torch.device("cpu")
-
-
-def default_device() -> str:
-    return "cuda" if torch.cuda.is_available() else "cpu"
 
 
 def evaluate_policy(
@@ -184,7 +175,7 @@ def evaluate_policy(
         gf = GripperFilter(run_cfg["dataset"]["action_spec"].get("gripper_indices", [6, 13]), lo, hi)
     T = int(max_steps or task.get("eval_len") or get_task(task["name"]).eval_len)
     dev = torch.device(device if device is not None else default_device())
-    home = _module_device(policy)
+    home = module_device(policy)
     before = sorted(policy.encoder.ablated)
     from tqdm import tqdm
 

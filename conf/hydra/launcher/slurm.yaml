@@ -13,7 +13,10 @@ gpus_per_node: ${trainer.devices}
 tasks_per_node: ${trainer.devices}
 nodes: ${trainer.num_nodes}
 cpus_per_task: 8            # data loading + rendering for the evaluation
-mem_gb: 48
+# host memory per job: the data module streams frames from disk, so a 480x640 cell's process tree
+# peaked at 5.1 GiB whatever the episode count (5 or 50; experiments/bench/memory.json); x2 for the
+# policy's host side, Lightning and rendering at evaluation, x the processes of a DDP job
+mem_gb: 12
 timeout_min: 720            # paper preset: 20k steps at 480x640 plus 3 x 20 rollouts
 array_parallelism: 32       # cells running at once
 submitit_folder: ${hydra.sweep.dir}/.submitit/%j
