@@ -74,3 +74,18 @@ def test_a_run_records_the_precision_it_used(train_cfg):
     run = OmegaConf.load(f"{cfg.run_dir}/config.yaml")
     assert run.trainer.precision == want and run.runtime.precision_requested == "auto"
     assert json.loads(open(f"{cfg.run_dir}/metrics.json").read())["device"]["cpu_capability"]
+
+
+@pytest.mark.slow  # inductor compiles the policy on the CPU: minutes
+def test_compiled_training_keeps_the_policy_file_loadable(train_cfg):
+    """`trainer.compile=true` compiles the policy in place: the run's files hold the same parameter
+    names as an uncompiled run, so evaluation loads them without torch.compile."""
+    from vil.train import load_policy, train
+
+    base = ("experiment=act", "trainer.max_steps=2", "trainer.ckpt_every=2", "threads=1")
+    plain = train_cfg(*base)
+    compiled = train_cfg(*base, "trainer.compile=true", "run_dir=${paths.output_dir}/compiled")
+    assert train(compiled)["status"] == "done" and train(plain)["status"] == "done"
+    a, _, _ = load_policy(plain.run_dir)
+    b, _, _ = load_policy(compiled.run_dir)
+    assert list(a.state_dict()) == list(b.state_dict())

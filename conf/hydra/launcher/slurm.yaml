@@ -15,7 +15,8 @@ nodes: ${trainer.num_nodes}
 cpus_per_task: 8            # data loading + rendering for the evaluation
 # host memory per job: the data module streams frames from disk, so a 480x640 cell's process tree
 # peaked at 5.1 GiB whatever the episode count (5 or 50; experiments/bench/memory.json); x2 for the
-# policy's host side, Lightning and rendering at evaluation, x the processes of a DDP job
+# policy's host side, Lightning and rendering at evaluation: 12 a process (DDP on N GPUs:
+# hydra.launcher.mem_gb=$((12 * N)))
 mem_gb: 12
 timeout_min: 720            # paper preset: 20k steps at 480x640 plus 3 x 20 rollouts
 array_parallelism: 32       # cells running at once
