@@ -27,6 +27,8 @@ appearance: robot        # how the arms look at test time (robot | handheld); no
 ablate: []               # feature ablation: camera slots (or `exocentric`) whose frozen trunk features are
                          # replaced by their training mean at every query; results under eval/ablate-<slots>/
 overwrite: false
+trust_pickle: false      # true: also load a policy.pt / checkpoint that needs unpickling (an old or foreign
+                         # file): unpickling runs whatever code the file holds, so only for files you trust
 workers: 0               # 0: episodes one after another in this process; N: N simulations in worker
                          # processes, one batched policy query per control step across them (threads=1 then)
 device: null             # where the policy runs: null = cuda when available, else cpu (rendering stays on MuJoCo's side)

@@ -11,11 +11,12 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig
 
-from vil.config import ensure_render_backend, to_dict
+from vil.config import ensure_render_backend, to_dict, validate
 
 
 def run_collect(cfg: DictConfig) -> dict[str, Any]:
     """Plain function behind the CLI: compose → validate → collect → manifest."""
+    validate(cfg, "collect")
     ensure_render_backend()
     from vil.data.collect import CollectSpec, collect
     from vil.sim import get_task
@@ -46,7 +47,13 @@ def run_collect(cfg: DictConfig) -> dict[str, Any]:
         appearance=str(data.get("appearance", "robot")),
     )
     _check_cameras(spec)
-    manifest = collect(spec, Path(data.dir), workers=int(data.workers), config=to_dict(cfg))
+    manifest = collect(
+        spec,
+        Path(data.dir),
+        workers=int(data.workers),
+        config=to_dict(cfg),
+        shrink=bool(data.get("shrink", False)),
+    )
     print(
         f"{task.name}: {manifest['num_episodes']} episodes in {data.dir}, scripted success "
         f"{manifest['scripted_success_rate']:.1%} (MuJoCo {manifest['mujoco_version']})"

@@ -24,3 +24,10 @@ def ensure_render_backend() -> None:
     """Headless rendering: EGL is the backend that works without a display (osmesa/glfw do not here)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+
+
+def validate(cfg: DictConfig, entry: str) -> None:
+    """Start-up checks of a composed config (vil.validate.validate): ranges, unknown keys, cameras."""
+    from vil.validate import validate as _validate
+
+    _validate(cfg, entry)

@@ -18,7 +18,7 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig
 
-from vil.config import ensure_render_backend, to_dict
+from vil.config import ensure_render_backend, to_dict, validate
 
 __all__ = ["run_eval", "eval_dir"]
 
@@ -56,6 +56,7 @@ def _protocol_key(res: dict[str, Any]) -> dict[str, Any]:
 
 
 def run_eval(cfg: DictConfig) -> dict[str, Any]:
+    validate(cfg, "eval")
     ensure_render_backend()
     import torch
 
@@ -70,7 +71,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     torch.set_num_threads(int(cfg.threads))
     run_dir = Path(cfg.run_dir)
     ck = str(cfg.checkpoint)
-    policy, norm, run_cfg = load_policy(run_dir, ck)
+    policy, norm, run_cfg = load_policy(run_dir, ck, trust_pickle=bool(cfg.get("trust_pickle", False)))
     grid = to_dict(cfg.grid) if cfg.get("grid") else None
     conditions = expand_conditions(list(cfg.viewpoints), run_cfg["viewpoint"], grid)
     ckpt_step = run_cfg.get("checkpoint_step", run_cfg["trainer"].get("max_steps_resolved"))

@@ -34,7 +34,7 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig
 
-from vil.config import CONF_DIR, ensure_render_backend, to_dict
+from vil.config import CONF_DIR, ensure_render_backend, to_dict, validate
 
 __all__ = [
     "APPEARANCE",
@@ -248,6 +248,7 @@ def _check_recipe(c: dict[str, Any]) -> None:
 
 
 def pretrain(cfg: DictConfig) -> dict[str, Any]:
+    validate(cfg, "pretrain")
     ensure_render_backend()
     import torch
     import torchvision
@@ -312,7 +313,7 @@ def pretrain(cfg: DictConfig) -> dict[str, Any]:
     g = torch.Generator().manual_seed(int(c["seed"]))
     losses, start, train_s0 = [], 0, 0.0
     if ckpt_path.exists():
-        ck = torch.load(ckpt_path, weights_only=False)
+        ck = torch.load(ckpt_path, map_location="cpu", weights_only=True)  # its own file: plain data
         _check_resumable(ck["key"], key, ckpt_path)
         trunk.load_state_dict(ck["trunk"])
         head.load_state_dict(ck["head"])

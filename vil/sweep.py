@@ -103,6 +103,7 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
                 "video_stride": 2,
                 "grid": to_dict(cfg.sweep.get("grid")) if cfg.sweep.get("grid") else None,
                 "overwrite": False,
+                "trust_pickle": False,  # the cell's own policy.pt: tensors and plain data only
                 "threads": int(cfg.threads),
                 "progress": bool(cfg.trainer.progress),
                 "workers": int(cfg.sweep.get("eval_workers", 0)),

@@ -4,24 +4,32 @@ Trains a policy on a recorded dataset and writes a self-contained run folder:
     config.yaml (resolved), policy.pt (config + state dict incl. normaliser and feature statistics;
     frozen trunks as a digest only, see vil/models/frozen.py),
     normalizer.json, checkpoints/{last,best}.ckpt, logs/metrics.csv, metrics.json
-Rerunning the same command resumes an interrupted run from its last checkpoint (`resume=true`).
+Rerunning the same command resumes an interrupted run from its last checkpoint (`resume=true`), and
+ends with the weights an uninterrupted run has, bit for bit: the batch stream continues at the
+checkpoint's step (vil/data/datamodule.py) and the training steps' random stream (global RNG states,
+kept between steps and saved in the checkpoint) continues where it stopped (vil/models/lit.py). A non-finite loss or weights stop the run: metrics.json says `failed` and why,
+no policy.pt is written and checkpoints/last.ckpt keeps the last finite weights.
+policy.pt and checkpoints hold tensors and plain data only: `load_policy` reads them with
+`torch.load(weights_only=True)`; a file that needs unpickling loads only with `trust_pickle=True`.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from vil.config import to_dict
+from vil.config import to_dict, validate
 from vil.runtime import precision_for, provenance
 
-__all__ = ["train", "build_policy", "load_policy"]
+__all__ = ["train", "build_policy", "load_policy", "load_blob", "UnsafeFileError"]
 
 
 def _encoder_cfg(cfg: DictConfig) -> dict[str, Any]:
@@ -98,13 +106,14 @@ def _describe_weights(enc: dict) -> str:
 
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Plain function behind the CLI; returns the run's metrics."""
+    validate(cfg, "train")
     import lightning as L
     import torch
     from hydra.utils import instantiate
     from lightning.pytorch.callbacks import ModelCheckpoint
 
     from vil.data.datamodule import EpisodeDataModule, load_dataset_info
-    from vil.models.lit import LitPolicy
+    from vil.models.lit import LitPolicy, NonFiniteTrainingError
     from vil.sim import get_task
 
     if cfg.task.get("sim", True):
@@ -194,6 +203,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         device=_feature_device(caps),
         feature_batch=int(cfg.data.get("feature_batch", 64)),
         frame_source=str(cfg.data.get("frame_source", "cache")),
+        skip_bad_episodes=bool(cfg.data.get("skip_bad_episodes", False)),
     )
     t_setup = time.perf_counter()
     dm.setup("fit")
@@ -219,6 +229,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         lr_schedule=str(cfg.policy.get("lr_schedule", "constant")),
         total_steps=max_steps,
         augment=to_dict(cfg.policy.augment) if cfg.policy.get("augment") else None,
+        seed=int(cfg.seed),
     )
     if tr.get("compile"):
         policy.compile()  # in place: parameter names (and so checkpoints) are unchanged
@@ -267,9 +278,16 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     ckpt_path = str(last) if cfg.resume and last.exists() else None
     start = _start_step(ckpt_path)  # before fit: training overwrites last.ckpt
     t0 = time.perf_counter()
-    trainer.fit(lit, datamodule=dm, ckpt_path=ckpt_path)
+    try:
+        with warnings.catch_warnings():  # the data module resumes its batch stream mid-epoch itself
+            warnings.filterwarnings("ignore", message=".*checkpoint that ended before the epoch ended.*")
+            trainer.fit(lit, datamodule=dm, ckpt_path=ckpt_path)
+        trainer.save_checkpoint(last)  # final state, also when max_steps is not a multiple of ckpt_every
+    except NonFiniteTrainingError as e:  # no policy.pt; last.ckpt keeps the last finite weights
+        if trainer.is_global_zero:
+            _write_failed(run_dir, fingerprint, e, ckpt_dir)
+        raise
     fit_s = time.perf_counter() - t0
-    trainer.save_checkpoint(last)  # final state, also when max_steps is not a multiple of ckpt_every
     from vil.models.frozen import frozen_keys, strip_frozen
 
     in_sync = _ranks_in_sync(policy, trainer.world_size)
@@ -299,6 +317,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         "setup_seconds": setup_s,
         "samples_per_second": (trainer.global_step - start) * int(tr.batch_size) / max(fit_s, 1e-9),
         "world_size": trainer.world_size,
+        "skipped_episodes": list(dm.skipped_episodes),
         **({"ddp_weights_in_sync": in_sync} if trainer.world_size > 1 else {}),
         "weights": resolved["weights"],
         "precision": precision,
@@ -314,6 +333,23 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     tmp.write_text(json.dumps(out, indent=2))
     os.replace(tmp, run_dir / "metrics.json")
     return out
+
+
+def _write_failed(run_dir: Path, fingerprint: str, err: Exception, ckpt_dir: Path) -> None:
+    """metrics.json of a run stopped by a non-finite loss or weights: status failed and why."""
+    last = ckpt_dir / "last.ckpt"
+    out = {
+        "status": "failed",
+        "error": f"{type(err).__name__}: {err}",
+        "failed_step": getattr(err, "step", None),
+        "config_fingerprint": fingerprint,
+        "last_checkpoint": str(last) if last.exists() else None,
+        "last_checkpoint_step": _start_step(str(last)) if last.exists() else None,
+    }
+    print(f"{run_dir}: training FAILED: {out['error']}")
+    tmp = run_dir / "metrics.json.partial"
+    tmp.write_text(json.dumps(out, indent=2))
+    os.replace(tmp, run_dir / "metrics.json")
 
 
 def _feature_device(caps) -> str:
@@ -423,6 +459,7 @@ _VOLATILE = (
     "data.loader_workers",  # the batches are the same for any number of loader processes
     "data.frame_source",  # ... and whichever copy of the frames they are read from
     "data.feature_batch",
+    "data.shrink",  # a collection setting
 )
 
 
@@ -446,6 +483,8 @@ def _fingerprint(resolved: dict[str, Any]) -> str:
     for k, v in neutral.items():  # how the steps are run, at the single-process default
         if d.get("trainer", {}).get(k, v) == v:
             d.get("trainer", {}).pop(k, None)
+    if d.get("data", {}).get("skip_bad_episodes") is False:  # added later; off = every episode, as before
+        d["data"].pop("skip_bad_episodes")
     if (d.get("preprocess") or {}).get("name", "none") == "none":
         d.pop("preprocess", None)
     if (d.get("mechanism") or {}).get("name", "none") == "none":
@@ -507,19 +546,48 @@ def atomic_torch_save(obj: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def load_policy(run_dir: str | Path, checkpoint: str = "final", device: str | None = None):
+class UnsafeFileError(ValueError):
+    """A policy/checkpoint file holds more than tensors and plain containers: loading it needs pickle."""
+
+
+def load_blob(path: str | Path, trust_pickle: bool = False) -> Any:
+    """A torch file read onto the CPU without running code: `torch.load(weights_only=True)` admits
+    tensors and plain containers/primitives only. A file that needs more (an old or foreign pickle)
+    is refused unless `trust_pickle`, since unpickling it can run any code the file holds."""
+    import pickle
+
+    import torch
+
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        if trust_pickle:
+            return torch.load(path, map_location="cpu", weights_only=False)
+        m = re.search(r"WeightsUnpickler error: ([^.\n]*)", str(e))
+        detail = m.group(1).strip() if m else str(e).strip().splitlines()[0]
+        raise UnsafeFileError(
+            f"{path}: refused to load: it holds objects other than tensors and plain containers "
+            f"({detail}), and unpickling such a file can run arbitrary code. Load it only if "
+            "you trust where it came from: `trust_pickle=true` (python -m vil.eval ... trust_pickle=true; "
+            "load_policy(..., trust_pickle=True))"
+        ) from None
+
+
+def load_policy(
+    run_dir: str | Path, checkpoint: str = "final", device: str | None = None, trust_pickle: bool = False
+):
     """(policy in eval mode, normaliser, run config) from a run folder alone.
 
     checkpoint: "final" (policy.pt), or the name of a Lightning checkpoint of the same run
     ("last", "best", or any other file in checkpoints/). device: where the policy and normaliser go
-    (default: the CPU); files are always read onto the CPU first, so a GPU-trained run loads anywhere."""
-    import torch
-
+    (default: the CPU); files are always read onto the CPU first, so a GPU-trained run loads anywhere.
+    Files are read with `torch.load(weights_only=True)` (no code runs); one that needs unpickling is
+    refused (`UnsafeFileError`) unless `trust_pickle` (see `load_blob`)."""
     run_dir = Path(run_dir)
     f = run_dir / "policy.pt"
     if not f.is_file():
         raise FileNotFoundError(f"{run_dir}: no policy.pt (is this a finished vil.train run folder?)")
-    blob = torch.load(f, map_location="cpu", weights_only=False)
+    blob = load_blob(f, trust_pickle)
     cfg = blob["config"]
     policy, norm = build_policy(cfg, cfg["dataset"]["state_dim"], cfg["dataset"]["action_dim"])
     from vil.models.frozen import fill_frozen, frozen_keys
@@ -533,10 +601,11 @@ def load_policy(run_dir: str | Path, checkpoint: str = "final", device: str | No
         if not f.is_file():
             valid = ["final", *sorted(p.stem for p in (run_dir / "checkpoints").glob("*.ckpt"))]
             raise ValueError(f"unknown checkpoint {checkpoint!r} in {run_dir}; valid: {valid}")
-        ck = torch.load(f, map_location="cpu", weights_only=False)
-        sd = ck["state_dict"]
-        sd_policy = {k[len("policy.") :]: v for k, v in sd.items() if k.startswith("policy.")}
-        policy.load_state_dict(fill_frozen(sd_policy, policy.state_dict(), keys, ck.get("frozen")))
+        ck = load_blob(f, trust_pickle)
+        # a checkpoint's frozen-trunk digest is over the LightningModule's names ("policy." + key)
+        rebuilt = {f"policy.{k}": v for k, v in policy.state_dict().items()}
+        sd = fill_frozen(ck["state_dict"], rebuilt, [f"policy.{k}" for k in keys], ck.get("frozen"))
+        policy.load_state_dict({k[len("policy.") :]: v for k, v in sd.items() if k.startswith("policy.")})
         norm.load_state_dict(
             {k[len("normalizer.") :]: v for k, v in sd.items() if k.startswith("normalizer.")}
         )

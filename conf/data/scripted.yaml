@@ -14,9 +14,13 @@ weld_torquescale: 20.0  # MuJoCo >= 3 mocap-weld fix of the scripting model (vil
 workers: 2
 script: {}              # scripted-policy keyword overrides, e.g. {lift_right: 0.00715, insert_x: 0.05} = ACT's insertion
 dir: ${paths.data_dir}/${task.name}/${data.name}
+shrink: false           # a rerun asking fewer episodes than the folder holds rewrites the manifest to list
+                        # only data.num_episodes (the files beyond stay on disk); refused unless true
 # -- training-side settings (vil.train)
 train_split: 0.8        # by episode, as the authors
 split_seed: 0
+skip_bad_episodes: false  # an episode with NaN/Inf in /action, qpos or qvel stops training (file, field);
+                          # true: it is skipped with a warning (the split is drawn before; metrics count it)
 val_exocentric: null    # e.g. right: validate on another view (the authors' protocol; leaks the test view)
 val_frames_per_episode: 10
 cache_features: true    # frozen backbones: compute trunk features once, store them beside the data

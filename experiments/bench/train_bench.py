@@ -191,7 +191,7 @@ def table1_projection(steps: int) -> dict:
     for e in EXPERIMENTS:
         r = _cfg(e, "quick", "freeze_backbones=true")
         p = _policy(r)
-        B, K = int(r["trainer"]["batch_size"]), int(r["policy"]["chunk_size"])
+        B, K = int(r["trainer"]["batch_size"]), int(p.chunk_size)
         hw = (int(r["data"]["height"]), int(r["data"]["width"]))
         sps = samples_per_s(p, _batch(p, B, K, hw, "trunk"), "trunk", steps, prec)
         train_s = int(r["trainer"]["max_steps"]) * B / sps

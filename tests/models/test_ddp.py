@@ -30,9 +30,12 @@ def test_two_ddp_processes_train_like_one_at_the_same_global_batch(smoke_data_ro
     assert one["world_size"] == 1 and two["world_size"] == 2
     assert two["ddp_weights_in_sync"] is True  # every rank ends with bit-identical weights
     assert two["global_step"] == one["global_step"] == 30
-    for k in ("train/loss", "val/l1"):  # same batches, split across the processes; only the noise differs
-        print(f"{k}: one process {one[k]:.4f}, two processes {two[k]:.4f}")
-        assert abs(two[k] - one[k]) <= 0.05 * abs(one[k]), (k, one[k], two[k])
+    # the final loss: validation L1 on fixed frames (z = 0, no dropout). The last training batch's loss
+    # is the same samples split across processes, but its CVAE and dropout noise differ from one
+    # process's draws (measured 13.1 against 13.5 once and 16.0 against 12.9 another time): not compared
+    print(f"val/l1: one process {one['val/l1']:.4f}, two processes {two['val/l1']:.4f}")
+    assert abs(two["val/l1"] - one["val/l1"]) <= 0.05 * one["val/l1"], (one["val/l1"], two["val/l1"])
+    assert all(abs(m["train/loss"]) < 1e6 for m in (one, two))
     # rank 0 alone wrote the run: one policy, loadable like any other
     blob = torch.load(tmp_path / "two" / "policy.pt", map_location="cpu", weights_only=False)
     assert blob["global_step"] == 30 and not list((tmp_path / "two").glob("*.partial*"))

@@ -22,7 +22,7 @@ import numpy as np
 
 from .episode import CODECS, EpisodeReader, is_complete, write_episode
 
-__all__ = ["CollectSpec", "collect", "episode_path", "atomic_write_json"]
+__all__ = ["CollectSpec", "collect", "episode_path", "atomic_write_json", "episodes_held"]
 
 
 @dataclass
@@ -56,6 +56,25 @@ class CollectSpec:
 
 def episode_path(out_dir: Path, i: int) -> Path:
     return Path(out_dir) / f"episode_{i}.hdf5"
+
+
+def episodes_held(out_dir: Path) -> int:
+    """How many episodes a dataset folder holds: the most of its manifest's count and 1 + the highest
+    episode file index on disk (0 for a new folder)."""
+    out = Path(out_dir)
+    n = 0
+    m = out / "manifest.json"
+    if m.is_file():
+        try:
+            man = json.loads(m.read_text())
+            n = max(int(man.get("num_episodes", 0)), len(man.get("episodes") or []))
+        except (ValueError, TypeError):
+            pass
+    for p in out.glob("episode_*.hdf5"):
+        stem = p.stem.removeprefix("episode_")
+        if stem.isdigit():
+            n = max(n, int(stem) + 1)
+    return n
 
 
 def atomic_write_json(path: Path, obj: Any) -> None:
@@ -156,11 +175,26 @@ def collect(
     workers: int = 2,
     config: dict[str, Any] | None = None,
     progress: bool = True,
+    shrink: bool = False,
 ) -> dict[str, Any]:
-    """Record `spec.num_episodes` episodes into `out_dir` (resuming); returns the manifest."""
+    """Record `spec.num_episodes` episodes into `out_dir` (resuming); returns the manifest.
+
+    A rerun never lists fewer episodes than the folder holds (on disk or in its manifest) unless
+    `shrink` (data.shrink=true): then the manifest lists the first `num_episodes`, the files stay."""
     if spec.codec not in CODECS:
         raise ValueError(f"unknown image codec {spec.codec!r}; valid codecs: {list(CODECS)}")
+    if int(spec.num_episodes) < 1:
+        raise ValueError(f"data.num_episodes={spec.num_episodes} is out of range: valid values are >= 1")
     out = Path(out_dir)
+    if not shrink:
+        held = episodes_held(out)
+        if held > spec.num_episodes:
+            raise ValueError(
+                f"{out} holds {held} episodes (manifest.json / episode files) but data.num_episodes="
+                f"{spec.num_episodes}: the manifest would list fewer episodes than exist. Ask for "
+                f"data.num_episodes>={held}, or pass data.shrink=true to list only the first "
+                f"{spec.num_episodes} (the files stay on disk)"
+            )
     out.mkdir(parents=True, exist_ok=True)
     ident_path = out / "dataset.json"
     if ident_path.exists():

@@ -34,6 +34,7 @@ import hashlib
 import json
 import math
 import os
+import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,7 +46,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-from vil.data.episode import EpisodeError, EpisodeReader
+from vil.data.episode import EpisodeError, EpisodeReader, NonFiniteError
 from vil.data.normalizer import Normalizer
 from vil.models.backbones import Backbone
 from vil.models.plucker import pose_key
@@ -77,7 +78,12 @@ def load_dataset_info(root: str | Path) -> DatasetInfo:
             f"{root}: no manifest.json; record the dataset first (python -m vil.collect ...)"
         )
     m = json.loads(mpath.read_text())
-    eps = [root / e["file"] for e in m["episodes"]]
+    eps = [root / e["file"] for e in m.get("episodes") or []]
+    if not eps:
+        raise ValueError(
+            f"{mpath}: the manifest lists no episodes; record some first (python -m vil.collect "
+            "data.num_episodes=<n >= 1> ...)"
+        )
     with EpisodeReader(eps[0]) as r:
         cams, P, A = r.cameras, r.qpos.shape[1], r.action.shape[1]
         spec = r.attrs.get("spec", {})
@@ -696,7 +702,9 @@ class Batches(Dataset):
 class RandomFrames(Sampler):
     """`steps` batch keys of random (episode, t[, views]); mode "episodes" = one random frame per
     episode per pass. Epoch k's keys depend only on (seed, k); `epoch` (a plain attribute, settable)
-    is the epoch the next iteration draws, and each iteration advances it by one."""
+    is the epoch the next iteration draws, and each iteration advances it by one. `start` batches of
+    the next iteration are drawn but not yielded (a run resumed mid-epoch continues the epoch's
+    stream where it stopped), then it is 0 again; `state_dict`/`load_state_dict` carry both."""
 
     def __init__(
         self, store: EpisodeStore, batch: int, steps: int, mode: str, seed: int, rank: int = 0, world: int = 1
@@ -711,16 +719,22 @@ class RandomFrames(Sampler):
         # DDP: every process draws the one-process keys of the global batch and keeps its own slice,
         # so the averaged gradient is that of the one-process batch
         self.rank, self.world = rank, world
-        self.epoch = 0
+        self.epoch, self.start = 0, 0
 
     def __len__(self) -> int:
         return self.steps
 
+    def state_dict(self) -> dict[str, int]:
+        return {"epoch": int(self.epoch), "start": int(self.start)}
+
+    def load_state_dict(self, state: Mapping[str, int]) -> None:
+        self.epoch, self.start = int(state["epoch"]), int(state.get("start", 0))
+
     def __iter__(self):
         g = torch.Generator().manual_seed(self.seed * 100003 + self.epoch)
-        self.epoch += 1
+        skip, self.epoch, self.start = self.start, self.epoch + 1, 0
         E = len(self.lengths)
-        for _ in range(self.steps):
+        for i in range(self.steps):
             if self.mode == "episodes":
                 ep = torch.randperm(E, generator=g)[: self.batch]
             else:
@@ -731,7 +745,8 @@ class RandomFrames(Sampler):
                 b = len(ep) // self.world
                 part = slice(self.rank * b, (self.rank + 1) * b)
                 ep, t, views = ep[part], t[part], {s: v[part] for s, v in views.items()}
-            yield ep, t, views
+            if i >= skip:
+                yield ep, t, views
 
 
 class FixedFrames(Sampler):
@@ -786,6 +801,7 @@ class EpisodeDataModule(L.LightningDataModule):
         device: torch.device | str | None = None,
         feature_batch: int = 64,
         frame_source: str = "cache",
+        skip_bad_episodes: bool = False,
     ):
         super().__init__()
         self.pose_slots = list(pose_slots)
@@ -817,8 +833,54 @@ class EpisodeDataModule(L.LightningDataModule):
             raise ValueError(f"unknown frame_source {frame_source!r}; valid: {list(FRAME_SOURCES)}")
         self.frame_source = frame_source
         self.train_eps, self.val_eps = split_episodes(len(info.episodes), train_split, split_seed)
+        self.skipped_episodes = self._drop_bad_episodes(skip_bad_episodes)
         self.train_sampler: RandomFrames | None = None  # the last train_dataloader's
+        self._sampler_to_load: dict[str, int] | None = None  # from a resumed checkpoint
         self._setup_done = False
+
+    def _drop_bad_episodes(self, skip: bool) -> list[dict[str, Any]]:
+        """Check /action, /observations/qpos and /observations/qvel of every episode for NaN/Inf.
+
+        A bad episode raises NonFiniteError (file, field, first bad index), or with `skip` is dropped
+        with a warning. The by-episode split is drawn over all of the manifest's episodes first (as for a
+        clean dataset), then a skipped episode leaves its side: no other episode changes sides (a side
+        left empty takes the other side's episodes, i.e. training and validation share them). Returns
+        [{index, file, field, first_bad_index, reason}] (`skipped_episodes`)."""
+        skipped = []
+        for i in sorted({*self.train_eps, *self.val_eps}):
+            with EpisodeReader(self.info.episodes[i]) as r:
+                try:
+                    r.check_finite()
+                except NonFiniteError as e:
+                    if not skip:
+                        raise
+                    skipped.append(
+                        {
+                            "index": i,
+                            "file": Path(e.path).name,
+                            "field": e.field,
+                            "first_bad_index": list(e.index),
+                            "reason": str(e).split(". Re-record")[0],
+                        }
+                    )
+        if not skipped:
+            return []
+        bad = {s["index"] for s in skipped}
+        warnings.warn(
+            f"{self.info.root}: skipped {len(skipped)} episode(s) with non-finite data "
+            f"(data.skip_bad_episodes=true): " + "; ".join(s["reason"] for s in skipped),
+            stacklevel=2,
+        )
+        train = [e for e in self.train_eps if e not in bad]
+        val = [e for e in self.val_eps if e not in bad]
+        if not train and not val:
+            raise ValueError(
+                f"{self.info.root}: every episode holds non-finite data "
+                f"(skipped: {[s['file'] for s in skipped]}); nothing left to train on"
+            )
+        # a side left empty takes the other's episodes (as split_episodes validates on the training set)
+        self.train_eps, self.val_eps = (train or val), (val or train)
+        return skipped
 
     def cached_slots(self) -> dict[str, bool]:
         return {s: bool(self.cache and self.backbones[s].freeze) for s in self.slots}
@@ -900,7 +962,23 @@ class EpisodeDataModule(L.LightningDataModule):
         self.train_sampler = RandomFrames(
             self.train_store, self.batch_size, self.steps_per_epoch, self.epoch_mode, self.seed, rank, world
         )
+        # a resumed fit continues the batch stream at its step: epoch k, batch i is step k * steps + i
+        state = self._sampler_to_load or self._sampler_state(int(t.global_step) if t is not None else 0)
+        self.train_sampler.load_state_dict(state)
+        self._sampler_to_load = None
         return self._loader(self.train_store, self.train_sampler, persistent=True)
+
+    def _sampler_state(self, step: int) -> dict[str, int]:
+        """The training sampler's state before the batch of optimiser step `step` (one batch a step)."""
+        return {"epoch": step // self.steps_per_epoch, "start": step % self.steps_per_epoch}
+
+    def state_dict(self) -> dict[str, Any]:
+        # saved in every checkpoint (Lightning calls it): where the batch stream stands at its step
+        t = getattr(self, "trainer", None)
+        return {"train_sampler": self._sampler_state(int(t.global_step))} if t is not None else {}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        self._sampler_to_load = state.get("train_sampler")  # the next train_dataloader starts there
 
     def val_dataloader(self) -> DataLoader:
         return self._loader(

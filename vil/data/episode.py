@@ -22,13 +22,21 @@ from typing import Any
 import h5py
 import numpy as np
 
-__all__ = ["EpisodeError", "EpisodeReader", "write_episode", "CODECS", "is_complete"]
+__all__ = ["EpisodeError", "NonFiniteError", "EpisodeReader", "write_episode", "CODECS", "is_complete"]
 
 CODECS = ("gzip", "lzf", "jpeg")
 
 
 class EpisodeError(RuntimeError):
     """An episode file that is missing, truncated, corrupt or incomplete."""
+
+
+class NonFiniteError(EpisodeError):
+    """An episode whose numeric arrays (/action, /observations/qpos, /observations/qvel) hold NaN or Inf."""
+
+    def __init__(self, message: str, path: Path, field: str, index: tuple[int, ...], count: int):
+        super().__init__(message)
+        self.path, self.field, self.index, self.count = path, field, index, count
 
 
 def _json(obj: Any) -> str:
@@ -124,6 +132,7 @@ def cv2_error() -> type[Exception]:
 
 
 REQUIRED = ("observations/qpos", "observations/qvel", "action")
+FINITE = ("action", "observations/qpos", "observations/qvel")  # what training reads: must be finite
 
 
 def is_complete(path: str | Path) -> bool:
@@ -214,6 +223,25 @@ class EpisodeReader:
             raise
         except Exception as e:  # h5py raises OSError/KeyError/ValueError on damaged data
             raise EpisodeError(f"{p}: corrupt data ({type(e).__name__}: {e})") from e
+
+    def check_finite(self) -> None:
+        """Raise NonFiniteError naming the file, the field and the first bad (step, dim) if /action,
+        /observations/qpos or /observations/qvel hold a NaN or an infinity."""
+        for k in FINITE:
+            a = np.asarray(self.f[k][()])
+            bad = ~np.isfinite(a)
+            if bad.any():
+                first = tuple(int(i) for i in np.argwhere(bad)[0])
+                at = "[" + ", ".join(map(str, first)) + "]"
+                raise NonFiniteError(
+                    f"{self.path}: /{k} holds {int(bad.sum())} non-finite value(s) (NaN/Inf); the first is "
+                    f"/{k}{at} = {a[first]} (step {first[0]} of {len(a)}). Re-record the episode, or set "
+                    "data.skip_bad_episodes=true to train without it",
+                    self.path,
+                    f"/{k}",
+                    first,
+                    int(bad.sum()),
+                )
 
     # -- metadata
     @property

@@ -173,15 +173,19 @@ def run_loop(
 
 
 def policy_fn_from_run(
-    run_dir: str, rig: RigCalibration | str, slot_to_camera: dict[str, str] | None = None
+    run_dir: str,
+    rig: RigCalibration | str,
+    slot_to_camera: dict[str, str] | None = None,
+    trust_pickle: bool = False,
 ) -> Callable[[Observation], np.ndarray]:
     """A trained handheld run (vil.train on data=handheld) as the loop's policy function; `rig` gives
-    the stroke that normalises the measured jaw width into the policy's gripper state."""
+    the stroke that normalises the measured jaw width into the policy's gripper state. The policy file
+    is read without unpickling code unless `trust_pickle` (vil.train.load_policy)."""
     import torch
 
     from vil.train import load_policy
 
-    policy, norm, run = load_policy(run_dir)
+    policy, norm, run = load_policy(run_dir, trust_pickle=trust_pickle)
     spec = run["dataset"]["action_spec"]
     if spec.get("frame") != "relative_to_current":
         raise ValueError(

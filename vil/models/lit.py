@@ -1,18 +1,57 @@
-"""Lightning module around a policy: parameter groups, optimiser/scheduler from config, logging."""
+"""Lightning module around a policy: parameter groups, optimiser/scheduler from config, logging.
+
+Training randomness (ACT's CVAE noise, dropout, DP's noise and timesteps, augmentation) comes from the
+global RNGs (torch CPU and CUDA, numpy, random); their state after each optimiser step is kept and put
+back before the next step, and saved in every checkpoint: the training steps draw one unbroken stream
+(what validation or a new loader iterator draws in between does not shift it), which a resumed run
+continues from the checkpoint's step. A non-finite loss term stops training
+(`NonFiniteTrainingError`) before its optimiser step, and a checkpoint of non-finite weights is never
+written.
+"""
 
 from __future__ import annotations
 
 import math
+import random
 from collections.abc import Callable, Mapping
 from typing import Any
 
 import lightning as L
+import numpy as np
 import torch
 from torch import nn
 
 from vil.models.frozen import fill_frozen, frozen_keys, strip_frozen
 
-__all__ = ["LitPolicy", "param_groups"]
+__all__ = ["LitPolicy", "NonFiniteTrainingError", "param_groups", "rng_state", "set_rng_state"]
+
+
+class NonFiniteTrainingError(RuntimeError):
+    """Training produced a NaN/Inf loss term or weights; `step` is the optimiser step it happened at."""
+
+    def __init__(self, message: str, step: int):
+        super().__init__(message)
+        self.step = step
+
+
+def rng_state() -> dict[str, Any]:
+    """The global RNG states as tensors and plain data (loadable with torch.load(weights_only=True))."""
+    kind, keys, pos, has_gauss, gauss = np.random.get_state()
+    return {
+        "torch": torch.get_rng_state(),
+        "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_initialized() else [],
+        "numpy": [kind, torch.from_numpy(keys.astype(np.int64)), int(pos), int(has_gauss), float(gauss)],
+        "random": random.getstate(),
+    }
+
+
+def set_rng_state(state: Mapping[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    if state.get("cuda") and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+    kind, keys, pos, has_gauss, gauss = state["numpy"]
+    np.random.set_state((kind, keys.numpy().astype(np.uint32), pos, has_gauss, gauss))
+    random.setstate(state["random"])
 
 
 def param_groups(policy: nn.Module, lr: float, lr_backbone: float) -> list[dict[str, Any]]:
@@ -41,6 +80,7 @@ class LitPolicy(L.LightningModule):
         lr_schedule: str = "constant",
         total_steps: int | None = None,
         augment: Mapping[str, Any] | None = None,
+        seed: int = 0,
     ):
         super().__init__()
         from vil.models.augment import ImageAugment
@@ -54,6 +94,8 @@ class LitPolicy(L.LightningModule):
         if lr_schedule == "cosine" and not total_steps:
             raise ValueError("lr_schedule=cosine needs the run's total number of steps")
         self.lr_schedule, self.total_steps = lr_schedule, total_steps
+        self.seed = int(seed)
+        self._rng: dict[str, Any] | None = None  # the global RNGs after the last optimiser step
         self.ema = None
         if ema_power is not None:
             # diffusers' EMA with Diffusion Policy's warm-up: decay = 1 - (1 + step)^-power
@@ -76,13 +118,30 @@ class LitPolicy(L.LightningModule):
         if self.ema is not None:
             self.ema.to(device=self.device)
 
-    def on_train_batch_end(self, outputs, batch, batch_idx):
+    def on_train_batch_start(self, batch, batch_idx):
+        if self._rng is not None:  # the stream where the last step (or the resumed checkpoint) left it
+            set_rng_state(self._rng)
+
+    def optimizer_step(self, *args, **kwargs):
+        super().optimizer_step(*args, **kwargs)
+        self._rng = rng_state()
+        # the EMA follows each optimiser step here, not in on_train_batch_end: callbacks' hooks run
+        # before the module's, so a checkpoint written there would hold an EMA one step behind
         if self.ema is not None:
             self.ema.step(self._trainable())
 
     def on_save_checkpoint(self, checkpoint):
+        bad = _non_finite(checkpoint["state_dict"])
+        if bad:
+            raise NonFiniteTrainingError(
+                f"non-finite weights after step {self.global_step} ({len(bad)} tensors, e.g. {bad[:3]}): "
+                "not saved; the last checkpoint holds the last finite weights",
+                self.global_step,
+            )
         if self.ema is not None:
             checkpoint["ema"] = self.ema.state_dict()
+        if self._rng is not None:
+            checkpoint["rng"] = self._rng
         # frozen trunks are rebuilt from the config on load (vil/models/frozen.py), not stored
         keys = frozen_keys(self.policy, prefix="policy.")
         checkpoint["state_dict"], checkpoint["frozen"] = strip_frozen(checkpoint["state_dict"], keys)
@@ -90,6 +149,7 @@ class LitPolicy(L.LightningModule):
     def on_load_checkpoint(self, checkpoint):
         if self.ema is not None and "ema" in checkpoint:
             self.ema.load_state_dict(checkpoint["ema"])
+        self._rng = checkpoint.get("rng")
         keys = frozen_keys(self.policy, prefix="policy.")
         checkpoint["state_dict"] = fill_frozen(
             checkpoint["state_dict"], self.state_dict(), keys, checkpoint.get("frozen")
@@ -114,6 +174,14 @@ class LitPolicy(L.LightningModule):
                     obs[s] = self.augment(obs[s])
             batch = {**batch, "obs": obs}
         out = self.policy(batch, self.kinds)
+        terms = {k: v.detach() for k, v in out.items() if torch.is_tensor(v) and v.is_floating_point()}
+        if not bool(torch.stack([torch.isfinite(v).all() for v in terms.values()]).all()):  # one sync
+            bad = {k: float(v.float().mean()) for k, v in terms.items() if not bool(torch.isfinite(v).all())}
+            raise NonFiniteTrainingError(
+                f"non-finite loss at step {self.global_step}: {bad} (of terms {sorted(terms)}); training "
+                "stopped before this step's update, the last checkpoint holds the last finite weights",
+                self.global_step,
+            )
         self.log_dict(
             {f"train/{k}": v.detach() for k, v in out.items()},
             prog_bar=True,
@@ -154,3 +222,11 @@ class LitPolicy(L.LightningModule):
             return opt
         sched = torch.optim.lr_scheduler.LambdaLR(opt, self.lr_factor)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+
+def _non_finite(state: Mapping[str, Any]) -> list[str]:
+    return [
+        k
+        for k, v in state.items()
+        if torch.is_tensor(v) and v.is_floating_point() and not bool(torch.isfinite(v).all())
+    ]
