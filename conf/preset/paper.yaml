@@ -7,7 +7,7 @@ data:
   height: 480
   width: 640
   shadows: true
-policy:   # REFERENCE.md §4 / paper appendix B: hidden 512, batch 32, lr 3e-5
+policy:   # the VIL paper, appendix B: 480x640 inputs, hidden 512, batch 32, lr 3e-5 (backbone lr 5e-6: authors' code)
   hidden: 512
   ff: 3200
   n_vae_layers: 4

@@ -1,5 +1,6 @@
 # @package _global_
-# The CPU-laptop scale (default): 50 demos at 96x128, which learns on a CPU (NOTES.md).
+# The CPU-laptop scale (default): 50 demos at 96x128, which learns on a CPU (both tasks' training view
+# 2000 steps with cosine decay: experiments/learning/, experiments/quick_steps/).
 preset_name: quick
 data:
   num_episodes: 50

@@ -1,5 +1,6 @@
 # ACT's bimanual insertion: each arm grasps one object and the peg goes into the socket.
-# Training cameras (REFERENCE.md §2): both wrists + the exocentric viewpoint. Evaluated for 400 steps by default (the authors: 700).
+# Training cameras (the VIL authors' code: ['wrist', 'wrist2', 'left']): both wrists + the exocentric
+# viewpoint. Evaluated for 400 steps by default (the authors: 700).
 name: insertion
 egocentric: [wrist, wrist2]
 episode_len: 400

@@ -1,5 +1,5 @@
 # ACT's bimanual transfer cube: the right arm picks the cube and hands it to the left.
-# Training cameras (REFERENCE.md §2): wrist + the exocentric viewpoint.
+# Training cameras (the VIL authors' code: ['wrist', 'left']): wrist + the exocentric viewpoint.
 name: transfer_cube
 egocentric: [wrist]
 episode_len: 400
