@@ -27,6 +27,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from vil.config import to_dict, validate
+from vil.data.collect import atomic_write_json, atomic_write_text
 from vil.runtime import precision_for, provenance
 
 __all__ = ["train", "build_policy", "load_policy", "load_blob", "UnsafeFileError"]
@@ -215,7 +216,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     resolved["feature_kinds"] = dm.kinds()
     resolved["split"] = {"train": dm.train_eps, "val": dm.val_eps, "val_cameras": val_slots}
     if _global_rank() == 0:  # DDP: every process composes the same config; one writes it
-        _atomic_write_text(run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(resolved)))
+        atomic_write_text(run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(resolved)))
 
     optimizer = instantiate(cfg.policy.optimizer)
     lit = LitPolicy(
@@ -329,9 +330,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     }
     if trainer.global_step == start and old:  # nothing left to train: keep the real throughput figures
         out.update({k: old[k] for k in ("fit_seconds", "samples_per_second", "setup_seconds") if k in old})
-    tmp = run_dir / "metrics.json.partial"
-    tmp.write_text(json.dumps(out, indent=2))
-    os.replace(tmp, run_dir / "metrics.json")
+    atomic_write_json(run_dir / "metrics.json", out)
     return out
 
 
@@ -347,9 +346,7 @@ def _write_failed(run_dir: Path, fingerprint: str, err: Exception, ckpt_dir: Pat
         "last_checkpoint_step": _start_step(str(last)) if last.exists() else None,
     }
     print(f"{run_dir}: training FAILED: {out['error']}")
-    tmp = run_dir / "metrics.json.partial"
-    tmp.write_text(json.dumps(out, indent=2))
-    os.replace(tmp, run_dir / "metrics.json")
+    atomic_write_json(run_dir / "metrics.json", out)
 
 
 def _feature_device(caps) -> str:
@@ -408,12 +405,6 @@ def _ranks_in_sync(policy, world_size: int) -> bool | None:
     digests: list[str | None] = [None] * world_size
     torch.distributed.all_gather_object(digests, h.hexdigest())
     return len(set(digests)) == 1
-
-
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + f".partial-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def _augment_active(cfg: DictConfig) -> bool:

@@ -77,10 +77,15 @@ def episodes_held(out_dir: Path) -> int:
     return n
 
 
-def atomic_write_json(path: Path, obj: Any) -> None:
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write `text` to a temporary name beside `path`, then rename: readers never see half a file."""
     tmp = path.with_name(path.name + f".partial-{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=2, default=str))
+    tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def atomic_write_json(path: Path, obj: Any) -> None:
+    atomic_write_text(path, json.dumps(obj, indent=2, default=str))
 
 
 # ------------------------------------------------------------------------------------------- worker
