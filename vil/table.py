@@ -5,7 +5,7 @@ A pure function of one or more sweep folders, or of table JSON files written ear
 Reads every cell's `result.json` (see vil.sweep), reduces over training seeds and writes
 table1.md / table1.csv / table1.tex / table1.png (and table1.json with every number) into the sweep
 folder or `--out`. Per (task, method, view): mean ± std over seeds of the per-seed success rate over
-its trials, the Wilson 95 % interval of all trials pooled, and the paper's number (REFERENCE.md §6).
+its trials, the Wilson 95 % interval of all trials pooled, and the paper's number (the VIL paper, Table I).
 Missing cells print as `missing`, failed ones as `failed`; ego-only cells under symmetric / novel
 print `n/a` as in the paper. Also the Hydra callback that runs it at the end of a multirun.
 
@@ -52,7 +52,7 @@ METHODS: dict[str, str] = {
 }
 TASKS = ("transfer_cube", "insertion")
 VIEWS = ("same", "symmetric", "novel")
-# The paper's Table I (success %, 3 seeds x 20 trials; REFERENCE.md §6). None: n/a in the paper.
+# The paper's Table I (success %, 3 seeds x 20 trials). None: n/a in the paper.
 PAPER: dict[tuple[str, str], list[float | None]] = {
     ("transfer_cube", "same"): [93.3, 76.7, 91.7, 90.0, 88.3, 91.7, 83.3],
     ("transfer_cube", "symmetric"): [21.7, 11.7, 33.3, 71.7, 70.0, 83.3, None],

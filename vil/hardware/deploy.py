@@ -1,6 +1,6 @@
 """Deployment: the `Robot` interface and the paper's real-world control loop.
 
-Loop (REFERENCE.md §5, real world): every `query_period` (0.5 s) take an observation, predict a
+Loop (the VIL paper's real-world protocol): every `query_period` (0.5 s) take an observation, predict a
 chunk of `chunk` (30) relative end-effector actions, and execute the first `execute` (20) of them
 by timestamp: action i is due at t_query + i * action_dt, so actions whose time has already passed
 while the policy was thinking are skipped rather than executed late. Relative actions become

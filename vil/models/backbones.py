@@ -1,7 +1,7 @@
 """Image backbones with one contract: images (B, 3, H, W) in [0, 1] → feature map (B, 512, h, w).
 
 Each backbone = a frozen-or-trainable trunk (ImageNet-normalised input) + its adapter to 512 channels,
-as the authors wire them (REFERENCE.md §4); a shared 1x1 conv 512 → hidden and the sine position
+as the authors wire them (the VIL authors' code); a shared 1x1 conv 512 → hidden and the sine position
 embedding come after, in the encoder. Trunk outputs can be cached (`trunk_forward`) when the trunk is
 frozen; the adapter always trains.
 

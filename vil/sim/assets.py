@@ -1,12 +1,12 @@
 """Build the MuJoCo models from gym-aloha's MJCF (loaded from the installed package, never copied).
 
 Edits made with MjSpec, all documented here:
-- the authors' wrist cameras, fixed in each `gripper_link` (REFERENCE.md §2);
+- the authors' wrist cameras, fixed in each `gripper_link` (the VIL authors' code);
 - one fixed world camera per exocentric viewpoint; its pose is written at run time (vil.sim.cameras);
 - end-effector model only: the mocap welds' torque scale. Since MuJoCo 3.0 the weld's rotational rows
   are regularised with the body's rotational inverse weight, which with the XML's soft `solimp` makes
   the orientation hold ~400x softer; the scripted gripper then meets the cube with the wrong pitch
-  (NOTES.md: ~25-30 % scripted success). Raising the torque scale restores a stiff orientation hold.
+  (measured here: ~25-30 % scripted success). Raising the torque scale restores a stiff orientation hold.
   The joint-control model, which is what is recorded and evaluated, is not modified physically.
 """
 
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import mujoco
 
-WRIST_CAMERAS = {  # name -> gripper body (REFERENCE.md §2: key `wrist` = right, `wrist2` = left)
+WRIST_CAMERAS = {  # name -> gripper body (the authors' keys: `wrist` = right, `wrist2` = left)
     "wrist": "vx300s_right/gripper_link",
     "wrist2": "vx300s_left/gripper_link",
 }
@@ -66,6 +66,6 @@ def build_model(
                 eq.data = data
     model = spec.compile()
     if not shadows:
-        # software rendering: shadows cost ~3x per frame (NOTES.md); off unless asked for
+        # software rendering: shadows cost ~3x per frame (measured here); off unless asked for
         model.vis.quality.shadowsize = 0
     return model

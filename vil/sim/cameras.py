@@ -139,7 +139,7 @@ class Viewpoint:
         return d
 
 
-# The authors' cameras (REFERENCE.md §2), all aimed at the table body at (0, 0.6, 0).
+# The authors' cameras (the VIL authors' code), all aimed at the table body at (0, 0.6, 0).
 NAMED_VIEWPOINTS: dict[str, Viewpoint] = {
     "left": Viewpoint.from_position("left", (-0.2, 0.0, 0.6)),
     "right": Viewpoint.from_position("right", (0.2, 0.0, 0.6)),

@@ -1,4 +1,4 @@
-"""Fixed facts of ACT's bimanual ALOHA scene (REFERENCE.md §1, §3)."""
+"""Fixed facts of ACT's bimanual ALOHA scene (ACT's sim code and scripted protocol)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""ACT's end-effector scripted policies and the record-by-replay protocol (REFERENCE.md §3).
+"""ACT's end-effector scripted policies and the record-by-replay protocol (ACT's sim code).
 
 A waypoint script drives the mocap grippers of the end-effector model; the joint trajectory it
 produces (with the *commanded* normalised gripper values) is then replayed as absolute joint actions

@@ -1,7 +1,7 @@
 """The two ALOHA tasks (task side of the framework): assets, object sampling, reward stages.
 
 Rewards are computed from contacts between named geoms exactly as ACT / gym-aloha define them
-(REFERENCE.md §1); contact pairs are matched unordered.
+(ACT's sim tasks); contact pairs are matched unordered.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ class Task:
     name: str
     joint_xml: str
     ee_xml: str
-    egocentric: tuple[str, ...]  # wrist cameras the policy sees (REFERENCE.md §2)
+    egocentric: tuple[str, ...]  # wrist cameras the policy sees (the VIL authors' training cameras)
     exocentric: str = "left"  # the training view
     episode_len: int = 400
     eval_len: int = 400
