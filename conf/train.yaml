@@ -36,5 +36,10 @@ hydra:
     dir: ${run_dir}
   sweep:
     dir: ${paths.output_dir}/train/multirun
-    subdir: ${hydra.job.override_dirname}
+    # named by the swept keys and the method's identity (experiment, mechanism, task, seed) only:
+    # constant overrides such as paths.data_dir=... are in the cell's config.yaml, not in its name
+    subdir: ${vil_cell_dirname:}
   output_subdir: null
+  callbacks:
+    swept_keys:
+      _target_: vil.config.SweptKeys  # tells the jobs which keys the multirun sweeps

@@ -89,3 +89,20 @@ def test_compiled_training_keeps_the_policy_file_loadable(train_cfg):
     a, _, _ = load_policy(plain.run_dir)
     b, _, _ = load_policy(compiled.run_dir)
     assert list(a.state_dict()) == list(b.state_dict())
+
+
+def test_git_state_names_the_checkout_commit():
+    import subprocess
+    from pathlib import Path
+
+    from vil.runtime import git_state, provenance
+
+    repo = Path(__file__).resolve().parents[1]
+    if not (repo / ".git").exists():
+        pytest.skip("not a git checkout")
+    head = subprocess.run(
+        ["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True
+    ).stdout
+    state = git_state()
+    assert state["commit"] == head.strip() and isinstance(state["dirty"], bool)
+    assert provenance()["git"] == state

@@ -160,3 +160,36 @@ def test_robustness_sweep_labels_mechanisms_and_reports_verdicts(sweep_root, tmp
     assert v["R6"]["verdict"] == "not measured"
     assert "act+plucker" in (tmp_path / "report" / "robustness.md").read_text()
     assert (tmp_path / "report" / "robustness.png").stat().st_size > 1000
+
+
+def test_cell_names_hold_swept_keys_only_and_a_changed_budget_is_retrained(sweep_root, tmp_path):
+    """Constant overrides stay out of cell names; a cell whose training config changed is retrained
+    (the old one set aside under _superseded/), and the table never averages the two recipes."""
+    out = tmp_path / "out"
+    base = ("experiment=act_ego_only", "task=transfer_cube", f"paths.output_dir={out}", "threads=1")
+    _cli(*base, "trainer.max_steps=4", "seed=0,1", f"paths.data_dir={sweep_root / 'data'}", root=sweep_root)
+    sweep = out / "sweeps" / "table1_smoke"
+    names = sorted(p.name for p in sweep.iterdir() if p.is_dir())
+    assert names == [f"experiment=act_ego_only,seed={s},task=transfer_cube" for s in (0, 1)]
+    cell = sweep / names[0]
+    first = json.loads((cell / "result.json").read_text())
+    assert first["max_steps"] == 4 and first["config_fingerprint"] and first["recipe"]
+    assert first["provenance"]["git"] is None or len(first["provenance"]["git"]["commit"]) == 40
+    seed1 = json.loads((sweep / names[1] / "result.json").read_text())
+    assert seed1["recipe"] == first["recipe"] and seed1["config_fingerprint"] != first["config_fingerprint"]
+
+    p = _cli(*base, "trainer.max_steps=6", "seed=0", root=sweep_root)
+    assert "done before" not in p.stdout
+    again = json.loads((cell / "result.json").read_text())
+    assert again["max_steps"] == 6 and again["attempts"] == 1 and again["recipe"] != first["recipe"]
+    (old,) = (sweep / "_superseded").glob(f"{names[0]}@*/result.json")
+    assert json.loads(old.read_text()) == first  # kept as it was, with its run
+    assert (old.parent / "policy.pt").exists()
+    t = build_table(sweep)
+    row = next(
+        r
+        for r in t["rows"]
+        if (r["method"], r["task"], r["view"]) == ("act_ego_only", "transfer_cube", "same")
+    )
+    assert row["seeds"] == [0]  # seed 1 (4 steps) is another recipe than seed 0's 6 steps
+    assert "Not mixed in" in t["caption"] and "act_ego_only transfer_cube seed 1 (4 steps)" in t["caption"]

@@ -166,3 +166,34 @@ def test_a_table_json_is_an_archive_that_merges_with_new_cells(tmp_path):
         build_table(tmp_path / "junk.json", tmp_path / "t_junk")
     with pytest.raises(FileNotFoundError, match="neither a sweep folder nor a table JSON"):
         build_table(tmp_path / "nowhere", tmp_path / "t_none")
+
+
+def test_rows_never_mix_training_recipes(tmp_path):
+    """A changed budget (recipe hash, or recorded steps for older cells) is set aside, not averaged."""
+    from vil.table import load_cells_and_aside
+
+    archive, new = tmp_path / "archive", tmp_path / "new"
+    _cell(archive, "act", "transfer_cube", 0, [1.0, 0.5, 0.0])  # older cells: no recipe hash
+    _cell(archive, "dp", "transfer_cube", 0, [0.0, 0.0, 0.05])
+    for seed in (1, 2):
+        _cell(new, "act", "transfer_cube", seed, [0.9, 0.4, 0.0])
+    for seed in (0, 1, 2):
+        _cell(new, "dp", "transfer_cube", seed, [0.9, 0.1, 0.1])
+    for f in new.glob("*/result.json"):
+        r = json.loads(f.read_text())
+        r["recipe"] = "act-2000" if r["experiment"] == "act" else "dp-10000"
+        r["max_steps"] = 2000 if r["experiment"] == "act" else 10000
+        f.write_text(json.dumps(r))
+    kept, aside = load_cells_and_aside([archive, new])
+    seeds = {(c["experiment"], c["seed"]) for c in kept}
+    # the archived act seed 0 (2000 steps, like seeds 1-2) joins its row; dp seed 0 comes from the new
+    # budget and the archived 2000-step dp cell stays out of the row
+    assert seeds == {("act", 0), ("act", 1), ("act", 2), ("dp", 0), ("dp", 1), ("dp", 2)}
+    assert [(c["experiment"], c["seed"], c["max_steps"]) for c in aside] == [("dp", 0, 2000)]
+    dp0 = next(c for c in kept if c["experiment"] == "dp" and c["seed"] == 0)
+    assert dp0["max_steps"] == 10000
+    t = build_table([archive, new], tmp_path / "out")
+    row = next(r for r in t["rows"] if r["method"] == "dp" and r["view"] == "same")
+    assert row["seeds"] == [0, 1, 2] and row["mean"] == pytest.approx(90.0)
+    assert "dp transfer_cube seed 0 (2000 steps)" in t["caption"]
+    assert json.loads((tmp_path / "out" / "table1.json").read_text())["other_recipe"][0]["max_steps"] == 2000

@@ -142,3 +142,18 @@ def test_a_camera_mapped_twice_is_refused(compose_cfg, overrides, expected):
         with pytest.raises(ConfigError) as e:
             validate(compose_cfg(entry, *ov), entry)
         assert expected in str(e.value)
+
+
+def test_cell_dirname_keeps_swept_and_identity_keys_only():
+    from vil.config import cell_dirname, swept_keys
+
+    task = ["experiment=act", "task=transfer_cube", "seed=1", "+sweep=table1", "paths.data_dir=/d/x",
+            "policy.lr=2e-4", "threads=1"]  # fmt: skip
+    swept = swept_keys(["experiment=act,vil", "seed=0,1", "policy.lr=1e-4,2e-4", "paths.data_dir=/d/x"], {})
+    assert swept == ["experiment", "policy.lr", "seed"]
+    assert cell_dirname(task, swept, exclude=["sweep", "threads"]) == (
+        "experiment=act,policy.lr=2e-4,seed=1,task=transfer_cube"
+    )
+    # a constant experiment still names the cell (two methods never share a folder)
+    assert cell_dirname(task, ["seed"], exclude=[]) == "experiment=act,seed=1,task=transfer_cube"
+    assert swept_keys([], {"mechanism": "none,augment", "task": "transfer_cube"}) == ["mechanism"]

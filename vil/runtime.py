@@ -34,6 +34,7 @@ __all__ = [
     "precision_for",
     "provenance",
     "default_device",
+    "git_state",
     "module_device",
 ]
 
@@ -186,4 +187,28 @@ def provenance(caps: DeviceCaps | None = None) -> dict[str, Any]:
             versions[pkg] = None
     d = asdict(caps)
     d["cpu_flags"] = sorted(f for f in caps.cpu_flags if f.startswith(("avx", "amx")))
-    return {"device": d, "versions": versions}
+    return {"device": d, "versions": versions, "git": git_state()}
+
+
+@lru_cache(maxsize=1)
+def git_state() -> dict[str, Any] | None:
+    """The source's git commit and whether tracked files differ from it (None outside a checkout).
+
+    Read once per process: a result records the code that started it."""
+    import subprocess
+
+    src = Path(__file__).resolve().parent.parent
+    if not (src / ".git").exists():
+        return None
+
+    def git(*args: str) -> str:
+        return subprocess.run(
+            ["git", "-C", str(src), *args], capture_output=True, text=True, timeout=10, check=True
+        ).stdout.strip()
+
+    try:
+        commit = git("rev-parse", "HEAD")
+        changed = git("status", "--porcelain", "--untracked-files=no")
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return {"commit": commit, "dirty": bool(changed)}

@@ -1,10 +1,12 @@
 """One cell of a sweep (`python -m vil.train -m +sweep=table1 ...`): train, then evaluate every condition.
 
-A cell's folder is named by its overrides alone (Hydra's `override_dirname`, identity keys only), under
+A cell's folder is named by the swept keys and the method's identity (`vil.config.cell_dirname`), under
 a fixed sweep folder, and holds the run (config, checkpoints, policy.pt, eval/) and `result.json`:
     status: done | failed, the cell's identity, train and eval summaries, wall time, or the error.
-Rerunning the same sweep command skips cells whose result says done (with the same evaluation
-protocol), resumes interrupted training from its last checkpoint, and retries failed cells. A failing
+Rerunning the same sweep command skips cells whose result says done with the same evaluation protocol
+and the same training configuration (`config_fingerprint`: a changed budget or learning rate is a new
+cell: the old one moves to `<sweep>/_superseded/` and the cell is retrained), resumes interrupted
+training from its last checkpoint, and retries failed cells. A failing
 cell writes its error and returns normally, so the launcher goes on with the rest.
 """
 
@@ -71,20 +73,47 @@ def _eval_protocol(cfg: DictConfig) -> dict[str, Any]:
     }
 
 
+def _training_identity(cfg: DictConfig) -> tuple[str | None, str | None, str | None]:
+    """(fingerprint, recipe, why not known) of the training this cell's config asks for."""
+    from vil.train import resolve_run
+
+    try:
+        resolved, _, _ = resolve_run(cfg)
+    except Exception as e:  # e.g. its data are not there: the cell's own run says the rest
+        return None, None, f"{type(e).__name__}: {e}"
+    return resolved["config_fingerprint"], resolved["recipe"], None
+
+
 def run_cell(cfg: DictConfig) -> dict[str, Any]:
     from vil.eval import run_eval
-    from vil.train import train
+    from vil.train import run_fingerprint, supersede, train
 
     cell = Path(cfg.run_dir)
     cell.mkdir(parents=True, exist_ok=True)
     ident, protocol = _identity(cfg), _eval_protocol(cfg)
+    fingerprint, recipe, unknown = _training_identity(cfg)
     f = cell / RESULT
     old: dict[str, Any] = json.loads(f.read_text()) if f.exists() else {}
+    trained_as = old.get("config_fingerprint") or run_fingerprint(cell)
     if old.get("status") == "done" and old.get("protocol") == protocol:
-        print(f"cell {cell.name}: done before, skipped")
-        return old
+        if fingerprint is not None and trained_as == fingerprint:
+            print(f"cell {cell.name}: done before, skipped")
+            return old
+        if fingerprint is None:
+            print(f"cell {cell.name}: done before, skipped (its training config not checked: {unknown})")
+            return old
+    if fingerprint is not None and trained_as not in (None, fingerprint):
+        # another training config (a changed budget, lr, ...): retrained, the old cell kept aside
+        supersede(cell, fingerprint)
+        old = {}
     t0 = time.perf_counter()
-    result: dict[str, Any] = {"status": "running", **ident, "protocol": protocol}
+    result: dict[str, Any] = {
+        "status": "running",
+        **ident,
+        "protocol": protocol,
+        "config_fingerprint": fingerprint,
+        "recipe": recipe,
+    }
     try:
         train_metrics = train(cfg)
         if train_metrics.get("rank", 0) != 0:  # DDP under SLURM: every task trains, rank 0 evaluates
@@ -131,6 +160,10 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
             image_hw=[run["data"]["height"], run["data"]["width"]],
             max_steps=run["trainer"]["max_steps_resolved"],
             eval={k: {m: v.get(m) for m in SUMMARY_KEYS} for k, v in evals.items()},
+            config_fingerprint=train_metrics.get("config_fingerprint", fingerprint),
+            recipe=train_metrics.get("recipe", recipe),
+            finished_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            provenance={k: train_metrics.get(k) for k in ("device", "versions", "git")},
         )
     except Exception as e:  # the cell fails, the sweep goes on
         result.update(status="failed", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc())

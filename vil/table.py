@@ -37,6 +37,7 @@ from hydra.experimental.callback import Callback
 
 from vil.evaluate.metrics import wilson
 from vil.sweep import RESULT
+from vil.train import SUPERSEDED
 
 __all__ = ["build_table", "TableCallback", "METHODS", "PAPER"]
 
@@ -157,24 +158,76 @@ def archived_hours(table_json: Path) -> dict[str, float] | None:
     return dict(zip(("train", "setup", "eval"), map(float, m.groups()), strict=True)) if m else None
 
 
+RECIPE_FIELDS = ("preset", "image_hw", "max_steps", "precision")
+
+
+def same_recipe(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Were two cells trained the same way but for the seed? By their `recipe` hashes when both have
+    one (vil.train.resolve_run), else by what both recorded of preset, image size, steps, precision."""
+    if a.get("recipe") and b.get("recipe"):
+        return a["recipe"] == b["recipe"]
+    return all(a[k] == b[k] for k in RECIPE_FIELDS if a.get(k) is not None and b.get(k) is not None)
+
+
+def _reference(group: list[dict[str, Any]]) -> dict[str, Any]:
+    """The recipe a (method, task) row is built from: the one most done cells with a recipe hash share,
+    ties to the most recently finished; rows of older cells only: the first source's."""
+    hashed = [c for c in group if c["status"] == "done" and c.get("recipe")]
+    if not hashed:
+        return next((c for c in group if c["status"] == "done"), group[0])
+    count: dict[str, int] = {}
+    for c in hashed:
+        count[c["recipe"]] = count.get(c["recipe"], 0) + 1
+    return max(hashed, key=lambda c: (count[c["recipe"]], c.get("finished_at") or ""))
+
+
+def merge_sources(per_source: Sequence[list[dict[str, Any]]]) -> tuple[list[dict], list[dict]]:
+    """(kept, set aside) cells of several sources. Within a (method, task) row every kept cell shares
+    one training recipe (see `_reference`); a (method, task, seed) found in several sources is taken
+    from the first that finished it with that recipe. Cells of another recipe are returned apart:
+    a changed budget is never averaged with the old one."""
+    flat = [c for cells in per_source for c in cells]
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for c in flat:
+        groups.setdefault((method_of(c), c["task"]), []).append(c)
+    kept: dict[tuple, dict[str, Any]] = {}
+    aside: list[dict[str, Any]] = []
+    for (m, task), group in groups.items():
+        ref = _reference(group)
+        for c in group:
+            key = (m, task, c["seed"])
+            if c["status"] == "done" and not same_recipe(c, ref):
+                aside.append(c)
+            elif key not in kept or (kept[key]["status"] != "done" and c["status"] == "done"):
+                kept[key] = c
+    return list(kept.values()), aside
+
+
 def load_cells(sweep_dir: Path | Sequence[Path]) -> list[dict[str, Any]]:
-    """Every cell's result of one folder (or table JSON), or of several: a (method, task, seed) found
-    in more than one is taken from the first that finished it (so baselines can come from another
-    sweep)."""
-    if isinstance(sweep_dir, (list, tuple)):
-        seen: dict[tuple, dict[str, Any]] = {}
-        for d in sweep_dir:
-            for c in load_cells(Path(d)):
-                key = (method_of(c), c["task"], c["seed"])
-                if key not in seen or (seen[key]["status"] != "done" and c["status"] == "done"):
-                    seen[key] = (
-                        c if Path(d).is_file() else {**c, "cell_dir": f"{Path(d).name}/{c['cell_dir']}"}
-                    )
-        return list(seen.values())
+    """Every cell's result of one folder (or table JSON), or of several, merged by `merge_sources`
+    (baselines can come from another sweep or an archived table). Cells of another training recipe
+    than their row's are left out; `load_cells_and_aside` returns them too."""
+    return load_cells_and_aside(sweep_dir)[0]
+
+
+def load_cells_and_aside(sweep_dir: Path | Sequence[Path]) -> tuple[list[dict], list[dict]]:
+    dirs = list(sweep_dir) if isinstance(sweep_dir, (list, tuple)) else [sweep_dir]
+    per_source = []
+    for d in map(Path, dirs):
+        cells = _load_one(d)
+        if len(dirs) > 1 and not d.is_file():
+            cells = [{**c, "cell_dir": f"{d.name}/{c['cell_dir']}"} for c in cells]
+        per_source.append(cells)
+    return merge_sources(per_source)
+
+
+def _load_one(sweep_dir: Path) -> list[dict[str, Any]]:
     if Path(sweep_dir).is_file():
         return _cells_of_table_json(Path(sweep_dir))
     cells = []
     for f in sorted(Path(sweep_dir).rglob(RESULT)):
+        if SUPERSEDED in f.relative_to(sweep_dir).parts:
+            continue  # cells of an older training config, kept aside (vil.train.supersede)
         try:
             r = json.loads(f.read_text())
         except json.JSONDecodeError:
@@ -422,7 +475,7 @@ def build_table(
     for d in dirs:
         if not (d.is_dir() or (d.is_file() and d.suffix == ".json")):
             raise FileNotFoundError(f"{d} is neither a sweep folder nor a table JSON file")
-    cells = load_cells(dirs[0] if len(dirs) == 1 else dirs)
+    cells, aside = load_cells_and_aside(dirs)
     if layout == "robustness":  # merged folders may hold other methods: keep baselines and mechanisms
         cells = [
             c for c in cells if method_of(c) in lay["methods"] or (c.get("mechanism") or "none") != "none"
@@ -430,6 +483,15 @@ def build_table(
     tasks = lay["tasks"] or [t for t in TASKS if any(c["task"] == t for c in cells)] or list(TASKS[:1])
     rows = reduce(cells, methods=list(lay["methods"]), tasks=tasks)
     cap = caption(cells, rows)
+    if aside:  # shown apart, never averaged in (a changed budget, lr, image size, ...)
+        cap += (
+            " Not mixed in (trained with another recipe than their row's): "
+            + "; ".join(
+                f"{method_of(c)} {c['task']} seed {c['seed']} ({c.get('max_steps', '?')} steps)"
+                for c in aside
+            )
+            + "."
+        )
     out = Path(out or (dirs[0] if dirs[0].is_dir() else dirs[0].parent))
     out.mkdir(parents=True, exist_ok=True)
     stem = lay["stem"]
@@ -437,9 +499,13 @@ def build_table(
     _atomic(out / f"{stem}.csv", to_csv(rows))
     _atomic(out / f"{stem}.tex", to_latex(rows, cap))
     records = [{k: v for k, v in c.items() if k != "traceback"} for c in cells]  # the archive (see above)
+    other = [{k: v for k, v in c.items() if k != "traceback"} for c in aside]
     _atomic(
         out / f"{stem}.json",
-        json.dumps({"layout": layout, "caption": cap, "rows": rows, "cells": records}, indent=1),
+        json.dumps(
+            {"layout": layout, "caption": cap, "rows": rows, "cells": records, "other_recipe": other},
+            indent=1,
+        ),
     )
     methods = list(dict.fromkeys(r["method"] for r in rows))
     plot_table(rows, methods, VIEWS, tasks, out / f"{stem}.png", cap)

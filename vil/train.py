@@ -113,7 +113,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     from hydra.utils import instantiate
     from lightning.pytorch.callbacks import ModelCheckpoint
 
-    from vil.data.datamodule import EpisodeDataModule, load_dataset_info
+    from vil.data.datamodule import EpisodeDataModule
     from vil.models.lit import LitPolicy, NonFiniteTrainingError
     from vil.sim import get_task
 
@@ -135,33 +135,18 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    info = load_dataset_info(cfg.data.dir)
-    resolved = to_dict(cfg)
-    resolved["encoder_resolved"] = _encoder_cfg(cfg)
-    resolved["weights"] = _describe_weights(resolved["encoder_resolved"])
+    resolved, info, caps = resolve_run(cfg)
     tr = cfg.trainer
-    precision, reason, caps = precision_for(str(tr.precision), str(tr.accelerator))
-    resolved["trainer"]["precision"] = precision  # what ran (and what the fingerprint hashes), not "auto"
-    resolved["runtime"] = {
-        "precision_requested": str(tr.precision),
-        "precision_reason": reason,
-        **provenance(caps),
-    }
-    resolved["dataset"] = {
-        "dir": str(info.root),
-        "state_dim": info.state_dim,
-        "action_dim": info.action_dim,
-        "action_spec": info.action_spec,
-        "cameras": info.cameras,
-    }
-
-    fingerprint = _fingerprint(resolved)
+    precision, reason = resolved["trainer"]["precision"], resolved["runtime"]["precision_reason"]
+    fingerprint = resolved["config_fingerprint"]
     previous = _finished(run_dir, fingerprint) if cfg.resume else None
     if previous is not None:
         print(
             f"{run_dir}: finished before with this configuration (step {previous['global_step']}), not retrained"
         )
         return previous
+    if cfg.resume:  # a run of another configuration in this folder is moved aside, never resumed
+        supersede(run_dir, fingerprint)
 
     policy, normalizer = build_policy(resolved, info.state_dim, info.action_dim)
     enc = policy.encoder
@@ -312,6 +297,7 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     out = {
         "status": "done",
         "config_fingerprint": fingerprint,
+        "recipe": resolved["recipe"],
         "global_step": trainer.global_step,
         "resumed_from": ckpt_path,
         "fit_seconds": fit_s,
@@ -332,6 +318,74 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         out.update({k: old[k] for k in ("fit_seconds", "samples_per_second", "setup_seconds") if k in old})
     atomic_write_json(run_dir / "metrics.json", out)
     return out
+
+
+def resolve_run(cfg: DictConfig) -> tuple[dict[str, Any], Any, Any]:
+    """The run's resolved config (what config.yaml records), its dataset and device.
+
+    Holds `config_fingerprint` (what determines the trained weights) and `recipe` (the same without
+    the seed: what the seeds of one table cell share)."""
+    from vil.data.datamodule import load_dataset_info
+
+    info = load_dataset_info(cfg.data.dir)
+    resolved = to_dict(cfg)
+    resolved["encoder_resolved"] = _encoder_cfg(cfg)
+    resolved["weights"] = _describe_weights(resolved["encoder_resolved"])
+    tr = cfg.trainer
+    precision, reason, caps = precision_for(str(tr.precision), str(tr.accelerator))
+    resolved["trainer"]["precision"] = precision  # what ran (and what the fingerprint hashes), not "auto"
+    resolved["runtime"] = {
+        "precision_requested": str(tr.precision),
+        "precision_reason": reason,
+        **provenance(caps),
+    }
+    resolved["dataset"] = {
+        "dir": str(info.root),
+        "state_dim": info.state_dim,
+        "action_dim": info.action_dim,
+        "action_spec": info.action_spec,
+        "cameras": info.cameras,
+    }
+    resolved["config_fingerprint"] = _fingerprint(resolved)
+    resolved["recipe"] = _fingerprint(
+        {k: v for k, v in resolved.items() if k not in ("seed", "config_fingerprint")}
+    )
+    return resolved, info, caps
+
+
+def run_fingerprint(run_dir: Path) -> str | None:
+    """The fingerprint of the configuration a run folder holds (None: no run there, or too old to say)."""
+    for name, key in (("config.yaml", "config_fingerprint"), ("metrics.json", "config_fingerprint")):
+        f = Path(run_dir) / name
+        if f.exists():
+            d = (
+                OmegaConf.to_container(OmegaConf.load(f))
+                if name.endswith("yaml")
+                else json.loads(f.read_text())
+            )
+            if d.get(key):
+                return str(d[key])
+    return None
+
+
+SUPERSEDED = "_superseded"
+
+
+def supersede(run_dir: Path, fingerprint: str) -> Path | None:
+    """Move a run of another configuration out of `run_dir` (to `<parent>/_superseded/<name>@<its
+    fingerprint>/`), so it is neither resumed from nor mixed with the new run. Returns where it went."""
+    old = run_fingerprint(run_dir)
+    if old is None or old == fingerprint:
+        return None
+    dest = run_dir.parent / SUPERSEDED / f"{run_dir.name}@{old}"
+    n = 1
+    while dest.exists():
+        dest, n = run_dir.parent / SUPERSEDED / f"{run_dir.name}@{old}.{n}", n + 1
+    dest.mkdir(parents=True)
+    for item in list(run_dir.iterdir()):
+        item.rename(dest / item.name)
+    print(f"{run_dir}: held a run of another configuration ({old}, now {fingerprint}); moved to {dest}")
+    return dest
 
 
 def _write_failed(run_dir: Path, fingerprint: str, err: Exception, ckpt_dir: Path) -> None:
@@ -437,6 +491,8 @@ def _aligned(cfg: DictConfig, info, enc, resolved: dict[str, Any]):
 
 
 _VOLATILE = (
+    "config_fingerprint",  # the hashes themselves (config.yaml records them)
+    "recipe",
     "run_dir",
     "runtime",
     "threads",

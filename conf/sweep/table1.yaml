@@ -4,8 +4,9 @@
 #   python -m vil.train -m +sweep=table1                      # quick preset, seed 0, serial
 #   python -m vil.train -m +sweep=table1 seed=0,1,2 preset=paper hydra/launcher=slurm
 #   python -m vil.train -m +sweep=table1 hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1
-# Cell folders are named by their overrides alone (not job numbers), so rerunning the same command
-# skips finished cells, resumes interrupted ones and retries failed ones.
+# Cell folders are named by the swept keys and the method's identity (not job numbers, not constant
+# overrides), so rerunning the same command skips finished cells, resumes interrupted ones and
+# retries failed ones.
 sweep:
   name: table1
   conditions: [same, symmetric, novel]  # any vil.eval condition: add grid, orbit, wobble
@@ -21,7 +22,7 @@ run_dir: ${hydra:sweep.dir}/${hydra:sweep.subdir}
 hydra:
   sweep:
     dir: ${paths.output_dir}/sweeps/${sweep.name}_${preset_name}
-    subdir: ${hydra.job.override_dirname}
+    subdir: ${vil_cell_dirname:}  # swept keys + experiment/mechanism/task/seed (vil.config.cell_dirname)
   job:
     config:
       override_dirname:
