@@ -1,13 +1,19 @@
 # Root config of `python -m vil.eval run_dir=<run> viewpoints=[same,symmetric,novel]`.
 # The run folder brings everything else (task, image size, policy). `viewpoints` lists evaluation
 # conditions: option names of conf/viewpoint/ (same, symmetric, novel, orbit, wobble, ...), `grid`
-# (every point of `grid` below, relative to the run's training view) or one point `grid/az+30`.
+# (every point of `grid` below, relative to the run's training view), one point at any offset
+# (`grid/az+20`, `grid/el-10`, `grid/dist+0.1`, on the grid or not) or `parametric`: the ad-hoc view
+# `viewpoint` below (conf/viewpoint/parametric.yaml), set from the command line:
+#   viewpoints=[parametric] viewpoint.azimuth=-50 viewpoint.elevation=40 viewpoint.distance=1.1
+# which lands in eval/parametric_az-50_el40_d1.1/ (labelled by its pose; `viewpoint=<option>` starts
+# from another conf/viewpoint option instead). `viewpoint` is used by `parametric` only.
 # Results: <run_dir>/eval/<condition>/metrics.json (+ videos/), grid: eval/grid/<point>/ plus
 # eval/grid/summary.json and grid.png; checkpoint!=final puts everything under eval/<checkpoint>/.
 # A condition whose metrics.json already holds the same protocol is skipped (overwrite=true redoes it).
 defaults:
   - _self_
   - paths: default
+  - viewpoint: parametric   # the ad-hoc view of the condition `parametric`
 
 run_dir: ???
 checkpoint: final        # final | last | best (best = lowest validation L1 on the training cameras)

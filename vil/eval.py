@@ -1,5 +1,10 @@
 """`python -m vil.eval run_dir=<run> viewpoints=[same,symmetric,novel,grid,orbit,wobble]`
 
+Any other view from the command line: one grid point at any offset (`viewpoints=[grid/az+20]`,
+`grid/el-10`, `grid/dist+0.1`) or the ad-hoc parametric view, the config's `viewpoint` node
+(`viewpoints=[parametric] viewpoint.azimuth=-50 viewpoint.elevation=40 viewpoint.distance=1.1`,
+results in eval/parametric_az-50_el40_d1.1/); see vil.evaluate.conditions.
+
 `ablate=[exocentric]` (or any camera slot) is the feature-ablation probe: that camera's frozen trunk
 features are replaced by their training mean at every query, results under eval/ablate-<slots>/.
 
@@ -55,8 +60,29 @@ def _protocol_key(res: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def _viewpoint_overrides() -> list[str]:
+    """The running Hydra job's command-line overrides that set the ad-hoc view (`viewpoint...`)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        if not HydraConfig.initialized() or HydraConfig.get().job.config_name != "eval":
+            return []
+        task = list(HydraConfig.get().overrides.task)
+    except Exception:
+        return []
+    keys = [o.split("=", 1)[0].lstrip("+~") for o in task]
+    return [o for o, k in zip(task, keys, strict=True) if k == "viewpoint" or k.startswith("viewpoint.")]
+
+
 def run_eval(cfg: DictConfig) -> dict[str, Any]:
     validate(cfg, "eval")
+    from vil.evaluate.conditions import PARAMETRIC
+
+    if (set_by := _viewpoint_overrides()) and PARAMETRIC not in [str(v) for v in cfg.viewpoints]:
+        raise ValueError(
+            f"{set_by} set the ad-hoc view, which only the condition {PARAMETRIC!r} evaluates, but "
+            f"viewpoints={list(cfg.viewpoints)} does not list it: add it (viewpoints=[{PARAMETRIC}]) or drop them"
+        )
     ensure_render_backend()
     import torch
 
@@ -73,7 +99,8 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     ck = str(cfg.checkpoint)
     policy, norm, run_cfg = load_policy(run_dir, ck, trust_pickle=bool(cfg.get("trust_pickle", False)))
     grid = to_dict(cfg.grid) if cfg.get("grid") else None
-    conditions = expand_conditions(list(cfg.viewpoints), run_cfg["viewpoint"], grid)
+    adhoc = to_dict(cfg.viewpoint) if cfg.get("viewpoint") else None  # what `parametric` stands for
+    conditions = expand_conditions(list(cfg.viewpoints), run_cfg["viewpoint"], grid, adhoc)
     ckpt_step = run_cfg.get("checkpoint_step", run_cfg["trainer"].get("max_steps_resolved"))
     ablate = policy.encoder.set_ablation([str(s) for s in cfg.get("ablate") or []])
     n, seed = int(cfg.n_trials), int(cfg.seed)
@@ -138,6 +165,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
                 "condition": cond.label,
                 "group": cond.group,
                 "grid": {"axis": cond.axis, "offset": cond.offset} if cond.group == "grid" else None,
+                "viewpoint_config": cond.viewpoint,  # as configured; the resolved pose: viewpoint_path
                 "checkpoint": ck,
                 "run_dir": str(run_dir),
                 "weights": run_cfg.get("weights"),

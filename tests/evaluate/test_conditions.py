@@ -38,8 +38,9 @@ def test_expand_conditions_and_clear_errors():
     assert [c.group for c in conds] == ["view", "view", "dynamic", "grid"]
     with pytest.raises(ValueError, match="unknown evaluation condition 'sideways'.*symmetric"):
         expand_conditions(["sideways"], LEFT)
-    with pytest.raises(ValueError, match="unknown grid point 'grid/az\\+7'.*grid/az\\+15"):
-        expand_conditions(["grid/az+7"], LEFT)
+    assert [c.label for c in expand_conditions(["grid/az+7"], LEFT)] == ["grid/az+7"]  # off the grid
+    with pytest.raises(ValueError, match="malformed grid point 'grid/az\\+x'.*grid/az\\+20"):
+        expand_conditions(["grid/az+x"], LEFT)
     with pytest.raises(ValueError, match="listed twice"):
         expand_conditions(["same", "same"], LEFT)
     with pytest.raises(ValueError, match="unknown grid axes \\['roll'\\]"):

@@ -1,10 +1,16 @@
-"""Evaluation conditions: the paper's three views, a viewpoint grid around the training view, and
-moving cameras, each resolved to a viewpoint config (`vil.sim.viewpoints` schema).
+"""Evaluation conditions: the paper's three views, a viewpoint grid around the training view, moving
+cameras and an ad-hoc parametric view, each resolved to a viewpoint config (`vil.sim.viewpoints` schema).
 
 A condition name is one of
     an option of `conf/viewpoint/` (same, symmetric, novel, orbit, wobble, ...): used as written;
+    `parametric`: the ad-hoc view, i.e. the `viewpoint` node of the eval config (conf/viewpoint/
+        parametric.yaml with the command line's `viewpoint.azimuth=... viewpoint.elevation=...
+        viewpoint.distance=...`), labelled by its pose: `parametric_az-50_el40_d1.1`;
     `grid`: every point of the grid (below), each relative to the *run's training view*;
-    `grid/<label>`: one grid point, e.g. grid/az+30, grid/el-15, grid/dist1.2.
+    `grid/<point>`: one point at any offset, on the configured grid or not: `grid/az<±deg>`
+        (grid/az+20), `grid/el<±deg>` (grid/el-10), `grid/dist<±fraction>` (grid/dist+0.1, i.e. 1.1 x
+        the training view's distance) or `grid/dist<scale>` (grid/dist1.2, the label the grid writes);
+        the axes may be spelt out (grid/azimuth+20).
 The grid's default axes (the evaluation issue): azimuth 0, ±15, ±30, ±45, ±60, ±90 degrees,
 elevation ±15 degrees, distance ±20 %.
 """
@@ -12,11 +18,23 @@ elevation ±15 degrees, distance ±20 %.
 from __future__ import annotations
 
 import copy
+import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["Condition", "DEFAULT_GRID", "expand_conditions", "grid_points", "grid_summary"]
+__all__ = [
+    "Condition",
+    "DEFAULT_GRID",
+    "GRID_FORMS",
+    "expand_conditions",
+    "grid_point",
+    "grid_points",
+    "grid_summary",
+    "parametric_condition",
+    "parse_grid_point",
+]
 
 DEFAULT_GRID: dict[str, list[float]] = {
     "azimuth": [-90, -60, -45, -30, -15, 0, 15, 30, 45, 60, 90],
@@ -24,6 +42,16 @@ DEFAULT_GRID: dict[str, list[float]] = {
     "distance": [-0.2, 0.2],  # fractions of the training view's distance
 }
 AXES = ("azimuth", "elevation", "distance")
+PARAMETRIC = "parametric"  # the condition name of the ad-hoc view (the eval config's `viewpoint` node)
+GRID_FORMS = (
+    "grid/az<+-deg> (e.g. grid/az+20)",
+    "grid/el<+-deg> (e.g. grid/el-10)",
+    "grid/dist<+-fraction> (e.g. grid/dist+0.1: 1.1 x the training distance)",
+    "grid/dist<scale> (e.g. grid/dist1.2)",
+)
+# grid/<axis><sign><number>
+_POINT = re.compile(r"^(azimuth|elevation|distance|az|el|dist)([+-]?)(\d+(?:\.\d*)?|\.\d+)$")
+_PREFIX = {"az": "azimuth", "el": "elevation", "dist": "distance", **{a: a for a in AXES}}
 
 
 @dataclass
@@ -38,9 +66,38 @@ class Condition:
 
 def _label(axis: str, v: float) -> str:
     if axis == "distance":
-        return f"dist{1 + v:.2f}".rstrip("0").rstrip(".")
+        return f"dist{1 + v:g}"  # the scale of the training distance: dist0.8, dist1.2
     sign = "+" if v > 0 else ("-" if v < 0 else "")
     return f"{'az' if axis == 'azimuth' else 'el'}{sign}{abs(v):g}"
+
+
+def _camera_name(label: str) -> str:
+    """A MuJoCo camera name (an identifier) for a label: grid/az+15 -> grid_azp15."""
+    return label.replace("/", "_").replace("+", "p").replace("-", "m").replace(".", "_")
+
+
+def grid_point(train_view: Mapping[str, Any], axis: str, v: float) -> Condition:
+    """One grid point: `train_view` (the run's viewpoint config) displaced by `v` along `axis`
+    (azimuth / elevation in degrees, distance as a fraction of its distance: -0.2 = 0.8 x)."""
+    if axis not in AXES:
+        raise ValueError(f"unknown grid axis {axis!r}; valid axes: {list(AXES)}")
+    v = float(v)
+    if not math.isfinite(v):
+        raise ValueError(f"grid offset {axis}={v} is not finite")
+    if axis == "distance" and v <= -1:
+        raise ValueError(f"grid offset distance={v:+g} leaves no distance (1 + offset must be > 0)")
+    if axis != "azimuth" and v == 0:
+        axis = "azimuth"  # zero offset on any axis is the training view itself, the azimuth axis' 0
+    label = _label(axis, v)
+    vp = copy.deepcopy(dict(train_view))
+    vp.pop("motion", None)
+    off = dict(vp.pop("offset", None) or {})
+    if axis == "distance":
+        off["distance_scale"] = off.get("distance_scale", 1.0) * (1 + v)
+    else:
+        off[axis] = off.get(axis, 0.0) + v
+    vp.update(name=_camera_name(f"grid/{label}"), offset=off)
+    return Condition(f"grid/{label}", vp, "grid", axis, v)
 
 
 def grid_points(
@@ -51,29 +108,77 @@ def grid_points(
     bad = set(grid) - set(AXES)
     if bad:
         raise ValueError(f"unknown grid axes {sorted(bad)}; valid axes: {list(AXES)}")
-    base = copy.deepcopy(dict(train_view))
-    base.pop("motion", None)
     out = []
     for axis in AXES:
         for v in grid.get(axis, []):
-            v = float(v)
-            if axis != "azimuth" and v == 0:
+            if axis != "azimuth" and float(v) == 0:
                 continue  # the training view is the azimuth axis' 0
-            label = _label(axis, v)
-            vp = copy.deepcopy(base)
-            off = dict(vp.pop("offset", None) or {})
-            if axis == "distance":
-                off["distance_scale"] = off.get("distance_scale", 1.0) * (1 + v)
-            else:
-                off[axis] = off.get(axis, 0.0) + v
-            vp.update(name=f"grid_{label.replace('+', 'p').replace('-', 'm').replace('.', '_')}", offset=off)
-            out.append(Condition(f"grid/{label}", vp, "grid", axis, v))
+            out.append(grid_point(train_view, axis, v))
     return out
 
 
+def parse_grid_point(name: str) -> tuple[str, float]:
+    """`grid/<point>` -> (axis, offset): grid/az+20 -> (azimuth, 20), grid/el-10 -> (elevation, -10),
+    grid/dist+0.1 -> (distance, 0.1) and grid/dist1.2 -> (distance, 0.2) (an unsigned distance is the
+    scale the grid's labels write). Raises ValueError naming the bad value and the valid forms."""
+    spec = name[len("grid/") :] if name.startswith("grid/") else name
+    m = _POINT.match(spec)
+    if not m:
+        prefix = next((p for p in sorted(_PREFIX, key=len, reverse=True) if spec.startswith(p)), None)
+        if prefix:
+            why = f"{spec[len(prefix) :]!r} is not a number (a sign and digits, e.g. +20, -0.1)"
+        else:
+            axis = re.split(r"[+\-\d.]", spec, maxsplit=1)[0]
+            why = f"{axis!r} is not a grid axis (az, el, dist)"
+        raise ValueError(f"malformed grid point {name!r}: {why}; valid forms: {', '.join(GRID_FORMS)}")
+    prefix, sign, num = m.groups()
+    value = float(num)
+    if _PREFIX[prefix] == "distance" and not sign:  # a scale of the training distance
+        if value <= 0:
+            raise ValueError(f"grid point {name!r}: distance scale {value:g} must be > 0")
+        return "distance", round(value - 1, 12)  # dist1.3 -> 0.3, not 0.30000000000000004
+    return _PREFIX[prefix], -value if sign == "-" else value
+
+
+def _num(x: float) -> str:
+    x = float(x)
+    return f"{0.0 if x == 0 else x:g}"  # no "-0"
+
+
+def parametric_condition(view: Mapping[str, Any]) -> Condition:
+    """The ad-hoc view `view` (a conf/viewpoint-style dict, e.g. the eval config's `viewpoint` node),
+    labelled by its pose so that different views get different result folders:
+    parametric_az<deg>_el<deg>_d<m>, then _fov<deg> / _roll<deg> / _t<x>_<y>_<z> where they differ from
+    the schema's defaults (vil.sim.viewpoints: fovy 78, roll 0, target the table centre (0, 0.6, 0)),
+    and _<kind> for a moving camera. The pose is resolved as the episode will use it (position or
+    azimuth/elevation/distance, then `offset`), so a bad view fails here with the schema's error."""
+    from vil.sim.viewpoints import viewpoint_from_config
+
+    view = copy.deepcopy(dict(view))
+    vp = viewpoint_from_config({**view, "name": view.get("name") or PARAMETRIC})
+    parts = [PARAMETRIC, f"az{_num(vp.azimuth)}", f"el{_num(vp.elevation)}", f"d{_num(vp.distance)}"]
+    if vp.fovy != 78.0:
+        parts.append(f"fov{_num(vp.fovy)}")
+    if vp.roll != 0.0:
+        parts.append(f"roll{_num(vp.roll)}")
+    if tuple(vp.target) != (0.0, 0.6, 0.0):
+        parts.append("t" + "_".join(_num(t) for t in vp.target))
+    motion = view.get("motion")
+    if motion:
+        parts.append(str(dict(motion).get("kind", "static")))
+    label = "_".join(parts)
+    view["name"] = _camera_name(label)
+    return Condition(label, view, "dynamic" if motion else "view", meta={"pose": vp.to_dict()})
+
+
 def expand_conditions(
-    names: Sequence[str], train_view: Mapping[str, Any], grid: Mapping[str, Sequence[float]] | None = None
+    names: Sequence[str],
+    train_view: Mapping[str, Any],
+    grid: Mapping[str, Sequence[float]] | None = None,
+    adhoc: Mapping[str, Any] | None = None,
 ) -> list[Condition]:
+    """Conditions from their names (module docstring). `adhoc` is the view `parametric` stands for
+    (vil.eval passes its config's `viewpoint` node); None: conf/viewpoint/parametric.yaml as written."""
     from vil.config import group_options
     from vil.sim.gym_env import load_viewpoint
 
@@ -84,17 +189,20 @@ def expand_conditions(
         if name == "grid":
             out.extend(points.values())
         elif name.startswith("grid/"):
-            if name not in points:
-                raise ValueError(f"unknown grid point {name!r}; valid: {sorted(points)}")
-            out.append(points[name])
+            axis, v = parse_grid_point(name)
+            pt = grid_point(train_view, axis, v)
+            out.append(points.get(pt.label, pt))
+        elif name == PARAMETRIC:
+            out.append(parametric_condition(load_viewpoint(PARAMETRIC) if adhoc is None else adhoc))
         elif name in group_options("viewpoint"):
             vp = load_viewpoint(name)
             out.append(Condition(name, vp, "dynamic" if vp.get("motion") else "view"))
         else:
             raise ValueError(
                 f"unknown evaluation condition {name!r}; valid: {group_options('viewpoint')} "
-                "(conf/viewpoint options), 'grid', or one grid point 'grid/<label>' "
-                f"({', '.join(sorted(points))})"
+                "(conf/viewpoint options; 'parametric' is the ad-hoc view viewpoint.azimuth=... "
+                "viewpoint.elevation=... viewpoint.distance=...), 'grid', or one grid point: "
+                f"{', '.join(GRID_FORMS)}"
             )
     labels = [c.label for c in out]
     dup = sorted({x for x in labels if labels.count(x) > 1})
