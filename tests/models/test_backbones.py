@@ -88,7 +88,8 @@ def test_weights_from_a_folder_pick_each_backbones_file(tmp_path):
 
 
 def test_unknown_backbone_names_valid_ones():
-    with pytest.raises(ValueError, match="valid backbones: \\['resnet18', 'resnet50', 'swin_t', 'vit_s'\\]"):
+    valid = "'effnet_lite0', 'effnet_lite1', 'effnet_lite2', 'resnet18', 'resnet50', 'swin_t', 'vit_s'"
+    with pytest.raises(ValueError, match=f"valid backbones: \\[{valid}\\]"):
         build_backbone("efficientnet")
 
 
