@@ -1,38 +1,186 @@
-"""`python -m vil.calibrate rig=<name> source=<port|log file> [seconds=2] [out=...]`
+"""`python -m vil.calibrate rig=<name> source=<port|log file> [seconds=2] [baud=115200] [out=...]`
 
 Records the trigger's open and closed readings (from a serial port or a recorded log) and writes
 the rig's calibration file, by default `conf/calibration/<rig>.yaml` (other fields kept).
+
+Every input is checked before a port is opened or a file written (`check_inputs`): `rig` must be a
+plain file stem (it names a file in conf/calibration/), `seconds` a recording time per state in
+[SECONDS_MIN, SECONDS_MAX] s, `baud` one of STANDARD_BAUDS, and `source` an existing log file, a serial
+device (`/dev/...`, `COMn`) or a pyserial URL (`loop://`, `socket://...`): a path that is none of these
+(a mistyped log name) is refused instead of being opened as a serial port. The rig file and the raw
+log (`log_out`) are written atomically (temporary file + rename), so a failure never leaves half a file.
 """
 
 from __future__ import annotations
 
-from dataclasses import replace
+import difflib
+import glob
+import math
+import os
+import re
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import hydra
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from vil.config import CONF_DIR
+
+__all__ = ["run_calibrate", "check_inputs", "CalibrateInputs", "STANDARD_BAUDS", "RIG_NAME"]
+
+SECONDS_MIN, SECONDS_MAX = 0.5, 60.0  # per state: >= 20 samples at the firmware's 40 Hz, and a sane cap
+STANDARD_BAUDS = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 115200, 230400, 250000, 460800, 500000,
+                  921600, 1000000, 2000000)  # fmt: skip
+RIG_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_-]*")  # a file stem: no separators, dots or `..`
+_URL = re.compile(r"[A-Za-z][A-Za-z0-9+.-]*://")  # pyserial URL handlers: loop://, socket://, spy://...
+_COM = re.compile(r"(\\\\\.\\)?COM\d+", re.IGNORECASE)  # Windows: COM3, \\.\COM12
+_SOURCES = "an existing log file, a serial device (/dev/ttyACM0, COM3) or a pyserial URL (loop://)"
+
+
+@dataclass(frozen=True)
+class CalibrateInputs:
+    rig: str
+    source: str
+    is_log: bool  # source is a recorded log file (else a serial port / URL)
+    seconds: float
+    baud: int
+    base: str
+    out: Path
+    log_out: Path | None
+
+
+def _get(cfg: DictConfig, key: str) -> Any:
+    return "???" if OmegaConf.is_missing(cfg, key) else cfg.get(key)
+
+
+def _port_errors(src: str) -> list[str] | None:
+    """[] for a serial port or URL, [error] for a /dev/ path that does not exist, None for a file path."""
+    if _URL.match(src) or _COM.fullmatch(src):
+        return []
+    if src.startswith("/dev/"):
+        if os.path.exists(src):
+            return []
+        present = sorted(glob.glob("/dev/ttyACM*") + glob.glob("/dev/ttyUSB*") + glob.glob("/dev/cu.*"))
+        return [f"source={src!r}: no such serial device; devices present: {present or 'none'}"]
+    return None  # not a port: a file path
+
+
+def check_inputs(cfg: DictConfig) -> CalibrateInputs:
+    """The entry point's inputs, checked together before anything is opened or written; raises
+    vil.validate.ConfigError naming each bad key, its value and the valid values."""
+    from vil.config import validate
+    from vil.validate import ConfigError
+
+    validate(cfg, "calibrate")  # unknown keys (a `+second=3` typo), as every entry point does
+    errors: list[str] = []
+
+    rig = _get(cfg, "rig")
+    if rig == "???" or rig is None or isinstance(rig, bool) or not RIG_NAME.fullmatch(str(rig)):
+        errors.append(
+            f"rig={rig!r} is not a plain rig name: valid names are file stems of letters, digits, '_' "
+            f"and '-' (regex {RIG_NAME.pattern}, e.g. my_rig), since it names conf/calibration/<rig>.yaml"
+            + (" (drop the .yaml)" if str(rig).endswith(".yaml") else "")
+        )
+
+    seconds = _get(cfg, "seconds")
+    ok = isinstance(seconds, (int, float)) and not isinstance(seconds, bool) and math.isfinite(seconds)
+    if not ok or not SECONDS_MIN <= seconds <= SECONDS_MAX:
+        errors.append(
+            f"seconds={seconds!r} is out of range: valid values are a number in [{SECONDS_MIN:g}, "
+            f"{SECONDS_MAX:g}] (recording time per trigger state, s)"
+        )
+
+    baud = _get(cfg, "baud")
+    if isinstance(baud, bool) or baud not in STANDARD_BAUDS:
+        errors.append(
+            f"baud={baud!r} is not a standard serial rate: valid choices are {list(STANDARD_BAUDS)} "
+            "(the firmware's rate, 115200 by default)"
+        )
+
+    source = _get(cfg, "source")
+    is_log = False
+    if source == "???" or source is None or isinstance(source, bool) or not str(source).strip():
+        errors.append(f"source={source!r} is required: valid values are {_SOURCES}")
+    else:
+        src = str(source)
+        port = _port_errors(src)
+        if port is None:  # a file path
+            p = Path(src)
+            if p.is_file():
+                is_log = True
+            elif p.exists():
+                errors.append(f"source={src!r} is a directory, not a log file: valid values are {_SOURCES}")
+            else:
+                near = []
+                if p.parent.is_dir():
+                    names = [c.name for c in p.parent.iterdir() if c.is_file()]
+                    near = difflib.get_close_matches(p.name, names, n=3, cutoff=0.6)
+                hint = f"; close matches in {p.parent}/: {near}" if near else ""
+                errors.append(
+                    f"source={src!r}: no such log file, and not a serial port either; valid values are "
+                    f"{_SOURCES}{hint}"
+                )
+        else:
+            errors.extend(port)
+
+    def path(key: str) -> Path | None:
+        v = _get(cfg, key)
+        if v is None:
+            return None
+        p = Path(str(v))
+        if p.is_dir():
+            errors.append(f"{key}={str(v)!r} is a directory: valid values are a file path (or null)")
+        elif p.parent.exists() and not p.parent.is_dir():
+            errors.append(f"{key}={str(v)!r}: its parent {str(p.parent)!r} is not a directory")
+        return p
+
+    out, log_out = path("out"), path("log_out")
+    if log_out is not None and is_log and log_out.resolve() == Path(str(source)).resolve():
+        errors.append(f"log_out={str(log_out)!r} is the source log itself: valid values are another path")
+    if log_out is not None and out is not None and log_out.resolve() == out.resolve():
+        errors.append(f"log_out={str(log_out)!r} and out name the same file: valid values are two paths")
+
+    base = _get(cfg, "base")
+    if errors:
+        lines = "\n".join(f"  - {e}" for e in errors)
+        raise ConfigError(f"invalid configuration for vil.calibrate ({len(errors)} problem(s)):\n{lines}")
+    own = CONF_DIR / "calibration" / f"{rig}.yaml"
+    return CalibrateInputs(
+        rig=str(rig),
+        source=str(source),
+        is_log=is_log,
+        seconds=float(seconds),
+        baud=int(baud),
+        base=str(base or (rig if own.exists() else "sim")),
+        out=out or own,
+        log_out=log_out,
+    )
 
 
 def run_calibrate(cfg: DictConfig) -> Path:
     from vil.hardware.calibrate import calibrate_rig, record_from_serial
     from vil.hardware.calibration import load_calibration
 
-    src = str(cfg.source)
-    own = CONF_DIR / "calibration" / f"{cfg.rig}.yaml"
-    base = replace(load_calibration(str(cfg.base or (cfg.rig if own.exists() else "sim"))), name=str(cfg.rig))
-    if Path(src).is_file():
-        log = src
+    a = check_inputs(cfg)  # before any port is opened or file written
+    base = replace(load_calibration(a.base), name=a.rig)
+    if a.is_log:
+        log = a.source
     else:
-        log_path = Path(cfg.log_out) if cfg.log_out else None
-        log = record_from_serial(src, float(cfg.seconds), int(cfg.baud), log_path=log_path)
+        tmp = None
+        if a.log_out is not None:
+            a.log_out.parent.mkdir(parents=True, exist_ok=True)
+            tmp = a.log_out.with_name(f"{a.log_out.name}.partial-{os.getpid()}")
+        try:
+            log = record_from_serial(a.source, a.seconds, a.baud, log_path=tmp)
+        finally:  # the raw lines are kept even when their parsing fails (or, below, the calibration)
+            if tmp is not None and tmp.exists():
+                os.replace(tmp, a.log_out)
     rig = calibrate_rig(base, log)
-    out = Path(cfg.out) if cfg.out else CONF_DIR / "calibration" / f"{cfg.rig}.yaml"
-    rig.save(out)
+    rig.save(a.out)  # atomic: a temporary file renamed over the old one
     t = rig.trigger
-    print(f"rig {rig.name}: open {t.open_reading:.1f}, closed {t.closed_reading:.1f} -> {out}")
-    return out
+    print(f"rig {rig.name}: open {t.open_reading:.1f}, closed {t.closed_reading:.1f} -> {a.out}")
+    return a.out
 
 
 @hydra.main(config_path="../conf", config_name="calibrate", version_base="1.3")

@@ -21,3 +21,9 @@ marker:
   size: 0.040             # m, the printed black square
   to_tcp_xyz: [0.0, -0.045, 0.160]   # marker frame -> fingertip midpoint (m), from the CAD model
   to_tcp_rpy_deg: [0.0, 0.0, 0.0]
+wrist_camera:             # the gripper's D435i, whose trajectory ORB-SLAM3 writes (camera frame: x right,
+                          # y down, z forward) -> the TCP. Example mount: the optical centre 15 cm behind
+                          # and 6 cm above the fingertip midpoint, pitched 20 deg down towards it. REPLACE
+                          # with your mount's CAD values or a hand-eye calibration.
+  to_tcp_xyz: [0.0, 0.060, 0.150]    # m, the TCP in the camera frame
+  to_tcp_rpy_deg: [-20.0, 0.0, 0.0]  # deg, extrinsic xyz: the TCP axes in the camera frame

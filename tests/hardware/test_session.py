@@ -4,6 +4,7 @@ the wrist camera is a plain frame source, the trigger streams through pyserial's
 
 from __future__ import annotations
 
+import re
 import threading
 import time
 
@@ -17,9 +18,11 @@ from vil.hardware.recorder import write_handheld_dataset
 from vil.hardware.session import record_session, session_to_demo
 from vil.hardware.slam import UsabilityRule, write_tum
 from vil.hardware.tracking import render_marker
+from vil.hardware.trigger_log import read_log
 
 RIG = load_calibration("d435i_rig")
 FACING = Rotation.from_euler("x", 180, degrees=True).as_matrix()
+DRIFT_PPM = 150.0  # the fake trigger's crystal against the host clock
 
 
 def cam_T_tcp(t):
@@ -84,12 +87,38 @@ def test_session_to_demo_to_episode(tmp_path, monkeypatch):
     z = np.load(sess / "session.npz")
     t = z["t_exo"]
     assert len(t) > 20 and (sess / "trigger.log").exists()
+    # the recorder's reader thread stamped every line on receipt: the firmware's 40 Hz grid arrives
+    # complete, each stamp after its sample fell due (receive delays >= 0)
+    log = read_log(sess / "trigger.log")
+    assert np.abs(np.diff(log.device_t) - 1 / 40).max() < 5e-6
+    delay = log.host_t - (t0 + log.device_t - 5.0)
+    assert delay.min() > -1e-3 and delay.max() < 1.0, (delay.min(), delay.max())
+    # Those stamps carry this process's scheduling: under CPU load both the fake firmware (which sends
+    # what fell due on a 5 ms poll) and the reader run late, by 0-5 ms unloaded and tens of ms loaded.
+    # Over a 2.5 s session a few ms at the ends tilts the clock fit by hundreds to thousands of ppm, so
+    # the fit's 500 ppm guard (units / reset check) tripped about 3 runs in 10 under load: the drift of
+    # a 2.5 s recording is simply not observable at that jitter. The clock sync is therefore tested
+    # on deterministic receive times with a known clock: the same device samples, a device crystal
+    # DRIFT_PPM off the host, a 2 ms transport floor with 0.1 ms jitter and 15 % of the lines
+    # delivered 5-40 ms late (a loaded host; the fit's lower envelope is what copes with them), each
+    # drawn per firmware sample number, so the stamps do not depend on which samples were recorded.
+    rng = np.random.default_rng(0)
+    late = rng.random(4000) < 0.15
+    delays = 0.002 + rng.exponential(1e-4, 4000) + late * rng.uniform(0.005, 0.04, 4000)
+    k = np.round((log.device_t - 5.0) * 40).astype(int)
+    host = t0 + (log.device_t - 5.0) * (1 + DRIFT_PPM * 1e-6) + delays[k]
+    lines = [
+        f"{h:.6f},{round(d * 1e6)},{int(r)}" for h, d, r in zip(host, log.device_t, log.raw, strict=True)
+    ]
+    (sess / "trigger.log").write_text("\n".join(lines) + "\n")
     # SLAM of the same motion in a map frame, lost for 0.3 s in the middle (within the 0.5 s rule)
     map_T_cam = np.eye(4)
     map_T_cam[:3, 3] = [1.0, 2.0, 0.5]
     ts = np.arange(t[0], t[-1], 1 / 60)
     keep = np.abs(ts - ts.mean()) > 0.15
-    slam = [map_T_cam @ cam_T_tcp(x - t0) for x in ts[keep]]
+    # ORB-SLAM3's poses are the wrist camera's (the rig's wrist_camera extrinsic from the TCP)
+    wrist_T_tcp = RIG.slam_to_tcp()
+    slam = [map_T_cam @ cam_T_tcp(x - t0) @ np.linalg.inv(wrist_T_tcp) for x in ts[keep]]
     write_tum(tmp_path / "slam.txt", PoseTrajectory3D(poses_se3=slam, timestamps=ts[keep]))
     # SLAM's 0.3 s gap is within the rule. The ArUco track of this rig (4 cm marker, 16 cm lever arm
     # to the TCP) has an RMS residual against SLAM of about 15 mm, right at the default rule's bar
@@ -109,8 +138,19 @@ def test_session_to_demo_to_episode(tmp_path, monkeypatch):
     assert not np.isnan(demo.tcp).any() and np.median(err) < 10
     # the trigger, on its own clock, lands on the frames: open before 1 s, closed after 2 s
     assert demo.gripper[t - t0 < 0.9].min() > 0.95 and demo.gripper[t - t0 > 2.1].max() < 0.05
+    # ... through the fitted clock: its drift is the crystal's, to the fit's precision on these stamps
+    # (<= 23 ppm off for any 90-130-sample window of them); a sign, unit or ignored-drift bug is >= 150 off
+    drift = float(re.search(r"clock drift (-?\d+) ppm", demo.reason).group(1))
+    assert abs(drift - DRIFT_PPM) < 50, demo.reason
     m = write_handheld_dataset(tmp_path / "ds", [demo])
-    assert m["num_episodes"] == 1
+    assert m["num_episodes"] == 1 and m["fps"] == pytest.approx(1 / np.median(np.diff(t)))
+
+
+def test_a_rig_without_the_wrist_camera_extrinsic_is_refused(tmp_path):
+    import dataclasses
+
+    with pytest.raises(ValueError, match="has no wrist_camera entry"):
+        session_to_demo(tmp_path, tmp_path / "slam.txt", dataclasses.replace(RIG, wrist_camera=None))
 
 
 def test_a_dead_trigger_port_is_reported(tmp_path, monkeypatch):

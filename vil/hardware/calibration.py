@@ -4,6 +4,11 @@ The paper's two-point linear calibration: the IR distance sensor's raw reading w
 open and fully closed gives a line; a reading maps to a jaw width on it, clipped to the stroke, and to
 the normalised gripper command (1 = open, 0 = closed, the ALOHA convention). The `sim` entry is the
 simulation's own calibration: its finger positions are what vil.sim uses.
+
+Two rigid extrinsics tie the trackers to the tool centre point (TCP, the fingertip midpoint): the
+marker's (`marker.to_tcp_*`, ArUco sees the marker) and the wrist camera's (`wrist_camera.to_tcp_*`:
+ORB-SLAM3 tracks the wrist camera, so its trajectory is the camera's pose, not the TCP's; the VIL paper
+fuses the two trackers' trajectories of the same gripper, which only agree once both are the TCP's).
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import numpy as np
 __all__ = [
     "CameraIntrinsics",
     "MarkerSpec",
+    "WristCameraSpec",
     "TriggerCalibration",
     "GripperSpec",
     "RigCalibration",
@@ -65,12 +71,38 @@ class MarkerSpec:
             raise ValueError(f"marker size must be > 0 m, got {self.size}")
 
     def to_tcp(self) -> np.ndarray:
-        from scipy.spatial.transform import Rotation
+        return _extrinsic(self.to_tcp_xyz, self.to_tcp_rpy_deg, "marker")
 
-        T = np.eye(4)
-        T[:3, :3] = Rotation.from_euler("xyz", self.to_tcp_rpy_deg, degrees=True).as_matrix()
-        T[:3, 3] = self.to_tcp_xyz
-        return T
+
+def _extrinsic(xyz, rpy_deg, what: str) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    xyz, rpy = np.asarray(xyz, float), np.asarray(rpy_deg, float)
+    if xyz.shape != (3,) or rpy.shape != (3,) or not np.isfinite(np.r_[xyz, rpy]).all():
+        raise ValueError(
+            f"calibration {what}: to_tcp_xyz {xyz.tolist()} and to_tcp_rpy_deg {rpy.tolist()} must be "
+            "3 finite numbers each (m; degrees, extrinsic xyz)"
+        )
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("xyz", rpy, degrees=True).as_matrix()
+    T[:3, 3] = xyz
+    return T
+
+
+@dataclass(frozen=True)
+class WristCameraSpec:
+    """The wrist (SLAM) camera → TCP extrinsic: the TCP's pose in the frame of the poses ORB-SLAM3
+    writes (OpenCV camera frame: x right, y down, z forward), translation (m) and rotation (deg, xyz).
+    map-from-TCP = map-from-camera (SLAM) @ to_tcp()."""
+
+    to_tcp_xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    to_tcp_rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        _extrinsic(self.to_tcp_xyz, self.to_tcp_rpy_deg, "wrist_camera")
+
+    def to_tcp(self) -> np.ndarray:
+        return _extrinsic(self.to_tcp_xyz, self.to_tcp_rpy_deg, "wrist_camera")
 
 
 @dataclass(frozen=True)
@@ -107,7 +139,18 @@ class RigCalibration:
     trigger: TriggerCalibration | None = None
     camera: CameraIntrinsics | None = None
     marker: MarkerSpec | None = None
+    wrist_camera: WristCameraSpec | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+
+    def slam_to_tcp(self) -> np.ndarray:
+        """camera-from-TCP (4x4) for the SLAM trajectory (vil.hardware.slam.fuse's `slam_to_tcp`)."""
+        if self.wrist_camera is None:
+            raise ValueError(
+                f"rig {self.name!r} has no wrist_camera entry: SLAM tracks the wrist camera, and its "
+                "trajectory needs the camera -> TCP extrinsic (wrist_camera: to_tcp_xyz [m], "
+                "to_tcp_rpy_deg [deg]) before it can be fused with the ArUco track of the TCP"
+            )
+        return self.wrist_camera.to_tcp()
 
     # -- the paper's two-point map
     def width(self, reading) -> np.ndarray:
@@ -146,7 +189,7 @@ def _plain(x):
     return float(x) if isinstance(x, np.floating) else x
 
 
-KNOWN = {"name", "gripper", "trigger", "camera", "marker", "extra", "description"}
+KNOWN = {"name", "gripper", "trigger", "camera", "marker", "wrist_camera", "extra", "description"}
 
 
 def load_calibration(cfg: Mapping[str, Any] | str | Path) -> RigCalibration:
@@ -186,5 +229,6 @@ def load_calibration(cfg: Mapping[str, Any] | str | Path) -> RigCalibration:
         trigger=build(TriggerCalibration, "trigger", ("open_reading", "closed_reading")),
         camera=build(CameraIntrinsics, "camera", ("width", "height", "fx", "fy", "cx", "cy")),
         marker=build(MarkerSpec, "marker", ("size",)),
+        wrist_camera=build(WristCameraSpec, "wrist_camera", ("to_tcp_xyz", "to_tcp_rpy_deg")),
         extra=dict(cfg.get("extra") or {}),
     )

@@ -1,12 +1,22 @@
 """Deployment: the `Robot` interface and the paper's real-world control loop.
 
-Loop (the VIL paper's real-world protocol): every `query_period` (0.5 s) take an observation, predict a
-chunk of `chunk` (30) relative end-effector actions, and execute the first `execute` (20) of them
-by timestamp: action i is due at t_query + i * action_dt, so actions whose time has already passed
-while the policy was thinking are skipped rather than executed late. Relative actions become
-absolute with the pose at the query (T_query A_i); gripper widths go through the rig's speed limit
-(vil.hardware.actions.limit_speed) before they reach the gripper. Every query's latency and every
-skipped action is recorded.
+Loop (the VIL paper's real-world protocol: query the policy every 0.5 s, predict a chunk of 30
+relative end-effector actions, execute the first 20 "following their timestamps"): every `query_period` take an observation, predict a chunk of `chunk` actions and execute
+the first `execute` of them by timestamp. Relative actions become absolute with the pose at the query
+(T_query A_i); gripper widths go through the rig's speed limit (vil.hardware.actions.limit_speed)
+before they reach the gripper. Every query's latency and every skipped action is recorded.
+
+Timing rule. An action's timestamp is the data's: action i of a chunk is the pose of frame t+1+i of
+the demonstration (vil.hardware.recorder: /action[t] = pose(T_{t+1})), so it is due at
+t_query + (i + 1) / fps, with `fps` the frame rate of the policy's training data (`dataset_fps`: the
+handheld manifest's `fps`, 30 Hz for the RealSense recordings; 1 / `dt` for simulated episodes).
+Actions whose time has already passed while the policy was thinking are skipped, never executed late.
+The executed actions fill the query period exactly: execute = query_period x fps (15 at 30 Hz and
+0.5 s), so the last executed action is due when the next query is taken, and the arm moves at the
+demonstrated speed without pauses or overlap. The paper's pair (0.5 s, 20) fits only 40 Hz data;
+at 30 Hz executing 20 in 0.5 s (the former 25 ms period) would move the arm 1.33x faster than the
+demonstrations, and executing 20 at their timestamps would run 0.17 s into the next query's chunk.
+`LoopConfig` refuses any other combination and names the values that fit.
 
 `MujocoRobot` drives one arm of the ALOHA end-effector scene (mocap pose control, no IK) as the
 test double behind the same interface a real driver (e.g. a JAKA arm + Robotiq 2F-85 over their
@@ -18,6 +28,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -25,7 +36,16 @@ import numpy as np
 from vil.hardware.actions import limit_speed, vec_to_pose
 from vil.hardware.calibration import RigCalibration, load_calibration
 
-__all__ = ["Robot", "Observation", "MujocoRobot", "LoopConfig", "run_loop", "policy_fn_from_run"]
+__all__ = [
+    "Robot",
+    "Observation",
+    "MujocoRobot",
+    "LoopConfig",
+    "run_loop",
+    "policy_fn_from_run",
+    "dataset_fps",
+    "run_fps",
+]
 
 
 @dataclass
@@ -107,34 +127,139 @@ class MujocoRobot:
         self.env.close()
 
 
+def _num(x, name: str, valid: str) -> float:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise ValueError(f"LoopConfig.{name} = {x!r} is not a number; valid: {valid}") from None
+    if not np.isfinite(v) or v <= 0:
+        raise ValueError(f"LoopConfig.{name} = {x!r}; valid: {valid}")
+    return v
+
+
 @dataclass(frozen=True)
 class LoopConfig:
+    """The loop's timing; see the module docstring for the rule. `fps` is the frame rate of the policy's
+    training demonstrations (`dataset_fps`, `run_fps`); it has no default because no rate is right for
+    every dataset. `execute` defaults to the count that fills the query period (query_period x fps)."""
+
+    fps: float
     query_period: float = 0.5
     chunk: int = 30
-    execute: int = 20
+    execute: int | None = None
     duration: float = 10.0
+
+    def __post_init__(self):
+        fps = _num(self.fps, "fps", "> 0 Hz, the frame rate of the policy's training data (dataset_fps)")
+        qp = _num(self.query_period, "query_period", "> 0 s")
+        _num(self.duration, "duration", "> 0 s")
+        if not isinstance(self.chunk, (int, np.integer)) or self.chunk < 1:
+            raise ValueError(
+                f"LoopConfig.chunk = {self.chunk!r}; valid: an integer >= 1 (the policy's chunk)"
+            )
+        if self.execute is not None and (not isinstance(self.execute, (int, np.integer)) or self.execute < 1):
+            raise ValueError(f"LoopConfig.execute = {self.execute!r}; valid: an integer >= 1, or None")
+        if self.execute is not None and self.execute > self.chunk:
+            raise ValueError(
+                f"execute ({self.execute}) must not exceed the chunk ({self.chunk}); valid: 1..{self.chunk}"
+            )
+        n = qp * fps  # actions due within one query period
+        k = round(n)
+        if abs(n - k) > 1e-6 * max(1.0, n) or k < 1:
+            lo, hi = max(1, int(np.floor(n))), int(np.ceil(n))
+            raise ValueError(
+                f"query_period {qp} s is not a whole number of action periods at {fps:g} fps (1/{fps:g} s "
+                f"each): it holds {n:.3f} actions; valid query periods are k/{fps:g} s, e.g. "
+                f"{lo / fps:.4f} s ({lo} actions) or {hi / fps:.4f} s ({hi})"
+            )
+        if k > self.chunk:
+            raise ValueError(
+                f"query_period {qp} s holds {k} actions at {fps:g} fps but a chunk has only {self.chunk}; "
+                f"valid: query_period <= {self.chunk / fps:.4f} s (chunk / fps)"
+            )
+        if self.execute is not None and self.execute != k:
+            raise ValueError(
+                f"execute {self.execute} actions at {fps:g} fps take {self.execute / fps:.4f} s, but the "
+                f"query period is {qp} s: the executed actions must fill the query period exactly "
+                f"(execute = query_period x fps = {k}; fewer would pause the arm, more would overlap the "
+                f"next query); valid: execute = {k}, or query_period = {self.execute / fps:.4f} s"
+            )
+        object.__setattr__(self, "fps", fps)
+        object.__setattr__(self, "query_period", qp)
+        object.__setattr__(self, "execute", k)
 
     @property
     def action_dt(self) -> float:
-        return self.query_period / self.execute
+        """The demonstrations' frame period: the spacing of the executed actions (s)."""
+        return 1.0 / self.fps
+
+
+def dataset_fps(root: str | Path) -> float:
+    """Frame rate (Hz) of a dataset: the manifest's `fps` (handheld data, vil.hardware.recorder), else
+    1 / the first episode's `dt` attribute (simulated episodes, vil.data.collect), else 1 / the median
+    interval of its `frame_times` attribute (handheld episodes written before the manifest kept it)."""
+    import json
+
+    from vil.data.episode import EpisodeReader
+
+    root = Path(root)
+    mpath = root / "manifest.json"
+    if not mpath.is_file():
+        raise FileNotFoundError(
+            f"{root}: no manifest.json, so the training data's frame rate is unknown; pass the rate the "
+            "demonstrations were recorded at as LoopConfig(fps=...)"
+        )
+    m = json.loads(mpath.read_text())
+    if m.get("fps") is not None:
+        return _num(m["fps"], "fps", f"> 0 Hz (from {mpath})")
+    eps = m.get("episodes") or []
+    if not eps:
+        raise ValueError(f"{mpath}: no fps and no episodes to read a frame rate from")
+    with EpisodeReader(root / eps[0]["file"]) as r:
+        attrs = dict(r.attrs)
+    if attrs.get("dt") is not None:
+        return 1.0 / _num(attrs["dt"], "fps", f"> 0 Hz (from the dt of {eps[0]['file']})")
+    if attrs.get("frame_times") is not None:
+        from vil.hardware.recorder import frame_rate
+
+        return frame_rate(np.asarray(attrs["frame_times"], float))
+    raise ValueError(
+        f"{root}: neither the manifest (fps) nor {eps[0]['file']} (dt, frame_times) gives a frame rate; "
+        "pass it as LoopConfig(fps=...)"
+    )
+
+
+def run_fps(run_dir: str | Path) -> float:
+    """Frame rate of the data a vil.train run was trained on (its config.yaml's dataset.dir)."""
+    from omegaconf import OmegaConf
+
+    f = Path(run_dir) / "config.yaml"
+    if not f.is_file():
+        raise FileNotFoundError(f"{run_dir}: no config.yaml (is this a vil.train run folder?)")
+    d = (OmegaConf.to_container(OmegaConf.load(f)) or {}).get("dataset") or {}
+    if not d.get("dir"):
+        raise ValueError(f"{f}: no dataset.dir, so the training data's frame rate is unknown")
+    return dataset_fps(d["dir"])
 
 
 @dataclass
 class LoopLog:
     queries: list[dict[str, Any]] = field(default_factory=list)
-    commands: list[tuple[float, np.ndarray, float]] = field(default_factory=list)  # (t, pose, width)
+    commands: list[tuple[float, np.ndarray, float]] = field(default_factory=list)  # (due t, pose, width)
+    sent_at: list[float] = field(default_factory=list)  # robot.now() when each command went out
     skipped: int = 0
 
 
 def run_loop(
     robot: Robot,
     policy: Callable[[Observation], np.ndarray],
-    cfg: LoopConfig = LoopConfig(),
+    cfg: LoopConfig,
     rig: RigCalibration | None = None,
 ) -> LoopLog:
-    """policy(obs) → (chunk, 10) relative actions (xyz + 6-D rotation + normalised gripper)."""
-    if cfg.execute > cfg.chunk:
-        raise ValueError(f"execute ({cfg.execute}) must not exceed the chunk ({cfg.chunk})")
+    """policy(obs) → (chunk, 10) relative actions (xyz + 6-D rotation + normalised gripper); `cfg`
+    carries the training data's frame rate (e.g. LoopConfig(fps=run_fps(run_dir)))."""
+    if not isinstance(cfg, LoopConfig):
+        raise TypeError(f"cfg must be a LoopConfig (with the data's fps), got {type(cfg).__name__}")
     rig = rig or getattr(robot, "rig", None) or load_calibration("sim")
     log = LoopLog()
     t_end = robot.now() + cfg.duration
@@ -155,7 +280,7 @@ def run_loop(
         done = robot.now()  # on a real robot time has moved on during inference
         n_skip = 0
         for i in range(cfg.execute):
-            due = t_q + i * cfg.action_dt
+            due = t_q + (i + 1) * cfg.action_dt  # action i is the pose of frame t+1+i
             if due < done - 1e-9:
                 n_skip += 1
                 continue
@@ -164,6 +289,7 @@ def run_loop(
             robot.command_gripper(widths[i])
             width = widths[i]
             log.commands.append((due, poses[i], float(widths[i])))
+            log.sent_at.append(robot.now())
         log.skipped += n_skip
         log.queries.append(
             {"t": t_q, "latency_s": latency, "skipped": n_skip, "pose": obs.ee_pose, "chunk": rel}
@@ -180,7 +306,8 @@ def policy_fn_from_run(
 ) -> Callable[[Observation], np.ndarray]:
     """A trained handheld run (vil.train on data=handheld) as the loop's policy function; `rig` gives
     the stroke that normalises the measured jaw width into the policy's gripper state. The policy file
-    is read without unpickling code unless `trust_pickle` (vil.train.load_policy)."""
+    is read without unpickling code unless `trust_pickle` (vil.train.load_policy). Run it with the
+    rate of the run's training data: run_loop(robot, fn, LoopConfig(fps=run_fps(run_dir)))."""
     import torch
 
     from vil.train import load_policy

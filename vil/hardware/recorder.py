@@ -11,6 +11,12 @@ episode declares its spec so that `vil.train` needs no code for it:
           relative actions) and serves only the gripper as proprioception (`serve_state`), so nothing
           depends on where the map's origin is.
 
+The frame rate is part of the data: the manifest and dataset.json record `fps` (1 / the median frame
+interval of the demonstrations, 30 Hz for the RealSense streams), which the deployment loop takes as
+its action period (vil.hardware.deploy: actions are executed "following their timestamps", the VIL
+paper's real-world protocol); demonstrations whose rates differ by more than `FPS_TOLERANCE` are
+refused, since one policy's action period must fit them all.
+
 Sources: `RealSenseCamera` (pyrealsense2, the optional `realsense` extra) and the trigger's serial
 stream (`vil.hardware.calibrate.record_from_serial` / trigger_log) on the host clock.
 """
@@ -29,7 +35,16 @@ import numpy as np
 from vil.data.episode import write_episode
 from vil.hardware.actions import pose_to_vec
 
-__all__ = ["HANDHELD_SPEC", "Demo", "write_handheld_dataset", "RealSenseCamera"]
+__all__ = [
+    "HANDHELD_SPEC",
+    "Demo",
+    "write_handheld_dataset",
+    "RealSenseCamera",
+    "frame_rate",
+    "FPS_TOLERANCE",
+]
+
+FPS_TOLERANCE = 0.05  # relative spread of the demonstrations' frame rates accepted in one dataset
 
 HANDHELD_SPEC = {
     "kind": "ee_pose_rot6d_gripper",
@@ -67,12 +82,32 @@ def _episode_arrays(d: Demo) -> tuple[np.ndarray, np.ndarray]:
     return state, action
 
 
+def frame_rate(t: np.ndarray) -> float:
+    """Frames per second of one stream of host times: 1 / the median interval (robust to a late frame)."""
+    t = np.asarray(t, float)
+    if len(t) < 2 or np.any(np.diff(t) <= 0):
+        raise ValueError(f"a frame rate needs >= 2 strictly increasing frame times, got {len(t)} frames")
+    return float(1.0 / np.median(np.diff(t)))
+
+
 def write_handheld_dataset(
     root: str | Path, demos: Sequence[Demo], name: str = "handheld", rig: str = "?"
 ) -> dict[str, Any]:
     """Usable demonstrations → episode_<i>.hdf5 + manifest.json + dataset.json (atomic writes)."""
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
+    good = [d for d in demos if d.usable]
+    if not good:
+        raise ValueError(f"no usable demonstration among {len(demos)}: {[d.reason for d in demos][:3]}")
+    rates = [frame_rate(d.t) for d in good]  # checked before anything is written
+    fps = float(np.median(rates))
+    off = [(i, round(r, 2)) for i, r in enumerate(rates) if abs(r / fps - 1) > FPS_TOLERANCE]
+    if off:
+        raise ValueError(
+            f"demonstrations recorded at different frame rates: usable demos (index, fps) {off[:5]} differ "
+            f"from the median {fps:.2f} fps by more than {FPS_TOLERANCE:.0%}; one dataset must share one "
+            "rate (the deployment loop executes its actions at 1/fps), so record them at the same rate"
+        )
     episodes, skipped = [], []
     for d in demos:
         if not d.usable:
@@ -88,15 +123,14 @@ def write_handheld_dataset(
                    "frame_times": d.t, "complete": True},
         )  # fmt: skip
         episodes.append(
-            {"index": i, "seed": i, "success": True, "max_reward": 0, "file": f.name, "frames": len(d.t)}
-        )
-    if not episodes:
-        raise ValueError(f"no usable demonstration among {len(demos)}: {skipped[:3]}")
-    manifest = {"task": name, "num_episodes": len(episodes), "source": "handheld", "rig": rig,
+            {"index": i, "seed": i, "success": True, "max_reward": 0, "file": f.name, "frames": len(d.t),
+             "fps": rates[i]}
+        )  # fmt: skip
+    manifest = {"task": name, "num_episodes": len(episodes), "source": "handheld", "rig": rig, "fps": fps,
                 "action_spec": HANDHELD_SPEC, "episodes": episodes, "skipped": skipped}  # fmt: skip
     for fname, obj in (
         ("manifest.json", manifest),
-        ("dataset.json", {"source": "handheld", "name": name, "rig": rig}),
+        ("dataset.json", {"source": "handheld", "name": name, "rig": rig, "fps": fps}),
     ):
         tmp = root / f"{fname}.partial-{os.getpid()}"
         tmp.write_text(json.dumps(obj, indent=1))

@@ -4,7 +4,8 @@
 on the rig) and the trigger's serial stream (a thread host-stamps each line) for `duration` seconds
 and saves them (`session.npz` + `trigger.log`, written atomically). `session_to_demo` turns a saved
 session plus ORB-SLAM3's TUM trajectory of that session into a `Demo`: ArUco track of the exocentric
-camera, SLAM + ArUco fusion and its verdict, the trigger's clock fitted to the host clock and its
+camera, SLAM + ArUco fusion and its verdict (SLAM's wrist-camera poses moved to the TCP with the
+rig's `wrist_camera` extrinsic first), the trigger's clock fitted to the host clock and its
 jaw width interpolated to the frames.
 """
 
@@ -95,11 +96,12 @@ def session_to_demo(
     max_trigger_gap: float = 0.1,
 ) -> Demo:
     rule = rule or UsabilityRule()
+    slam_to_tcp = rig.slam_to_tcp()  # before any file is read: a rig without it fails at once
     d = Path(session_dir)
     z = np.load(d / "session.npz")
     t = z[f"t_{exo}"]
     aruco = track(rig, t, z[f"images_{exo}"])
-    fused = fuse(read_tum(slam_tum), aruco, rule)
+    fused = fuse(read_tum(slam_tum), aruco, rule, slam_to_tcp=slam_to_tcp)
     log = read_log(d / "trigger.log")
     clock = fit_clock(log.device_t, log.host_t)
     width, ok = to_frames(clock.to_host(log.device_t), rig.command(log.raw), t, max_gap=max_trigger_gap)

@@ -1,8 +1,13 @@
 """SLAM trajectories (ORB-SLAM3's TUM output) fused with the exocentric ArUco track.
 
 ORB-SLAM3 tracks the gripper's wrist camera in its own map frame and loses tracking in stretches
-(close to surfaces, fast motion): those stretches are simply absent from its TUM file. The ArUco
-track sees the same tool centre from the exocentric camera whenever the marker is visible. `fuse`
+(close to surfaces, fast motion): those stretches are simply absent from its TUM file. Its poses are
+the *camera's* (map-from-camera); the ArUco track is the tool centre point's (TCP, through the
+marker's calibrated offset). `fuse` first moves the SLAM poses to the TCP with the rig's camera → TCP
+extrinsic (`slam_to_tcp`, `RigCalibration.slam_to_tcp()`, conf/calibration/<rig>.yaml `wrist_camera`):
+map-from-TCP = map-from-camera @ camera-from-TCP. Without it the two trackers follow different points
+of the gripper (15 cm apart on the example rig), the alignment residual grows with every rotation of
+the gripper, and the fused trajectory switches between the camera and the TCP at each gap. It then
 estimates the rigid map ← camera transform on the samples both have (Umeyama, no scale: both are
 metric), fills SLAM's gaps with transformed ArUco poses, and gives each demonstration a verdict by a
 fixed rule (`UsabilityRule`): usable iff the longest stretch without any pose is at most `max_gap_s`.
@@ -23,7 +28,7 @@ from evo.tools import file_interface
 
 from vil.hardware.tracking import MarkerTrack
 
-__all__ = ["read_tum", "write_tum", "UsabilityRule", "Fused", "fuse", "longest_gap"]
+__all__ = ["read_tum", "write_tum", "UsabilityRule", "Fused", "fuse", "longest_gap", "check_rigid"]
 
 
 def read_tum(path: str | Path) -> PoseTrajectory3D:
@@ -78,16 +83,38 @@ def _nearest(src_t: np.ndarray, t: np.ndarray, max_dt: float) -> tuple[np.ndarra
     return k, np.abs(src_t[k] - t) <= max_dt
 
 
+def check_rigid(T, what: str) -> np.ndarray:
+    """T as a (4, 4) float rigid transform (rotation orthonormal with det +1, last row 0 0 0 1)."""
+    T = np.asarray(T, float)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise ValueError(f"{what} must be a finite 4x4 rigid transform, got shape {T.shape}: {T.tolist()}")
+    R = T[:3, :3]
+    err = np.abs(R.T @ R - np.eye(3)).max()
+    if err > 1e-6 or np.linalg.det(R) < 0 or np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-9:
+        raise ValueError(
+            f"{what} is not a rigid transform (|R^T R - I| = {err:.2g}, det R = {np.linalg.det(R):.3f}, "
+            f"last row {T[3].tolist()}); valid: a rotation (orthonormal, det +1) and last row [0, 0, 0, 1]"
+        )
+    return T
+
+
 def fuse(
     slam: PoseTrajectory3D,
     aruco: MarkerTrack,
     rule: UsabilityRule = UsabilityRule(),
     max_dt: float = 1 / 60,
+    *,
+    slam_to_tcp: np.ndarray,
 ) -> Fused:
-    """Fused map-from-TCP poses at the ArUco track's frame times, and the demo's verdict."""
+    """Fused map-from-TCP poses at the ArUco track's frame times, and the demo's verdict.
+
+    slam: ORB-SLAM3's map-from-camera trajectory. slam_to_tcp: camera-from-TCP (4x4), the rig's
+    `RigCalibration.slam_to_tcp()`; required, so that no caller fuses a camera track with a TCP track
+    by omission (np.eye(4) states that the SLAM poses already are the TCP's)."""
+    cam_T_tcp = check_rigid(slam_to_tcp, "slam_to_tcp (camera-from-TCP)")
     t = aruco.t
     k, have_slam = _nearest(np.asarray(slam.timestamps), t, max_dt)
-    slam_T = np.asarray(slam.poses_se3)[k]
+    slam_T = np.asarray(slam.poses_se3)[k] @ cam_T_tcp  # map-from-camera → map-from-TCP
     both = have_slam & aruco.valid
     gap_slam = longest_gap(have_slam, t)
     out = np.full((len(t), 4, 4), np.nan)
@@ -123,5 +150,6 @@ def fuse(
     else:
         usable, reason = True, f"longest gap {gap:.2f} s, residual {rmse:.1f} mm"
     return Fused(
-        t, out, src, map_T_cam, int(both.sum()), rmse, gap, gap_slam, usable, usable_slam_only, reason
-    )
+        t, out, src, map_T_cam, int(both.sum()), rmse, gap, gap_slam, usable, usable_slam_only, reason,
+        {"slam_to_tcp": cam_T_tcp},
+    )  # fmt: skip
