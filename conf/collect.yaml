@@ -10,6 +10,8 @@ defaults:
   - preset: quick
   - override hydra/job_logging: disabled
 
+verbose: false          # true: libraries' INFO lines (Lightning, torch, ...) and deprecation notes on the console
+
 hydra:
   job:
     chdir: false

@@ -41,6 +41,7 @@ device: null             # where the policy runs: null = cuda when available, el
 exact: false             # workers > 0: query one row at a time, bit-identical to workers=0 (batched kernels
                          # differ from batch-1 ones in the last bits; outcomes agree either way)
 threads: 2
+verbose: false          # true: libraries' INFO lines (Lightning, torch, ...) and deprecation notes on the console
 progress: true
 
 hydra:

@@ -12,6 +12,7 @@ defaults:
 backbone: ${oc.select:trunk.backbone,resnet18}
 seed: ${oc.select:trunk.seed,0}
 threads: 2
+verbose: false          # true: libraries' INFO lines (Lightning, torch, ...) and deprecation notes on the console
 progress: true
 overwrite: false
 out: ${oc.select:pretrain_weights,${paths.output_dir}/pretrain/${backbone}_xview_s${seed}.pt}

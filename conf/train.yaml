@@ -25,6 +25,7 @@ seed: 0
 # weight enums; needs them downloaded), or a folder holding <backbone name>.pth files.
 weights: null
 threads: 2              # torch threads per job; sweep jobs x threads <= cores
+verbose: false          # true: libraries' INFO lines (Lightning, torch, ...) and deprecation notes on the console
 resume: true            # an existing run folder continues from its last checkpoint
 freeze_backbones: null  # null: each experiment's own choice; true: a preset freezes all (says so in outputs)
 run_dir: ${paths.output_dir}/train/${experiment_name}${mechanism.tag}/${task.name}/seed${seed}

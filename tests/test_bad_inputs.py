@@ -90,6 +90,25 @@ CASES = [
         ["data.train_split=1.5 is out of range", "a number in (0, 1]"],
     ),
     (
+        "garbage-weights-file",
+        "train",
+        "garbage",
+        ["experiment=vil", "encoder.egocentric.weights={root}/garbage.pth"],
+        [
+            "encoder.egocentric.weights=",
+            "backbone 'resnet18'",
+            "garbage.pth is not a state dict",
+            ".safetensors",
+        ],
+    ),
+    (
+        "pickle-payload-weights-file",
+        "train",
+        "payload",
+        ["experiment=vil", "encoder.egocentric.weights={root}/payload.pth"],
+        ["encoder.egocentric.weights=", "payload.pth is not a state dict", "no pickled code"],
+    ),
+    (
         "batch-size-range",
         "train",
         None,
@@ -108,6 +127,17 @@ def test_bad_input_fails_clearly_and_changes_nothing(
     root = copy_smoke_root(smoke_data_root, tmp_path / "root")
     if setup == "nan":
         plant_nan(root / DATASET / "episode_1.hdf5")
+    elif setup == "garbage":
+        (root / "garbage.pth").write_bytes(os.urandom(4096))
+    elif setup == "payload":  # a pickle that would write a file when unpickled
+        import pickle
+
+        class Payload:
+            def __reduce__(self):
+                return (Path.write_text, (tmp_path / "PWNED", "code ran"))
+
+        (root / "payload.pth").write_bytes(pickle.dumps({"conv1.weight": Payload()}))
+    overrides = [o.replace("{root}", str(root)) for o in overrides]
     run_dir = tmp_path / "run"
     run_dir.mkdir()
     (run_dir / "notes.txt").write_text("a run folder that must survive\n")
@@ -127,6 +157,20 @@ def test_bad_input_fails_clearly_and_changes_nothing(
     assert p.returncode != 0, out
     for s in expected:
         assert s in out, f"{s!r} not in:\n{out}"
-    assert tree_hash(root) == data_before  # the dataset: nothing lost, changed or added
-    run_after = tree_hash(run_dir)
+    assert not (tmp_path / "PWNED").exists()  # no code from a file ran
+    data_after, run_after = tree_hash(root), tree_hash(run_dir)
+    assert data_after == data_before  # the dataset: nothing lost, changed or added
     assert {k: run_after.get(k) for k in run_before} == run_before  # the run folder: nothing lost or changed
+    if os.environ.get("VIL_BAD_INPUT_REPORT"):  # the closing note's table: python -m tests.bad_input_table
+        import json
+
+        err = [ln for ln in out.strip().splitlines() if ln.strip()][-1]
+        rec = {"command": f"python -m vil.{entry} " + " ".join(overrides), "rc": p.returncode, "error": err,
+               "data_hash": _digest(data_before), "data_hash_after": _digest(data_after),
+               "run_hash": _digest(run_before), "run_hash_after": _digest(run_after)}  # fmt: skip
+        with open(os.environ["VIL_BAD_INPUT_REPORT"], "a") as f:
+            f.write(json.dumps(rec) + "\n")
+
+
+def _digest(tree: dict[str, str]) -> str:
+    return hashlib.sha256("".join(f"{k}:{v}" for k, v in sorted(tree.items())).encode()).hexdigest()[:12]

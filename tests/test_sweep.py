@@ -180,6 +180,9 @@ def test_cell_names_hold_swept_keys_only_and_a_changed_budget_is_retrained(sweep
 
     p = _cli(*base, "trainer.max_steps=6", "seed=0", root=sweep_root)
     assert "done before" not in p.stdout
+    console = (p.stdout + p.stderr).strip().splitlines()  # quiet: Hydra's launch lines, one per cell, table
+    assert "GPU available" not in p.stdout + p.stderr and len(console) <= 5, console
+    assert any(ln.startswith("[job 1/1] cell experiment=act_ego_only,seed=0") for ln in console), console
     again = json.loads((cell / "result.json").read_text())
     assert again["max_steps"] == 6 and again["attempts"] == 1 and again["recipe"] != first["recipe"]
     (old,) = (sweep / "_superseded").glob(f"{names[0]}@*/result.json")

@@ -197,3 +197,27 @@ def test_rows_never_mix_training_recipes(tmp_path):
     assert row["seeds"] == [0, 1, 2] and row["mean"] == pytest.approx(90.0)
     assert "dp transfer_cube seed 0 (2000 steps)" in t["caption"]
     assert json.loads((tmp_path / "out" / "table1.json").read_text())["other_recipe"][0]["max_steps"] == 2000
+
+
+def test_zero_bars_stay_visible_and_smoke_tables_say_plumbing_only(tmp_path):
+    """A 0 % cell is drawn (a hatched stub), unlike a missing one; a smoke table says what it is."""
+    import matplotlib.image as mpimg
+    import numpy as np
+
+    from vil.plots import plot_table
+
+    def blue_pixels(mean):
+        row = {"task": "transfer_cube", "method": "act", "view": "same", "paper": None, "std": None}
+        row.update({"mean": mean, "status": "ok"} if mean is not None else {"status": "missing"})
+        plot_table([row], ["act"], ["same"], ["transfer_cube"], tmp_path / "t.png")
+        img = mpimg.imread(tmp_path / "t.png")[..., :3]
+        return int((np.abs(img - np.array([0.122, 0.467, 0.706])).max(-1) < 0.05).sum())
+
+    legend_only = blue_pixels(None)
+    assert blue_pixels(0.0) > legend_only + 50  # the stub is there
+    _cell(tmp_path / "s", "act", "transfer_cube", 0, [0.0, 0.0, 0.0])
+    f = next((tmp_path / "s").glob("*/result.json"))
+    f.write_text(f.read_text().replace('"preset": "quick"', '"preset": "smoke"'))
+    t = build_table(tmp_path / "s")
+    assert t["caption"].startswith("SMOKE PRESET: these numbers test the plumbing only")
+    assert "plumbing only" in (tmp_path / "s" / "table1.md").read_text().split("## ")[0]

@@ -157,3 +157,17 @@ def test_cell_dirname_keeps_swept_and_identity_keys_only():
     # a constant experiment still names the cell (two methods never share a folder)
     assert cell_dirname(task, ["seed"], exclude=[]) == "experiment=act,seed=1,task=transfer_cube"
     assert swept_keys([], {"mechanism": "none,augment", "task": "transfer_cube"}) == ["mechanism"]
+
+
+def test_verbose_switch_sets_library_log_levels():
+    import logging
+
+    from vil.config import set_verbosity
+
+    try:
+        set_verbosity(False)
+        assert logging.getLogger("lightning.pytorch").getEffectiveLevel() == logging.WARNING
+        set_verbosity(True)
+        assert logging.getLogger("lightning.pytorch").getEffectiveLevel() == logging.INFO
+    finally:
+        set_verbosity(False)

@@ -27,10 +27,47 @@ def ensure_render_backend() -> None:
 
 
 def validate(cfg: DictConfig, entry: str) -> None:
-    """Start-up checks of a composed config (vil.validate.validate): ranges, unknown keys, cameras."""
+    """Start-up of an entry point: the console's verbosity (`verbose`), then the checks of the composed
+    config (vil.validate.validate: ranges, unknown keys, cameras)."""
     from vil.validate import validate as _validate
 
+    set_verbosity(bool(cfg.get("verbose", False)), lightning=entry in ("train", "eval", "pretrain"))
     _validate(cfg, entry)
+
+
+# libraries whose INFO lines (Lightning's "GPU available", tips, checkpoint notes, printed twice under
+# Hydra's logging) are chatter for a user of vil; vil's own INFO lines are in its metrics files
+CHATTY_LOGGERS = ("lightning", "lightning.pytorch", "lightning.fabric", "pytorch_lightning",
+                  "lightning_fabric", "torch", "timm", "matplotlib", "PIL", "h5py", "vil")  # fmt: skip
+
+
+def set_verbosity(verbose: bool, lightning: bool = True) -> None:
+    """verbose=false (the default): libraries log at WARNING and their deprecation notes are hidden;
+    verbose=true: everything at INFO, every warning shown. `lightning`: import Lightning first (its
+    import sets its loggers to INFO, which would undo a level set before it)."""
+    import logging
+    import warnings
+
+    if lightning:
+        try:
+            import lightning.pytorch  # noqa: F401
+        except ImportError:  # pragma: no cover
+            pass
+
+    level = logging.INFO if verbose else logging.WARNING
+    for name in CHATTY_LOGGERS:
+        logging.getLogger(name).setLevel(level)
+    if verbose:
+        return
+    for module in ("lightning", "pytorch_lightning", "torch", "timm"):
+        for category in (DeprecationWarning, FutureWarning):
+            warnings.filterwarnings("ignore", category=category, module=module)
+    try:
+        from lightning.fabric.utilities.warnings import PossibleUserWarning
+
+        warnings.filterwarnings("ignore", category=PossibleUserWarning)
+    except ImportError:  # pragma: no cover
+        pass
 
 
 # --- sweep cell folders -------------------------------------------------------------------------
@@ -97,6 +134,36 @@ class SweptKeys(_Callback):
         hc = config.hydra
         params = OmegaConf.to_container(hc.sweeper.params) if hc.sweeper.get("params") else {}
         os.environ[SWEPT_ENV] = ",".join(swept_keys(list(hc.overrides.task), params))
+        os.environ[JOBS_ENV] = str(sweep_size(list(hc.overrides.task), params))
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
         os.environ.pop(SWEPT_ENV, None)
+        os.environ.pop(JOBS_ENV, None)
+
+
+JOBS_ENV = "VIL_SWEEP_JOBS"
+
+
+def sweep_size(task_overrides: list[str], sweeper_params: dict[str, Any] | None) -> int:
+    """How many jobs the basic sweeper makes: the product of the swept value counts (a command-line
+    sweep of a key replaces the sweeper's params for it)."""
+    lines = [f"{k}={v}" for k, v in (sweeper_params or {}).items()] + list(task_overrides)
+    counts: dict[str, int] = {}
+    for o in _parse(lines):
+        counts[o.key_or_group] = len(list(o.sweep_string_iterator())) if o.is_sweep_override() else 1
+    n = 1
+    for c in counts.values():
+        n *= c
+    return n
+
+
+def job_progress() -> str:
+    """`[job 3/24]` inside a multirun job (Hydra's job number; the count from SweptKeys), else ''."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        num = int(HydraConfig.get().job.num)
+    except (ValueError, TypeError, AttributeError):
+        return ""
+    total = os.environ.get(JOBS_ENV)
+    return f"[job {num + 1}/{total}] " if total else f"[job {num + 1}] "

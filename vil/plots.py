@@ -82,7 +82,8 @@ def plot_table(
     caption: str = "",
 ) -> None:
     """Grouped bars per task: x = view, one bar per method (ours, mean over seeds, with the seed
-    std as error bar) and the paper's value as a black tick on each bar."""
+    std as error bar) and the paper's value as a black tick on each bar. A 0 % bar is drawn as a
+    hatched stub labelled 0, and a cell without a value says why (n/a, missing, failed)."""
     plt = _plt()
     import numpy as np
 
@@ -105,6 +106,11 @@ def plot_table(
                         yerr=r.get("std") or 0,
                         capsize=2,
                     )
+                    if r["mean"] < 1.5:  # a 0 % bar has no height: a coloured stub and a label show it
+                        ax.bar(x, 1.5, width, color=cmap(j), hatch="//", edgecolor="white", lw=0)
+                        ax.text(x, 2.0, f"{r['mean']:.0f}", ha="center", va="bottom", fontsize=6)
+                elif r.get("status") not in (None, "ok"):  # n/a, missing, failed: said, not left blank
+                    ax.text(x, 2.0, str(r["status"]), ha="center", va="bottom", fontsize=5, rotation=90)
                 if r.get("paper") is not None:
                     ax.plot([x - width / 2, x + width / 2], [r["paper"]] * 2, color="black", lw=1.5)
         ax.set_xticks(np.arange(len(views)), views)
@@ -120,5 +126,9 @@ def plot_table(
     fig.legend(handles=handles, loc="upper center", ncol=len(handles), fontsize=8, bbox_to_anchor=(0.5, 1.04))
     if caption:
         fig.text(0.5, -0.02, caption, ha="center", va="top", fontsize=7, wrap=True)
+    if caption.startswith("SMOKE PRESET"):
+        for ax in axes[0]:
+            ax.text(0.5, 0.5, "smoke: plumbing only", transform=ax.transAxes, ha="center", va="center",
+                    fontsize=16, color="red", alpha=0.35, rotation=20)  # fmt: skip
     _save(fig, path)
     plt.close(fig)

@@ -35,6 +35,7 @@ __all__ = [
     "provenance",
     "default_device",
     "git_state",
+    "die_with_parent",
     "module_device",
 ]
 
@@ -212,3 +213,26 @@ def git_state() -> dict[str, Any] | None:
     except (OSError, subprocess.SubprocessError):
         return None
     return {"commit": commit, "dirty": bool(changed)}
+
+
+def die_with_parent(parent_pid: int) -> bool:
+    """In a worker process: end (SIGTERM) the moment its parent process dies, however it died (a SIGKILL
+    gives the parent no chance to stop its pool). Linux's prctl(PR_SET_PDEATHSIG); elsewhere a no-op
+    (False). `parent_pid`: the parent as the worker was started, to catch a parent dead before the call."""
+    import os
+    import signal
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(1, int(signal.SIGTERM), 0, 0, 0) != 0:  # 1 = PR_SET_PDEATHSIG
+            return False
+    except (OSError, AttributeError):
+        return False
+    if os.getppid() != parent_pid:  # the parent died before the call: nobody would send the signal
+        os._exit(1)
+    return True

@@ -12,6 +12,7 @@ cell writes its error and returns normally, so the launcher goes on with the res
 
 from __future__ import annotations
 
+import contextlib
 import json
 import time
 import traceback
@@ -36,6 +37,16 @@ SUMMARY_KEYS = (
     "wall_seconds",
     "grid",  # {axis, offset} of a viewpoint-grid point, else None
 )
+
+
+def _summary(res: dict[str, Any]) -> dict[str, Any]:
+    """One condition's record in result.json: the counts, plus each trial's outcome in evaluation-seed
+    order (`outcomes`, with the `seeds` range) so two methods' trials can be paired (vil.evaluate.stats)."""
+    out = {m: res.get(m) for m in SUMMARY_KEYS}
+    if res.get("episodes") is not None:
+        out["outcomes"] = [int(bool(e["success"])) for e in sorted(res["episodes"], key=lambda e: e["seed"])]
+        out["seeds"] = (res.get("protocol") or {}).get("seeds")
+    return out
 
 
 def _identity(cfg: DictConfig) -> dict[str, Any]:
@@ -85,9 +96,11 @@ def _training_identity(cfg: DictConfig) -> tuple[str | None, str | None, str | N
 
 
 def run_cell(cfg: DictConfig) -> dict[str, Any]:
+    from vil.config import job_progress, set_verbosity
     from vil.eval import run_eval
     from vil.train import run_fingerprint, supersede, train
 
+    set_verbosity(bool(cfg.get("verbose", False)))
     cell = Path(cfg.run_dir)
     cell.mkdir(parents=True, exist_ok=True)
     ident, protocol = _identity(cfg), _eval_protocol(cfg)
@@ -97,10 +110,12 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
     trained_as = old.get("config_fingerprint") or run_fingerprint(cell)
     if old.get("status") == "done" and old.get("protocol") == protocol:
         if fingerprint is not None and trained_as == fingerprint:
-            print(f"cell {cell.name}: done before, skipped")
+            print(f"{job_progress()}cell {cell.name}: done before, skipped")
             return old
         if fingerprint is None:
-            print(f"cell {cell.name}: done before, skipped (its training config not checked: {unknown})")
+            print(
+                f"{job_progress()}cell {cell.name}: done before, skipped (training config not checked: {unknown})"
+            )
             return old
     if fingerprint is not None and trained_as not in (None, fingerprint):
         # another training config (a changed budget, lr, ...): retrained, the old cell kept aside
@@ -114,8 +129,11 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
         "config_fingerprint": fingerprint,
         "recipe": recipe,
     }
+    quiet = not bool(cfg.get("verbose", False))
+    log_file = cell / "cell.log"  # what train and eval print goes here (verbose=true: to the console)
     try:
-        train_metrics = train(cfg)
+        with _captured(log_file, quiet):
+            train_metrics = train(cfg)
         if train_metrics.get("rank", 0) != 0:  # DDP under SLURM: every task trains, rank 0 evaluates
             return train_metrics
         ecfg = OmegaConf.create(
@@ -137,9 +155,11 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
                 "progress": bool(cfg.trainer.progress),
                 "workers": int(cfg.sweep.get("eval_workers", 0)),
                 "device": None,
+                "verbose": bool(cfg.get("verbose", False)),
             }
         )
-        evals = run_eval(ecfg)
+        with _captured(log_file, quiet):
+            evals = run_eval(ecfg)
         run = OmegaConf.to_container(OmegaConf.load(cell / "config.yaml"))
         result.update(
             status="done",
@@ -159,7 +179,7 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
             device=train_metrics.get("device"),
             image_hw=[run["data"]["height"], run["data"]["width"]],
             max_steps=run["trainer"]["max_steps_resolved"],
-            eval={k: {m: v.get(m) for m in SUMMARY_KEYS} for k, v in evals.items()},
+            eval={k: _summary(v) for k, v in evals.items()},
             config_fingerprint=train_metrics.get("config_fingerprint", fingerprint),
             recipe=train_metrics.get("recipe", recipe),
             finished_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -167,8 +187,21 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
         )
     except Exception as e:  # the cell fails, the sweep goes on
         result.update(status="failed", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc())
-        print(f"cell {cell.name} FAILED: {result['error']}")
+        print(f"{job_progress()}cell {cell.name} FAILED: {result['error']} (log: {log_file})")
     result["attempts"] = int(old.get("attempts", 0)) + 1
     result["wall_seconds"] = time.perf_counter() - t0 + float(old.get("wall_seconds", 0.0))  # all attempts
     atomic_write_json(f, result)
+    if result["status"] == "done":
+        views = ", ".join(f"{k} {v.get('successes')}/{v.get('n')}" for k, v in result["eval"].items())
+        print(f"{job_progress()}cell {cell.name}: done in {result['wall_seconds'] / 60:.1f} min: {views}")
     return result
+
+
+@contextlib.contextmanager
+def _captured(log_file: Path, quiet: bool):
+    """quiet: the cell's own prints go to its log file, so the console holds one line per cell."""
+    if not quiet:
+        yield
+        return
+    with open(log_file, "a") as fh, contextlib.redirect_stdout(fh):
+        yield

@@ -496,6 +496,7 @@ _VOLATILE = (
     "run_dir",
     "runtime",
     "threads",
+    "verbose",
     "resume",
     "trainer.progress",
     "logger",

@@ -112,3 +112,34 @@ def test_parallel_workers_give_identical_episodes(compose_cfg):
         ):
             np.testing.assert_array_equal(a.action, b.action)
             np.testing.assert_array_equal(a.images("left")[200], b.images("left")[200])
+
+
+def test_killed_parent_takes_its_collection_workers_at_once(tmp_path):
+    """SIGKILL to `vil.collect` alone (not its process group): its pool workers end within half a second (without PR_SET_PDEATHSIG they finish their episode first)."""
+    import psutil
+
+    # 240x320 frames: an episode takes seconds, so a worker is mid-episode when the parent dies
+    p = _cli(tmp_path, "data.num_episodes=6", "data.workers=2", "data.height=240", "data.width=320")
+    out = tmp_path / "data" / "transfer_cube" / "scripted_left_240x320"
+    deadline = time.time() + 240
+    parent = psutil.Process(p.pid)
+    while not (out / "episode_0.hdf5").exists() or len(parent.children()) < 2:
+        assert p.poll() is None and time.time() < deadline, p.stdout.read().decode()[-2000:]
+        time.sleep(0.2)
+    workers = parent.children(recursive=True)
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    gone, alive = psutil.wait_procs(workers, timeout=0.5)
+    alive = [w for w in alive if _running(w)]  # a zombie has ended (nobody may reap it in a container)
+    for w in alive:  # do not leave them behind if the test fails
+        w.kill()
+    assert not alive, f"{len(alive)} of {len(workers)} workers outlived their killed parent"
+
+
+def _running(proc) -> bool:
+    import psutil
+
+    try:
+        return proc.status() != psutil.STATUS_ZOMBIE
+    except psutil.NoSuchProcess:
+        return False

@@ -39,3 +39,37 @@ def test_two_ddp_processes_train_like_one_at_the_same_global_batch(smoke_data_ro
     # rank 0 alone wrote the run: one policy, loadable like any other
     blob = torch.load(tmp_path / "two" / "policy.pt", map_location="cpu", weights_only=False)
     assert blob["global_step"] == 30 and not list((tmp_path / "two").glob("*.partial*"))
+
+
+def _rank(rank: int, port: int, out: str) -> None:
+    import torch.distributed as dist
+
+    from vil.models.lit import all_ranks_finite
+
+    dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=2)
+
+    def reduce_min(t):
+        dist.all_reduce(t, op=dist.ReduceOp.MIN)
+        return t
+
+    loss = torch.tensor(float("nan") if rank == 1 else 1.0)  # only rank 1 sees the NaN
+    answers = [
+        all_ranks_finite({"loss": loss}, reduce_min),
+        all_ranks_finite({"loss": torch.tensor(2.0)}, reduce_min),
+    ]
+    Path(out, f"rank{rank}.json").write_text(json.dumps(answers))
+    dist.destroy_process_group()
+
+
+def test_a_nan_on_one_rank_stops_every_rank(tmp_path):
+    """Over a real gloo process group: both ranks see rank 1's NaN (so all raise together, none hangs in
+    the next all-reduce), and both see a finite step as finite."""
+    import socket
+
+    import torch.multiprocessing as tmp
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    tmp.start_processes(_rank, args=(port, str(tmp_path)), nprocs=2, join=True, start_method="spawn")
+    assert [json.loads((tmp_path / f"rank{r}.json").read_text()) for r in (0, 1)] == [[False, True]] * 2

@@ -92,7 +92,11 @@ def atomic_write_json(path: Path, obj: Any) -> None:
 _W: dict[str, Any] = {}
 
 
-def _init_worker(spec: CollectSpec, out_dir: str) -> None:
+def _init_worker(spec: CollectSpec, out_dir: str, parent_pid: int | None = None) -> None:
+    if parent_pid is not None:  # a killed `vil.collect` takes its workers with it, at once
+        from vil.runtime import die_with_parent
+
+        die_with_parent(parent_pid)
     os.environ.setdefault("MUJOCO_GL", "egl")
     from vil.sim import AlohaEnv
     from vil.sim.viewpoints import path_from_config
@@ -241,7 +245,9 @@ def _run(spec: CollectSpec, out: Path, todo: Sequence[int], workers: int, progre
             it = map(_record, todo)
             pool = None
         else:
-            pool = mp.get_context("spawn").Pool(min(workers, len(todo)), _init_worker, (spec, str(out)))
+            pool = mp.get_context("spawn").Pool(
+                min(workers, len(todo)), _init_worker, (spec, str(out), os.getpid())
+            )
             it = pool.imap_unordered(_record, todo)
         try:
             ok = 0

@@ -15,6 +15,7 @@ CUDA state (MuJoCo's EGL contexts and CUDA do not survive fork), and 'spawn' imp
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -74,7 +75,7 @@ def run_batched(
         parent, child = ctx.Pipe()
         p = ctx.Process(
             target=env_worker,
-            args=(child, env_kwargs, episode_kwargs, setup),
+            args=(child, env_kwargs, episode_kwargs, {**setup, "parent_pid": os.getpid()}),
             name=f"vil-env-{w}",
             daemon=True,
         )

@@ -16,7 +16,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from .backbones import ADAPTER_CHANNELS, Backbone, build_backbone
+from .backbones import ADAPTER_CHANNELS, Backbone, WeightsFileError, build_backbone
 
 __all__ = ["ImageEncoder", "sine_position_embedding", "build_encoder"]
 
@@ -149,14 +149,19 @@ class ImageEncoder(nn.Module):
         return self.backbone_for(cam).freeze
 
 
-def _bb(cfg: Mapping[str, Any], crop: Sequence[int] | None = None) -> Backbone:
-    return build_backbone(
-        cfg["name"],
-        cfg.get("weights"),
-        bool(cfg.get("freeze", True)),
-        int(cfg.get("init_seed", 0)),
-        tuple(crop) if crop else None,
-    )
+def _bb(cfg: Mapping[str, Any], crop: Sequence[int] | None = None, side: str = "egocentric") -> Backbone:
+    try:
+        return build_backbone(
+            cfg["name"],
+            cfg.get("weights"),
+            bool(cfg.get("freeze", True)),
+            int(cfg.get("init_seed", 0)),
+            tuple(crop) if crop else None,
+        )
+    except (WeightsFileError, FileNotFoundError) as e:  # name the config key that chose the file
+        raise type(e)(
+            f"encoder.{side}.weights={cfg.get('weights')!r} (or the top-level weights= it follows): {e}"
+        ) from None
 
 
 def build_encoder(
@@ -195,11 +200,11 @@ def build_encoder(
                 f"exocentric weights {exo_cfg.get('weights')!r} differ from the egocentric "
                 f"{ego_cfg.get('weights')!r}; set encoder.shared=false to give the exocentric camera its own"
             )
-        backbones = {"shared": _bb(ego_cfg, crop)}
+        backbones = {"shared": _bb(ego_cfg, crop, "egocentric")}
     else:
         backbones = {c: _bb(ego_cfg, crop) for c in egocentric}
         if use_exo:
-            backbones[exocentric] = _bb(exo_cfg, crop)
+            backbones[exocentric] = _bb(exo_cfg, crop, "exocentric")
     plucker = bool(cfg.get("plucker", False))
     if plucker and not use_exo:
         raise ValueError(f"encoder {cfg.get('name')!r}: plucker conditioning needs an exocentric camera")

@@ -23,7 +23,14 @@ from torch import nn
 
 from vil.models.frozen import fill_frozen, frozen_keys, strip_frozen
 
-__all__ = ["LitPolicy", "NonFiniteTrainingError", "param_groups", "rng_state", "set_rng_state"]
+__all__ = [
+    "LitPolicy",
+    "NonFiniteTrainingError",
+    "all_ranks_finite",
+    "param_groups",
+    "rng_state",
+    "set_rng_state",
+]
 
 
 class NonFiniteTrainingError(RuntimeError):
@@ -175,11 +182,13 @@ class LitPolicy(L.LightningModule):
             batch = {**batch, "obs": obs}
         out = self.policy(batch, self.kinds)
         terms = {k: v.detach() for k, v in out.items() if torch.is_tensor(v) and v.is_floating_point()}
-        if not bool(torch.stack([torch.isfinite(v).all() for v in terms.values()]).all()):  # one sync
+        reduce = (lambda t: self.trainer.strategy.reduce(t, reduce_op="min")) if self._distributed() else None
+        if not all_ranks_finite(terms, reduce):  # one sync
             bad = {k: float(v.float().mean()) for k, v in terms.items() if not bool(torch.isfinite(v).all())}
+            where = f" on rank {self.global_rank}" if bad else f" on another rank than {self.global_rank}"
             raise NonFiniteTrainingError(
-                f"non-finite loss at step {self.global_step}: {bad} (of terms {sorted(terms)}); training "
-                "stopped before this step's update, the last checkpoint holds the last finite weights",
+                f"non-finite loss at step {self.global_step}{where}: {bad} (of terms {sorted(terms)}); "
+                "training stopped before this step's update, the last checkpoint holds the last finite weights",
                 self.global_step,
             )
         self.log_dict(
@@ -222,6 +231,16 @@ class LitPolicy(L.LightningModule):
             return opt
         sched = torch.optim.lr_scheduler.LambdaLR(opt, self.lr_factor)
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+
+def all_ranks_finite(terms: Mapping[str, torch.Tensor], reduce_min: Callable | None = None) -> bool:
+    """Are all loss terms finite on every process? `reduce_min` (DDP: the strategy's all-reduce with
+    min) makes every rank answer the same, so all stop together when one sees a NaN; without it the
+    others would wait in the next gradient all-reduce for a rank that has stopped."""
+    finite = torch.stack([torch.isfinite(v).all() for v in terms.values()]).all().float()
+    if reduce_min is not None:
+        finite = reduce_min(finite)
+    return bool(finite > 0.5)
 
 
 def _non_finite(state: Mapping[str, Any]) -> list[str]:

@@ -1,0 +1,42 @@
+"""Paired comparisons: exact McNemar p-values and the design's detectable difference."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from vil.evaluate.stats import detectable_difference, mcnemar, paired_outcomes
+
+
+def test_mcnemar_exact_p_values():
+    # 10 discordant pairs all one way: p = 2 / 2**10
+    r = mcnemar([1] * 10 + [0] * 5, [0] * 10 + [0] * 5)
+    assert (r["a_only"], r["b_only"], r["n"]) == (10, 0, 15)
+    assert r["p"] == pytest.approx(2 / 1024) and r["diff"] == pytest.approx(10 / 15)
+    # 6 vs 2 discordant: two-sided exact = 2 * P(X <= 2 | n=8) = 2 * 37/256
+    r = mcnemar([1] * 6 + [0] * 2 + [1] * 4, [0] * 6 + [1] * 2 + [1] * 4)
+    assert r["p"] == pytest.approx(2 * 37 / 256)
+    assert mcnemar([1, 0], [1, 0])["p"] == 1.0  # no discordant pairs: no evidence either way
+    with pytest.raises(ValueError, match="equal lengths"):
+        mcnemar([1], [1, 0])
+
+
+def test_detectable_difference_follows_connors_formula():
+    d = detectable_difference(60, 0.4)
+    za, zb = 1.959964, 0.841621
+    n = (za * math.sqrt(0.4) + zb * math.sqrt(0.4 - d * d)) ** 2 / (d * d)
+    assert n == pytest.approx(60, rel=1e-3) and 0.2 < d < 0.3
+    assert detectable_difference(180, 0.4) < d  # more pairs, smaller detectable difference
+    assert detectable_difference(3, 0.2) is None  # too few pairs for any difference
+
+
+def test_paired_outcomes_pair_by_training_seed_and_refuse_mismatches():
+    def cell(seed, out, seeds=(1000, 1003)):
+        return {"seed": seed, "eval": {"novel": {"outcomes": out, "seeds": list(seeds)}}}
+
+    a = [cell(0, [1, 1, 0, 0]), cell(1, [1, 0, 0, 0])]
+    b = [cell(1, [0, 0, 0, 1]), cell(0, [0, 1, 0, 0])]
+    assert paired_outcomes(a, b, "novel") == ([1, 1, 0, 0, 1, 0, 0, 0], [0, 1, 0, 0, 0, 0, 0, 1])
+    assert paired_outcomes(a, [cell(0, [1, 1, 1, 1], seeds=(2000, 2003))], "novel") is None
+    assert paired_outcomes(a, [{"seed": 0, "eval": {"novel": {"n": 4}}}], "novel") is None

@@ -1,0 +1,108 @@
+"""Paired comparisons of two policies on the same evaluation seeds (Table I and the studies).
+
+Two policies evaluated on the same seeds face the same initial states, so their trials pair up. The
+McNemar test looks only at the discordant pairs (one succeeds, the other fails): under "no
+difference" each discordant pair goes either way with probability 1/2, so the exact two-sided
+p-value is a binomial tail. It is the test the pre-registered claims use (α = 0.05), pooled over the
+training seeds' paired trials (each trial pairs with the other method's trial of the same training seed
+and evaluation seed).
+
+`detectable_difference` is the smallest success-rate difference the design detects with the given
+power: Connor's (1987) sample-size formula for McNemar's test, n = (z_a sqrt(psi) + z_b sqrt(psi -
+d^2))^2 / d^2, solved for d, with psi the share of discordant pairs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+__all__ = ["mcnemar", "detectable_difference", "paired_outcomes"]
+
+
+def _binom_two_sided(k: int, n: int) -> float:
+    """Exact two-sided p of k successes in n fair coin flips (the doubled smaller tail, capped at 1)."""
+    if n == 0:
+        return 1.0
+    k = min(k, n - k)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2**n
+    return min(1.0, 2 * tail)
+
+
+def mcnemar(a: Sequence[bool | int], b: Sequence[bool | int]) -> dict[str, Any]:
+    """Exact McNemar test of paired binary outcomes `a[i]`, `b[i]` (the same trial under two policies).
+
+    Returns n pairs, the discordant counts (`a_only`: a succeeded and b failed; `b_only`), the
+    difference in success rate a - b (in [−1, 1]) and the two-sided p-value."""
+    if len(a) != len(b):
+        raise ValueError(f"paired outcomes need equal lengths, got {len(a)} and {len(b)}")
+    if not a:
+        raise ValueError("no paired trials")
+    a_only = sum(bool(x) and not bool(y) for x, y in zip(a, b, strict=True))
+    b_only = sum(bool(y) and not bool(x) for x, y in zip(a, b, strict=True))
+    n = len(a)
+    return {
+        "n": n,
+        "a_only": a_only,
+        "b_only": b_only,
+        "diff": (a_only - b_only) / n,
+        "p": _binom_two_sided(a_only, a_only + b_only),
+    }
+
+
+def _z(q: float) -> float:
+    """Standard normal quantile (inverse CDF) by bisection on erf: exact to 1e-10, no scipy needed."""
+    lo, hi = -10.0, 10.0
+    for _ in range(200):
+        mid = (lo + hi) / 2
+        if 0.5 * (1 + math.erf(mid / math.sqrt(2))) < q:
+            lo = mid
+        else:
+            hi = mid
+    return (lo + hi) / 2
+
+
+def detectable_difference(n: int, psi: float, alpha: float = 0.05, power: float = 0.8) -> float | None:
+    """Smallest |p_a - p_b| McNemar detects at `power` with `n` pairs of which a share `psi` is
+    discordant (two-sided α). None when even d = psi (every discordant pair one way) is not enough."""
+    if n < 1 or not 0 < psi <= 1:
+        raise ValueError(f"need n >= 1 and psi in (0, 1], got n={n}, psi={psi}")
+    za, zb = _z(1 - alpha / 2), _z(power)
+
+    def needed(d: float) -> float:
+        return (za * math.sqrt(psi) + zb * math.sqrt(max(psi - d * d, 0.0))) ** 2 / (d * d)
+
+    if needed(psi) > n:
+        return None
+    lo, hi = 1e-6, psi  # needed(d) falls as d grows
+    for _ in range(100):
+        mid = (lo + hi) / 2
+        if needed(mid) > n:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+def paired_outcomes(
+    cells_a: Sequence[dict[str, Any]], cells_b: Sequence[dict[str, Any]], view: str
+) -> tuple[list[int], list[int]] | None:
+    """The paired trials of two rows on one view: for every training seed both rows have, the per-trial
+    outcomes (`eval[view]["outcomes"]`, in evaluation-seed order) of both, concatenated. None when a cell
+    did not keep its outcomes (older results kept only counts) or the evaluation seeds differ."""
+    by_seed_b = {c["seed"]: c for c in cells_b}
+    a_out: list[int] = []
+    b_out: list[int] = []
+    for ca in sorted(cells_a, key=lambda c: c["seed"]):
+        cb = by_seed_b.get(ca["seed"])
+        if cb is None:
+            continue
+        ea, eb = ca.get("eval", {}).get(view), cb.get("eval", {}).get(view)
+        if not ea or not eb or ea.get("outcomes") is None or eb.get("outcomes") is None:
+            return None
+        if ea.get("seeds") != eb.get("seeds") or len(ea["outcomes"]) != len(eb["outcomes"]):
+            return None
+        a_out += [int(x) for x in ea["outcomes"]]
+        b_out += [int(x) for x in eb["outcomes"]]
+    return (a_out, b_out) if a_out else None
