@@ -13,7 +13,7 @@ ARGS ?=
 PRESET ?= quick
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-all lint collect train eval bench reproduce-table robustness clean gpu-wheels gpu-check
+.PHONY: help install test test-all lint collect train eval bench reproduce-table robustness pretrained clean gpu-wheels gpu-check
 
 help:  ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  \033[36m%-16s\033[0m %s\n", $$1, $$2}'
@@ -69,13 +69,14 @@ train: $(STAMP)  ## train a policy: make train ARGS="experiment=vil task=transfe
 eval: $(STAMP)  ## evaluate a run: make eval ARGS="run_dir=outputs/train/vil/transfer_cube/seed0 viewpoints=[same,symmetric,novel]"
 	$(BIN)/python -m vil.eval $(ARGS)
 
-bench: $(STAMP)  ## simulation, collection, policy, evaluation, deployment, alignment, mechanism and sweep figures -> experiments/bench/*.json
+bench: $(STAMP)  ## simulation, collection, policy, evaluation, deployment, alignment, mechanism, backbone and sweep figures -> experiments/bench/*.json
 	$(BIN)/python -m experiments.bench.sim_bench
 	$(BIN)/python -m experiments.bench.train_bench
 	$(BIN)/python -m experiments.bench.eval_bench
 	$(BIN)/python -m experiments.bench.deploy_bench
 	$(BIN)/python -m experiments.bench.align_bench
 	$(BIN)/python -m experiments.bench.mechanism_bench
+	$(BIN)/python -m experiments.bench.backbone_bench
 	$(BIN)/python -m experiments.bench.parallel_bench
 	$(BIN)/python -m experiments.bench.sweep_bench --sweep outputs/sweeps/table1_$(PRESET)
 
@@ -98,6 +99,17 @@ robustness: $(STAMP)  ## the robustness study: data (reused) -> pretrain -> swee
 	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) task=insertion experiment=vil mechanism=none $(ARGS)
 	$(BIN)/python -m experiments.robustness.invariance --no-progress
 	$(BIN)/python -m experiments.robustness.report outputs/sweeps/robustness_$(PRESET) outputs/sweeps/table1_$(PRESET)
+
+pretrained:  ## the pretrained-trunk study: data (reused) -> core-pair sweep -> ablation + grid -> experiments/pretrained/results/
+	$(BIN)/python -m vil.collect -m task=transfer_cube,insertion preset=$(PRESET)
+	$(BIN)/python -m vil.train -m +sweep=pretrained preset=$(PRESET) $(ARGS)
+	for t in transfer_cube insertion; do for s in 0 1 2; do \
+		$(BIN)/python -m vil.eval run_dir="outputs/sweeps/pretrained_$(PRESET)/experiment=vil_effnet_imagenet,seed=$$s,task=$$t" \
+			'viewpoints=[same,symmetric,novel]' 'ablate=[exocentric]' n_trials=50 progress=false || exit 1; done; done
+	for m in vil_effnet_imagenet vil_effnet_random; do \
+		$(BIN)/python -m vil.eval run_dir="outputs/sweeps/pretrained_$(PRESET)/experiment=$$m,seed=0,task=transfer_cube" \
+			'viewpoints=[grid]' n_trials=20 progress=false || exit 1; done
+	$(BIN)/python -m experiments.pretrained.report outputs/sweeps/pretrained_$(PRESET) outputs/sweeps/table1_$(PRESET)
 
 clean:  ## remove caches and outputs (keeps .venv and data/)
 	rm -rf outputs multirun .pytest_cache .ruff_cache

@@ -73,8 +73,21 @@ ROBUSTNESS: dict[str, str] = {
     "vil": "VIL res&swin (random init)",
     **{f"act+{m}": f"ACT + {m}" for m in MECHANISMS},
 }
+# The pretrained-trunk study (experiments/pretrained/): the core pair beside the random-init baselines
+PRETRAINED: dict[str, str] = {
+    "act": "ACT (ResNet18, random init)",
+    "vil": "VIL res&swin (random init)",
+    "vil_effnet_random": "VIL res&effnet-lite0 (exo random init, frozen)",
+    "vil_effnet_imagenet": "VIL res&effnet-lite0 (exo ImageNet, frozen)",
+}
 LAYOUTS: dict[str, dict[str, Any]] = {
     "table1": {"methods": METHODS, "tasks": TASKS, "stem": "table1", "title": "Table I (reproduction)"},
+    "pretrained": {
+        "methods": PRETRAINED,
+        "tasks": None,
+        "stem": "pretrained",
+        "title": "Frozen ImageNet features on the exocentric camera (experiments/pretrained/)",
+    },
     "robustness": {
         "methods": ROBUSTNESS,
         "tasks": None,  # the tasks the folders hold (the cube; insertion for the best mechanism)
@@ -233,6 +246,14 @@ def _load_one(sweep_dir: Path) -> list[dict[str, Any]]:
         except json.JSONDecodeError:
             continue  # a cell being written by a running job
         r["cell_dir"] = str(f.parent.relative_to(sweep_dir))
+        for view, e in (r.get("eval") or {}).items():  # results written before they kept the outcomes
+            m = f.parent / "eval" / view / "metrics.json"
+            if e.get("outcomes") is None and m.exists():
+                res = json.loads(m.read_text())
+                if res.get("episodes") and len(res["episodes"]) == e.get("n"):
+                    eps = sorted(res["episodes"], key=lambda x: x["seed"])
+                    e["outcomes"] = [int(bool(x["success"])) for x in eps]
+                    e["seeds"] = (res.get("protocol") or {}).get("seeds")
         run_metrics = f.parent / "metrics.json"  # the cell's own run: fills figures older results lack
         if r.get("train") is not None and "setup_seconds" not in r["train"] and run_metrics.exists():
             r["train"]["setup_seconds"] = json.loads(run_metrics.read_text()).get("setup_seconds")
@@ -259,7 +280,7 @@ def reduce(
                 row: dict[str, Any] = {
                     "task": task,
                     "method": m,
-                    "label": METHODS.get(m) or ROBUSTNESS.get(m, m),
+                    "label": METHODS.get(m) or ROBUSTNESS.get(m) or PRETRAINED.get(m, m),
                     "view": v,
                     "paper": paper_value(task, m, v),
                     "seeds": sorted(c["seed"] for c in done if v in c["eval"]),
@@ -348,7 +369,13 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
         if untimed
         else ""
     )
-    return (
+    smoke = (
+        "SMOKE PRESET: these numbers test the plumbing only (a few training steps, a few short trials); "
+        "they say nothing about any method. "
+        if "smoke" in presets
+        else ""
+    )
+    return smoke + (
         f"Success rate (%) per task and viewpoint: mean ± std over training seeds {seeds} of each seed's "
         f"success over its trials, [Wilson 95 % interval of all trials pooled]; 'paper' = Table I of the "
         f"VIL paper (3 seeds x 20 trials, ImageNet-pretrained backbones). Ours: preset {', '.join(presets)}, "
@@ -365,6 +392,8 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
 def to_markdown(rows, cap: str, title: str = "Table I (reproduction)") -> str:
     out = io.StringIO()
     out.write(f"# {title}\n\n")
+    if cap.startswith("SMOKE PRESET"):  # said before the numbers, not only in the caption below them
+        out.write(f"> **{cap.split('. ')[0]}.**\n\n")
     for task in dict.fromkeys(r["task"] for r in rows):
         out.write(
             f"## {task}\n\n| method | " + " | ".join(f"{v} (ours) | {v} (paper)" for v in VIEWS) + " |\n"
@@ -480,6 +509,8 @@ def build_table(
         cells = [
             c for c in cells if method_of(c) in lay["methods"] or (c.get("mechanism") or "none") != "none"
         ]
+    if layout == "pretrained":  # merged with Table I's folders: the study's rows and the two baselines
+        cells = [c for c in cells if method_of(c) in lay["methods"] or method_of(c).startswith("vil_effnet")]
     tasks = lay["tasks"] or [t for t in TASKS if any(c["task"] == t for c in cells)] or list(TASKS[:1])
     rows = reduce(cells, methods=list(lay["methods"]), tasks=tasks)
     cap = caption(cells, rows)
