@@ -164,10 +164,17 @@ def test_bad_input_fails_clearly_and_changes_nothing(
     if os.environ.get("VIL_BAD_INPUT_REPORT"):  # the closing note's table: python -m tests.bad_input_table
         import json
 
-        err = [ln for ln in out.strip().splitlines() if ln.strip()][-1]
-        rec = {"command": f"python -m vil.{entry} " + " ".join(overrides), "rc": p.returncode, "error": err,
+        all_lines = out.splitlines()
+        at = [i for i, ln in enumerate(all_lines) if "Error" in ln and "HYDRA_FULL_ERROR" not in ln]
+        err = all_lines[at[-1]] if at else all_lines[-1]
+        if at and err.endswith(":") and at[-1] + 1 < len(all_lines):  # ConfigError: the problems follow
+            err += " " + all_lines[at[-1] + 1].strip()
+        kept = {k: run_after.get(k) for k in run_before}  # the files that were there (Hydra adds its log)
+        rec = {"command": f"python -m vil.{entry} " + " ".join(o.replace(str(root), "<root>") for o in overrides),
+               "rc": p.returncode, "error": err.replace(str(root), "<root>"),
                "data_hash": _digest(data_before), "data_hash_after": _digest(data_after),
-               "run_hash": _digest(run_before), "run_hash_after": _digest(run_after)}  # fmt: skip
+               "run_hash": _digest(run_before), "run_hash_after": _digest(kept),
+               "run_added": sorted(set(run_after) - set(run_before))}  # fmt: skip
         with open(os.environ["VIL_BAD_INPUT_REPORT"], "a") as f:
             f.write(json.dumps(rec) + "\n")
 

@@ -221,3 +221,25 @@ def test_zero_bars_stay_visible_and_smoke_tables_say_plumbing_only(tmp_path):
     t = build_table(tmp_path / "s")
     assert t["caption"].startswith("SMOKE PRESET: these numbers test the plumbing only")
     assert "plumbing only" in (tmp_path / "s" / "table1.md").read_text().split("## ")[0]
+
+
+def test_table_compares_methods_on_paired_trials(tmp_path):
+    """Each method against act (and vil against act_all_swin) by exact McNemar on the shared seeds."""
+    for exp, novel in (("act", [0] * 20), ("vil", [1] * 12 + [0] * 8), ("act_all_swin", [1] * 11 + [0] * 9)):
+        for seed in (0, 1):
+            _cell(tmp_path, exp, "transfer_cube", seed, [1.0, 0.5, sum(novel) / 20])
+            f = tmp_path / f"experiment={exp},seed={seed},task=transfer_cube" / "result.json"
+            r = json.loads(f.read_text())
+            for v, out in (("same", [1] * 20), ("symmetric", [1] * 10 + [0] * 10), ("novel", novel)):
+                r["eval"][v].update(outcomes=out, seeds=[1000, 1019])
+            f.write_text(json.dumps(r))
+    t = build_table(tmp_path)
+    c = {(x["a"], x["b"], x["view"]): x for x in t["comparisons"]}
+    vil_act = c[("vil", "act", "novel")]
+    assert (vil_act["n"], vil_act["a_only"], vil_act["b_only"]) == (40, 24, 0)
+    assert vil_act["p"] == pytest.approx(2 / 2**24) and vil_act["seeds"] == [0, 1]
+    assert c[("vil", "act", "same")]["p"] == 1.0  # identical outcomes
+    swin = c[("vil", "act_all_swin", "novel")]
+    assert (swin["a_only"], swin["b_only"], swin["p"]) == (2, 0, 0.5)
+    md = (tmp_path / "table1.md").read_text()
+    assert "Paired comparisons" in md and "| transfer_cube | vil vs act | novel | [0, 1] | 40 | +60.0 |" in md

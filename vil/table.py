@@ -326,6 +326,67 @@ def reduce(
     return rows
 
 
+# The pre-registered comparisons of Table I (experiments/table1/README.md): each method against `act`,
+# and `vil` against `act_all_swin`; per task and view, paired on the shared evaluation seeds.
+COMPARISONS = [(m, "act") for m in METHODS if m != "act"] + [("vil", "act_all_swin")]
+
+
+def comparisons(
+    cells: Sequence[dict[str, Any]], pairs: Sequence[tuple[str, str]] = COMPARISONS, views=VIEWS
+) -> list[dict[str, Any]]:
+    """Exact McNemar of method a against b per task and view over every paired trial (same training
+    seed and evaluation seed), with the smallest difference the design detects at 80 % power."""
+    from vil.evaluate.stats import detectable_difference, mcnemar, paired_outcomes
+
+    done = [c for c in cells if c["status"] == "done"]
+    out = []
+    for task in dict.fromkeys(c["task"] for c in done):
+        for a, b in pairs:
+            ca = [c for c in done if c["task"] == task and method_of(c) == a]
+            cb = [c for c in done if c["task"] == task and method_of(c) == b]
+            if not ca or not cb:
+                continue
+            for v in views:
+                rec: dict[str, Any] = {"task": task, "a": a, "b": b, "view": v}
+                pair = paired_outcomes(ca, cb, v)
+                if pair is None:
+                    have = all(v in c.get("eval", {}) for c in ca + cb)
+                    rec["status"] = "unpaired" if have else "n/a"
+                    out.append(rec)
+                    continue
+                t = mcnemar(*pair)
+                psi = (t["a_only"] + t["b_only"]) / t["n"]
+                mdd = detectable_difference(t["n"], psi) if psi > 0 else None
+                seeds = sorted({c["seed"] for c in ca} & {c["seed"] for c in cb})
+                rec.update(status="ok", seeds=seeds, **t, detectable_80=mdd)
+                out.append(rec)
+    return out
+
+
+def comparisons_markdown(comps: Sequence[dict[str, Any]]) -> str:
+    if not comps:
+        return ""
+    lines = ["## Paired comparisons (exact McNemar on the shared evaluation seeds, α = 0.05)", "",
+             "| task | a vs b | view | training seeds | pairs | a − b (points) | a only / b only | p | "
+             "detectable at 80 % power |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for c in comps:
+        if c["status"] != "ok":
+            if c["status"] == "unpaired":
+                lines.append(f"| {c['task']} | {c['a']} vs {c['b']} | {c['view']} | | | | | unpaired: "
+                             "some cell kept no per-trial outcomes | |")  # fmt: skip
+            continue
+        det = "none at this n" if c["detectable_80"] is None else f"{100 * c['detectable_80']:.1f} points"
+        star = " *" if c["p"] < 0.05 else ""
+        lines.append(
+            f"| {c['task']} | {c['a']} vs {c['b']} | {c['view']} | {c['seeds']} | {c['n']} | "
+            f"{100 * c['diff']:+.1f} | {c['a_only']} / {c['b_only']} | {c['p']:.3g}{star} | {det} |"
+        )
+    lines.append("")
+    lines.append("`*`: p < 0.05. 'detectable': the smallest difference McNemar finds with 80 % power at this "
+                 "number of pairs and this share of discordant pairs (Connor 1987).")  # fmt: skip
+    return "\n".join(lines) + "\n\n"
+
+
 def _cell_text(r: dict[str, Any], interval: bool = True) -> str:
     if r["status"] != "ok":
         return r["status"]
@@ -389,7 +450,7 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
     )
 
 
-def to_markdown(rows, cap: str, title: str = "Table I (reproduction)") -> str:
+def to_markdown(rows, cap: str, title: str = "Table I (reproduction)", comps=None) -> str:
     out = io.StringIO()
     out.write(f"# {title}\n\n")
     if cap.startswith("SMOKE PRESET"):  # said before the numbers, not only in the caption below them
@@ -417,6 +478,7 @@ def to_markdown(rows, cap: str, title: str = "Table I (reproduction)") -> str:
                 f"| {r['label']} | {r['view']} | " + " | ".join(f"{st[s]:.0f}" for s in sorted(st)) + " |\n"
             )
         out.write("\n")
+    out.write(comparisons_markdown(comps or []))
     out.write(f"*{cap}*\n")
     return out.getvalue()
 
@@ -526,7 +588,8 @@ def build_table(
     out = Path(out or (dirs[0] if dirs[0].is_dir() else dirs[0].parent))
     out.mkdir(parents=True, exist_ok=True)
     stem = lay["stem"]
-    _atomic(out / f"{stem}.md", to_markdown(rows, cap, lay["title"]))
+    comps = comparisons(cells) if layout == "table1" else []
+    _atomic(out / f"{stem}.md", to_markdown(rows, cap, lay["title"], comps))
     _atomic(out / f"{stem}.csv", to_csv(rows))
     _atomic(out / f"{stem}.tex", to_latex(rows, cap))
     records = [{k: v for k, v in c.items() if k != "traceback"} for c in cells]  # the archive (see above)
@@ -534,13 +597,21 @@ def build_table(
     _atomic(
         out / f"{stem}.json",
         json.dumps(
-            {"layout": layout, "caption": cap, "rows": rows, "cells": records, "other_recipe": other},
+            {
+                "layout": layout,
+                "caption": cap,
+                "rows": rows,
+                "comparisons": comps,
+                "cells": records,
+                "other_recipe": other,
+            },  # fmt: skip
             indent=1,
         ),
     )
     methods = list(dict.fromkeys(r["method"] for r in rows))
     plot_table(rows, methods, VIEWS, tasks, out / f"{stem}.png", cap)
-    return {"rows": rows, "caption": cap, "out": str(out), "n_cells": len(cells), "stem": stem}
+    return {"rows": rows, "caption": cap, "out": str(out), "n_cells": len(cells), "stem": stem,
+            "comparisons": comps}  # fmt: skip
 
 
 class TableCallback(Callback):

@@ -92,17 +92,25 @@ def test_cached_features_give_the_same_loss_as_live(train_cfg):
     )
 
 
-def test_resume_continues_at_the_same_step(train_cfg):
+def test_a_changed_config_is_trained_afresh_and_the_old_run_kept_aside(train_cfg):
+    """A longer budget is another run (its cosine schedule differs from step 0): the 10-step run moves
+    to _superseded/ instead of being resumed into a schedule no uninterrupted run would follow.
+    (Resuming an interrupted run of the same config: tests/models/test_resume.py.)"""
     first = train(train_cfg("experiment=vil", "trainer.max_steps=10", "trainer.ckpt_every=5"))
     assert first["global_step"] == 10 and first["resumed_from"] is None
     cfg = train_cfg("experiment=vil", "trainer.max_steps=20", "trainer.ckpt_every=5")
     second = train(cfg)
-    assert second["resumed_from"].endswith("last.ckpt") and second["global_step"] == 20
-    # the resumed steps only (read before training overwrote last.ckpt)
-    assert second["samples_per_second"] > 0
-    ck = Path(cfg.run_dir) / "checkpoints"
+    assert second["resumed_from"] is None and second["global_step"] == 20
+    assert second["config_fingerprint"] != first["config_fingerprint"]
+    run = Path(cfg.run_dir)
+    (old,) = (run.parent / "_superseded").glob(f"{run.name}@{first['config_fingerprint']}")
+    assert json.loads((old / "metrics.json").read_text())["global_step"] == 10
+    assert torch.load(old / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 10
+    ck = run / "checkpoints"
     assert (ck / "last.ckpt").exists() and (ck / "best.ckpt").exists()
     assert torch.load(ck / "last.ckpt", weights_only=False)["global_step"] == 20
+    again = train(cfg)  # the same config again: finished, not retrained
+    assert again["global_step"] == 20 and again["config_fingerprint"] == second["config_fingerprint"]
 
 
 def test_reload_from_the_run_folder_reproduces_the_chunk(train_cfg):

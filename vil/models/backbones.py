@@ -87,6 +87,11 @@ def centre_crop(images: Tensor, size: tuple[int, int]) -> Tensor:
     return images
 
 
+def _first_sentence(e: Exception, limit: int = 120) -> str:
+    text = str(e).strip().splitlines()[0] if str(e).strip() else ""
+    return text.split(". ")[0][:limit]
+
+
 class WeightsFileError(ValueError):
     """A backbone's weights file that cannot be read (vil.models.encoder adds the config key)."""
 
@@ -219,7 +224,7 @@ class Backbone(nn.Module):
         except Exception as e:
             raise WeightsFileError(
                 f"backbone {self.name!r}: weights file {p} is not a state dict this project can read "
-                f"({type(e).__name__}: {str(e).splitlines()[0][:200]}). Valid: a .pth/.pt file written by "
+                f"({type(e).__name__}: {_first_sentence(e)}). Valid: a .pth/.pt file written by "
                 "torch.save(model.state_dict()) (read with weights_only=True: tensors and plain "
                 "containers, no pickled code), or a .safetensors file"
             ) from None

@@ -185,7 +185,9 @@ class LitPolicy(L.LightningModule):
         reduce = (lambda t: self.trainer.strategy.reduce(t, reduce_op="min")) if self._distributed() else None
         if not all_ranks_finite(terms, reduce):  # one sync
             bad = {k: float(v.float().mean()) for k, v in terms.items() if not bool(torch.isfinite(v).all())}
-            where = f" on rank {self.global_rank}" if bad else f" on another rank than {self.global_rank}"
+            where = ""
+            if self._distributed():
+                where = f" on rank {self.global_rank}" if bad else f" on another rank than {self.global_rank}"
             raise NonFiniteTrainingError(
                 f"non-finite loss at step {self.global_step}{where}: {bad} (of terms {sorted(terms)}); "
                 "training stopped before this step's update, the last checkpoint holds the last finite weights",
