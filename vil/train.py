@@ -39,7 +39,9 @@ def _encoder_cfg(cfg: DictConfig) -> dict[str, Any]:
         b = enc.get(side)
         if not b:
             continue
-        if cfg.get("freeze_backbones") is not None:
+        if b.get("finetune"):  # trained even where a preset freezes every backbone (freeze_backbones)
+            b["freeze"] = False
+        elif cfg.get("freeze_backbones") is not None:
             b["freeze"] = bool(cfg.freeze_backbones)
         if b.get("weights") in ("random", "none", "null", ""):
             b["weights"] = None  # one spelling of random init (runs' fingerprints and caches agree)

@@ -151,13 +151,15 @@ class ImageEncoder(nn.Module):
 
 def _bb(cfg: Mapping[str, Any], crop: Sequence[int] | None = None, side: str = "egocentric") -> Backbone:
     try:
-        return build_backbone(
+        bb = build_backbone(
             cfg["name"],
             cfg.get("weights"),
             bool(cfg.get("freeze", True)),
             int(cfg.get("init_seed", 0)),
             tuple(crop) if crop else None,
         )
+        bb.lr = cfg.get("lr")  # a trained trunk's own learning rate (None: the policy's lr_backbone)
+        return bb
     except (WeightsFileError, FileNotFoundError) as e:  # name the config key that chose the file
         raise type(e)(
             f"encoder.{side}.weights={cfg.get('weights')!r} (or the top-level weights= it follows): {e}"

@@ -62,15 +62,27 @@ def set_rng_state(state: Mapping[str, Any]) -> None:
 
 
 def param_groups(policy: nn.Module, lr: float, lr_backbone: float) -> list[dict[str, Any]]:
-    """Backbones (trainable trunks and their adapters) at `lr_backbone`, everything else at `lr`."""
+    """Backbones (trainable trunks and their adapters) at `lr_backbone`, everything else at `lr`; a
+    trunk whose backbone sets its own `lr` (a fine-tuned pretrained trunk, e.g. ACT's 1e-5) at that."""
+    own = {}  # "<camera slot>" -> lr of backbones that set one
+    for slot, bb in getattr(getattr(policy, "encoder", None), "backbones", {}).items():
+        if getattr(bb, "lr", None) is not None:
+            own[slot] = float(bb.lr)
     bb, rest = [], []
+    trunks: dict[float, list] = {}
     for name, p in policy.named_parameters():
         if not p.requires_grad:
             continue
-        (bb if ".backbones." in f".{name}" else rest).append(p)
+        slot = next((s for s in own if f".backbones.{s}.trunk." in f".{name}"), None)
+        if slot is not None:
+            trunks.setdefault(own[slot], []).append(p)
+        else:
+            (bb if ".backbones." in f".{name}" else rest).append(p)
     groups = [{"params": rest, "lr": lr, "name": "policy"}]
     if bb:
         groups.append({"params": bb, "lr": lr_backbone, "name": "backbone"})
+    for trunk_lr, params in trunks.items():
+        groups.append({"params": params, "lr": trunk_lr, "name": f"trunk@{trunk_lr:g}"})
     return groups
 
 

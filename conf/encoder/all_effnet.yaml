@@ -1,0 +1,7 @@
+# EfficientNet-Lite0 on every camera (experiments/pretrained/: the pretrained-everywhere overlay).
+defaults:
+  - /backbone@egocentric: effnet_lite0
+  - /backbone@exocentric: effnet_lite0
+  - _self_
+name: all_effnet
+shared: false
