@@ -89,6 +89,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     from vil.align import is_active
     from vil.evaluate.conditions import expand_conditions, grid_summary
     from vil.evaluate.rollout import NOISE, evaluate_policy
+    from vil.runtime import provenance
     from vil.sim import get_task
     from vil.sim.env import ViewpointError
     from vil.sim.viewpoints import path_from_config
@@ -173,6 +174,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
                 "task": run_cfg["task"]["name"],
                 "train_seed": run_cfg.get("seed"),
                 "checkpoint_step": ckpt_step,
+                "provenance": provenance(),  # git commit + dirty, versions, device of this evaluation
             }
         )
         _write_json(out / "metrics.json", res)
