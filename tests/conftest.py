@@ -65,3 +65,14 @@ def train_cfg(smoke_data_root, tmp_path):
 
     yield _compose
     GlobalHydra.instance().clear()
+
+
+@pytest.fixture
+def one_thread():
+    """torch at one thread for the test (timing-independent kernels, and fair to a busy machine)."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

@@ -16,12 +16,7 @@ from vil.sim.viewpoints import path_from_config
 SAME = load_viewpoint("same")
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py
 
 
 def _untrained(experiment: str):
