@@ -32,6 +32,8 @@ grid:                    # offsets from the training view (the evaluation issue'
 appearance: robot        # how the arms look at test time (robot | handheld); not robot: eval/<look>-look/...
 ablate: []               # feature ablation: camera slots (or `exocentric`) whose frozen trunk features are
                          # replaced by their training mean at every query; results under eval/ablate-<slots>/
+tag: null                # a protocol variant beside the default: results under eval/<tag>/ (e.g. max_steps=700
+                         # tag=steps700 keeps the 400-step results of eval/ and adds the authors' 700)
 overwrite: false
 trust_pickle: false      # true: also load a policy.pt / checkpoint that needs unpickling (an old or foreign
                          # file): unpickling runs whatever code the file holds, so only for files you trust

@@ -29,9 +29,14 @@ __all__ = ["run_eval", "eval_dir"]
 
 
 def eval_dir(
-    run_dir: str | Path, checkpoint: str = "final", appearance: str = "robot", ablate: list[str] | None = None
+    run_dir: str | Path,
+    checkpoint: str = "final",
+    appearance: str = "robot",
+    ablate: list[str] | None = None,
+    tag: str | None = None,
 ) -> Path:
     base = Path(run_dir) / "eval"
+    base = base / tag if tag else base  # a protocol variant kept beside the default (e.g. steps700)
     base = base if checkpoint == "final" else base / checkpoint
     base = base if appearance == "robot" else base / f"{appearance}-look"
     return base / ("ablate-" + "+".join(sorted(ablate))) if ablate else base
@@ -105,10 +110,13 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     ckpt_step = run_cfg.get("checkpoint_step", run_cfg["trainer"].get("max_steps_resolved"))
     ablate = policy.encoder.set_ablation([str(s) for s in cfg.get("ablate") or []])
     n, seed = int(cfg.n_trials), int(cfg.seed)
+    tag = cfg.get("tag")
+    if tag is not None and (not str(tag) or "/" in str(tag) or str(tag).startswith(".")):
+        raise ValueError(f"tag={tag!r}: a plain folder name (e.g. steps700), or null for eval/ itself")
     results: dict[str, Any] = {}
     for cond in conditions:
         look = str(cfg.get("appearance", "robot"))
-        out = eval_dir(run_dir, ck, look, ablate) / cond.label
+        out = eval_dir(run_dir, ck, look, ablate, tag) / cond.label
         path = path_from_config(cond.viewpoint)
         if (out / "metrics.json").exists() and not cfg.overwrite:
             old = json.loads((out / "metrics.json").read_text())
@@ -192,7 +200,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     if grid:
         summary = grid_summary(grid)
         summary.update(experiment=run_cfg.get("experiment_name"), task=run_cfg["task"]["name"], n_trials=n)
-        gdir = eval_dir(run_dir, ck, str(cfg.get("appearance", "robot")), ablate) / "grid"
+        gdir = eval_dir(run_dir, ck, str(cfg.get("appearance", "robot")), ablate, tag) / "grid"
         _write_json(gdir / "summary.json", summary)
         from vil.plots import plot_grid
 

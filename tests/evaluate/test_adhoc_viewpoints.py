@@ -185,3 +185,10 @@ def test_eval_of_adhoc_views_end_to_end(train_cfg):
     with pytest.raises(ViewpointError, match="under the table top"):
         ev(*ADHOC, "viewpoint.elevation=-30")
     assert not (out / "parametric_az-50_el-30_d1.1" / "metrics.json").exists()
+    # a protocol variant lives beside the default instead of replacing it (insertion's 700 steps)
+    ev(*ADHOC, "max_steps=30", "tag=steps30")
+    tagged = json.loads((out / "steps30" / "parametric_az-50_el40_d1.1" / "metrics.json").read_text())
+    assert tagged["protocol"]["max_steps"] == 30
+    assert (out / "parametric_az-50_el40_d1.1" / "metrics.json").stat().st_mtime_ns == before
+    with pytest.raises(ValueError, match="tag='../x'"):
+        ev("tag=../x")
