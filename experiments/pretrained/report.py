@@ -2,8 +2,8 @@
 
     python -m experiments.pretrained.report [SWEEP_DIR ...] [--out DIR]
 
-Default sources: `outputs/sweeps/pretrained_quick` (the study's cells) and `outputs/sweeps/table1_quick`
-(the `act` and `vil` baselines). Writes pretrained.{md,csv,tex,json,png} (vil.table's `pretrained`
+Default sources: `outputs/sweeps/pretrained_quick` (the study's cells), `outputs/sweeps/table1_quick` and
+the archived Table I (`experiments/table1/quick/table1.json`) for the `act` and `vil` baselines. Writes pretrained.{md,csv,tex,json,png} (vil.table's `pretrained`
 layout) and verdicts.{md,json}: for each hypothesis of README.md the paired difference, the exact
 McNemar p on the shared evaluation seeds, the smallest difference the design detects at 80 % power,
 and supported / refuted / undecided by the bounds written before the first cell.
@@ -22,6 +22,12 @@ from vil.table import build_table, load_cells, method_of
 
 HERE = Path(__file__).resolve().parent
 SHIFTED = ("symmetric", "novel")
+SOURCES = (
+    "outputs/sweeps/pretrained_quick",
+    "outputs/sweeps/table1_quick",
+    "experiments/table1/quick/table1.json",
+)
+SEEDS = (0, 1, 2)  # the protocol's training seeds (README: core pair x 3 seeds)
 
 # (id, task, method a, method b, supported if diff >= this (points) with p < 0.05, refuted if diff < this)
 COMPARISONS = [
@@ -79,7 +85,10 @@ def verdicts(cells: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
     for hid, task, a, b, support, refute in COMPARISONS:
         c = compare(cells, task, a, b)
-        out.append({"id": hid, "task": task, "a": a, "b": b, **c, "verdict": verdict(c, support, refute)})
+        v = verdict(c, support, refute)
+        if c["status"] == "ok" and c["seeds"] != list(SEEDS):  # the protocol's seeds are not all in
+            v += f" (provisional: training seeds {c['seeds']} of {list(SEEDS)})"
+        out.append({"id": hid, "task": task, "a": a, "b": b, **c, "verdict": v})
     best = None  # P4: a zero-shot combination at >= 80 % on both shifted cube views (seeds pooled)
     for m in ZERO_SHOT:
         mine = [
@@ -98,8 +107,10 @@ def verdicts(cells: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         out.append({"id": "P4", "verdict": "pending (missing)"})
     else:
         ok = all(r >= 80 for r in best[1].values())
-        out.append({"id": "P4", "best": best[0], "rates": best[1], "seeds": best[2],
-                    "verdict": "supported" if ok else "refuted" if len(best[2]) >= 3 else "undecided"})  # fmt: skip
+        v = "supported" if ok else "refuted" if len(best[2]) >= 3 else "undecided"
+        if best[2] != list(SEEDS):
+            v += f" (provisional: training seeds {best[2]} of {list(SEEDS)}; secondary overlays not run)"
+        out.append({"id": "P4", "best": best[0], "rates": best[1], "seeds": best[2], "verdict": v})
     return out
 
 
@@ -132,9 +143,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(
         prog="python -m experiments.pretrained.report", description=__doc__.splitlines()[0]
     )
-    ap.add_argument(
-        "sweep_dir", nargs="*", default=["outputs/sweeps/pretrained_quick", "outputs/sweeps/table1_quick"]
-    )
+    ap.add_argument("sweep_dir", nargs="*", default=list(SOURCES))
     ap.add_argument("--out", default=str(HERE / "results"))
     a = ap.parse_args(argv)
     dirs = [Path(d) for d in a.sweep_dir if Path(d).exists()]
