@@ -96,9 +96,10 @@ def test_a_changed_config_is_trained_afresh_and_the_old_run_kept_aside(train_cfg
     """A longer budget is another run (its cosine schedule differs from step 0): the 10-step run moves
     to _superseded/ instead of being resumed into a schedule no uninterrupted run would follow.
     (Resuming an interrupted run of the same config: tests/models/test_resume.py.)"""
-    first = train(train_cfg("experiment=vil", "trainer.max_steps=10", "trainer.ckpt_every=5"))
+    cheap = ("experiment=act", "freeze_backbones=true", "trainer.ckpt_every=5")
+    first = train(train_cfg(*cheap, "trainer.max_steps=10"))
     assert first["global_step"] == 10 and first["resumed_from"] is None
-    cfg = train_cfg("experiment=vil", "trainer.max_steps=20", "trainer.ckpt_every=5")
+    cfg = train_cfg(*cheap, "trainer.max_steps=20")
     second = train(cfg)
     assert second["resumed_from"] is None and second["global_step"] == 20
     assert second["config_fingerprint"] != first["config_fingerprint"]
