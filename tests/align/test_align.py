@@ -252,6 +252,7 @@ def test_sam2_plumbing_reinitialises_every_2_5_s_and_tracks_between(streams):
         Sam2Segmenter(checkpoint="missing.pt", detector=SimBoxDetector())
 
 
+@pytest.mark.slow  # ~45 s alone, ~90 s on a busy machine (`make test-all`); align's CLI path stays in make test
 def test_view_stable_mechanism_feeds_masks_offline_and_online(train_cfg, tmp_path):
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra

@@ -178,6 +178,7 @@ def test_wandb_logger_runs_offline_without_a_key(train_cfg, monkeypatch):
     assert list(Path(cfg.run_dir).rglob("offline-run-*")), "no offline wandb run folder"
 
 
+@pytest.mark.slow  # records a two-camera dataset: ~55 s alone (`make test-all`)
 def test_leaky_validation_is_opt_in_and_reads_the_other_view(tmp_path):
     """`data.val_exocentric=right` validates on the right camera; training still reads `left`."""
     from hydra import compose, initialize_config_dir
