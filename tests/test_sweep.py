@@ -196,3 +196,32 @@ def test_cell_names_hold_swept_keys_only_and_a_changed_budget_is_retrained(sweep
     )
     assert row["seeds"] == [0]  # seed 1 (4 steps) is another recipe than seed 0's 6 steps
     assert "Not mixed in" in t["caption"] and "act_ego_only transfer_cube seed 1 (4 steps)" in t["caption"]
+
+
+@pytest.mark.slow  # ~1 min (`make test-all`)
+def test_killed_sweep_parent_takes_its_joblib_workers(sweep_root, tmp_path):
+    """SIGKILL to a joblib sweep's launching process: its loky workers end within seconds instead of
+    training on unattended (they outlived the parent before vil.runtime.watch_parent)."""
+    import signal
+    import time
+
+    import psutil
+
+    env = {**os.environ, "MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl"}
+    cmd = [sys.executable, "-m", "vil.train", "-m", "+sweep=table1", "preset=smoke", f"paths.root_dir={sweep_root}",
+           f"paths.output_dir={tmp_path}", "experiment=act_ego_only", "task=transfer_cube", "seed=0,1",
+           "trainer.max_steps=2000", "threads=1", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2"]  # fmt: skip
+    p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    cells = tmp_path / "sweeps" / "table1_smoke"
+    while len(list(cells.glob("*/checkpoints"))) < 2:  # both cells are training
+        assert p.poll() is None and time.time() < deadline
+        time.sleep(0.5)
+    workers = [c for c in psutil.Process(p.pid).children() if "LokyProcess" in " ".join(c.cmdline())]
+    assert len(workers) == 2
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    gone, alive = psutil.wait_procs(workers, timeout=15)
+    for w in alive:
+        w.kill()
+    assert not alive, f"{len(alive)} loky workers outlived the killed sweep"

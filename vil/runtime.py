@@ -36,6 +36,7 @@ __all__ = [
     "default_device",
     "git_state",
     "die_with_parent",
+    "watch_parent",
     "module_device",
 ]
 
@@ -236,3 +237,24 @@ def die_with_parent(parent_pid: int) -> bool:
     if os.getppid() != parent_pid:  # the parent died before the call: nobody would send the signal
         os._exit(1)
     return True
+
+
+def watch_parent(parent_pid: int, interval: float = 1.0) -> None:
+    """In a worker: a daemon thread that ends the process (SIGTERM to itself, so handlers run) within
+    `interval` seconds of its parent's death. For workers whose parent-death signal does not fire:
+    measured with joblib's loky workers under Hydra's launcher, which survived a SIGKILLed parent even
+    with PR_SET_PDEATHSIG set."""
+    import os
+    import signal
+    import threading
+    import time
+
+    def _watch() -> None:
+        while True:
+            if os.getppid() != parent_pid:
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(5.0)
+                os._exit(1)  # a handler that swallowed SIGTERM
+            time.sleep(interval)
+
+    threading.Thread(target=_watch, name="vil-watch-parent", daemon=True).start()

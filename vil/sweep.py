@@ -84,6 +84,22 @@ def _eval_protocol(cfg: DictConfig) -> dict[str, Any]:
     }
 
 
+_WATCHED: list[bool] = []  # one watcher per worker process, however many cells it runs
+
+
+def _end_with_launcher() -> None:
+    """In a joblib (loky) worker: end when the sweep's launching process dies. Killing a sweep's parent
+    otherwise leaves its loky workers training on (seen: they needed a SIGKILL each)."""
+    import multiprocessing as mp
+    import os
+
+    if mp.current_process().name.startswith("LokyProcess") and not _WATCHED:
+        from vil.runtime import watch_parent
+
+        watch_parent(os.getppid())
+        _WATCHED.append(True)
+
+
 def _training_identity(cfg: DictConfig) -> tuple[str | None, str | None, str | None]:
     """(fingerprint, recipe, why not known) of the training this cell's config asks for."""
     from vil.train import resolve_run
@@ -100,6 +116,7 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
     from vil.eval import run_eval
     from vil.train import run_fingerprint, supersede, train
 
+    _end_with_launcher()
     set_verbosity(bool(cfg.get("verbose", False)))
     cell = Path(cfg.run_dir)
     cell.mkdir(parents=True, exist_ok=True)
