@@ -212,16 +212,22 @@ def test_killed_sweep_parent_takes_its_joblib_workers(sweep_root, tmp_path):
            f"paths.output_dir={tmp_path}", "experiment=act_ego_only", "task=transfer_cube", "seed=0,1",
            "trainer.max_steps=2000", "threads=1", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2"]  # fmt: skip
     p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 240
-    cells = tmp_path / "sweeps" / "table1_smoke"
-    while len(list(cells.glob("*/checkpoints"))) < 2:  # both cells are training
-        assert p.poll() is None and time.time() < deadline
-        time.sleep(0.5)
-    workers = [c for c in psutil.Process(p.pid).children() if "LokyProcess" in " ".join(c.cmdline())]
-    assert len(workers) == 2
-    os.kill(p.pid, signal.SIGKILL)
-    p.wait()
-    gone, alive = psutil.wait_procs(workers, timeout=15)
-    for w in alive:
-        w.kill()
-    assert not alive, f"{len(alive)} loky workers outlived the killed sweep"
+    tree = psutil.Process(p.pid)
+    try:
+        deadline = time.time() + 240
+        cells = tmp_path / "sweeps" / "table1_smoke"
+        while len(list(cells.glob("*/checkpoints"))) < 2:  # both cells are training
+            assert p.poll() is None and time.time() < deadline
+            time.sleep(0.5)
+        workers = [c for c in tree.children() if "LokyProcess" in " ".join(c.cmdline())]
+        assert len(workers) == 2
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait()
+        gone, alive = psutil.wait_procs(workers, timeout=15)
+        assert not alive, f"{len(alive)} loky workers outlived the killed sweep"
+    finally:  # never leave a training sweep behind, whatever failed
+        for c in [*tree.children(recursive=True), tree] if tree.is_running() else []:
+            c.kill()
+        for c in psutil.process_iter():
+            if "LokyProcess" in " ".join(c.cmdline()) and str(tmp_path) in " ".join(c.cmdline()):
+                c.kill()
