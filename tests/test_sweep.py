@@ -213,6 +213,7 @@ def test_killed_sweep_parent_takes_its_joblib_workers(sweep_root, tmp_path):
            "trainer.max_steps=2000", "threads=1", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2"]  # fmt: skip
     p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     tree = psutil.Process(p.pid)
+    workers: list = []
     try:
         deadline = time.time() + 240
         cells = tmp_path / "sweeps" / "table1_smoke"
@@ -226,8 +227,8 @@ def test_killed_sweep_parent_takes_its_joblib_workers(sweep_root, tmp_path):
         gone, alive = psutil.wait_procs(workers, timeout=15)
         assert not alive, f"{len(alive)} loky workers outlived the killed sweep"
     finally:  # never leave a training sweep behind, whatever failed
-        for c in [*tree.children(recursive=True), tree] if tree.is_running() else []:
-            c.kill()
-        for c in psutil.process_iter():
-            if "LokyProcess" in " ".join(c.cmdline()) and str(tmp_path) in " ".join(c.cmdline()):
+        for c in [*workers, *(tree.children(recursive=True) if tree.is_running() else []), tree]:
+            try:
                 c.kill()
+            except psutil.NoSuchProcess:
+                pass
