@@ -104,10 +104,10 @@ pretrained:  ## the pretrained-trunk study: data (reused) -> core-pair sweep -> 
 	$(BIN)/python -m vil.collect -m task=transfer_cube,insertion preset=$(PRESET)
 	$(BIN)/python -m vil.train -m +sweep=pretrained preset=$(PRESET) $(ARGS)
 	for t in transfer_cube insertion; do for s in 0 1 2; do \
-		$(BIN)/python -m vil.eval run_dir="outputs/sweeps/pretrained_$(PRESET)/experiment=vil_effnet_imagenet,seed=$$s,task=$$t" \
+		$(BIN)/python -m vil.eval run_dir='"outputs/sweeps/pretrained_$(PRESET)/experiment=vil_effnet_imagenet,seed='$$s',task='$$t'"'  \
 			'viewpoints=[same,symmetric,novel]' 'ablate=[exocentric]' n_trials=50 progress=false || exit 1; done; done
 	for m in vil_effnet_imagenet vil_effnet_random; do \
-		$(BIN)/python -m vil.eval run_dir="outputs/sweeps/pretrained_$(PRESET)/experiment=$$m,seed=0,task=transfer_cube" \
+		$(BIN)/python -m vil.eval run_dir='"outputs/sweeps/pretrained_$(PRESET)/experiment='$$m',seed=0,task=transfer_cube"'  \
 			'viewpoints=[grid]' n_trials=20 progress=false || exit 1; done
 	$(BIN)/python -m experiments.pretrained.report outputs/sweeps/pretrained_$(PRESET) outputs/sweeps/table1_$(PRESET)
 
