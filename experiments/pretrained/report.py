@@ -22,9 +22,12 @@ from vil.table import build_table, load_cells, method_of
 
 HERE = Path(__file__).resolve().parent
 SHIFTED = ("symmetric", "novel")
+# the live sweep folders first; then the report's own last table JSON, which keeps every cell's record
+# (with per-trial outcomes), so cells whose outputs/ were lost with their machine stay in the study
 SOURCES = (
     "outputs/sweeps/pretrained_quick",
     "outputs/sweeps/table1_quick",
+    "experiments/pretrained/results/pretrained.json",
     "experiments/table1/quick/table1.json",
 )
 SEEDS = (0, 1, 2)  # the protocol's training seeds (README: core pair x 3 seeds)
