@@ -31,7 +31,8 @@ def test_scripted_replay_success(demos, task, threshold):
 
 
 def test_weld_fix_is_what_makes_the_cube_script_work(envs):
-    """Without the torque-scale fix MuJoCo 3 softens the weld and the script mostly fails (NOTES.md)."""
+    """Without the torque-scale fix MuJoCo 3 softens the weld and the script mostly fails (measured
+    when porting ACT's sim to MuJoCo 3; the fix lives in vil/sim/assets.py)."""
     joint, _ = envs["transfer_cube"]
     soft = AlohaEnv("transfer_cube", control="ee", weld_torquescale=1.0)
     try:
