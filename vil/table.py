@@ -336,7 +336,7 @@ def comparisons(
 ) -> list[dict[str, Any]]:
     """Exact McNemar of method a against b per task and view over every paired trial (same training
     seed and evaluation seed), with the smallest difference the design detects at 80 % power."""
-    from vil.evaluate.stats import detectable_difference, mcnemar, paired_outcomes
+    from vil.evaluate.stats import compare_cells
 
     done = [c for c in cells if c["status"] == "done"]
     out = []
@@ -348,17 +348,12 @@ def comparisons(
                 continue
             for v in views:
                 rec: dict[str, Any] = {"task": task, "a": a, "b": b, "view": v}
-                pair = paired_outcomes(ca, cb, v)
-                if pair is None:
+                t = compare_cells(ca, cb, [v])
+                if t is None:
                     have = all(v in c.get("eval", {}) for c in ca + cb)
                     rec["status"] = "unpaired" if have else "n/a"
-                    out.append(rec)
-                    continue
-                t = mcnemar(*pair)
-                psi = (t["a_only"] + t["b_only"]) / t["n"]
-                mdd = detectable_difference(t["n"], psi) if psi > 0 else None
-                seeds = sorted({c["seed"] for c in ca} & {c["seed"] for c in cb})
-                rec.update(status="ok", seeds=seeds, **t, detectable_80=mdd)
+                else:
+                    rec.update(status="ok", **t)
                 out.append(rec)
     return out
 

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from vil.evaluate.stats import detectable_difference, mcnemar, paired_outcomes
+from vil.evaluate.stats import compare_cells
 from vil.table import build_table, load_cells, method_of
 
 HERE = Path(__file__).resolve().parent
@@ -48,29 +48,20 @@ def compare(cells: Sequence[dict[str, Any]], task: str, a: str, b: str, views=SH
     ca, cb = [c for c in done if method_of(c) == a], [c for c in done if method_of(c) == b]
     if not ca or not cb:
         return {"status": "missing", "have": {a: len(ca), b: len(cb)}}
-    xa: list[int] = []
-    xb: list[int] = []
-    for v in views:
-        pair = paired_outcomes(ca, cb, v)
-        if pair is None:
-            return {"status": "unpaired", "why": f"{v}: per-trial outcomes missing or seeds differ"}
-        xa += pair[0]
-        xb += pair[1]
-    t = mcnemar(xa, xb)
-    psi = (t["a_only"] + t["b_only"]) / t["n"]
-    mdd = detectable_difference(t["n"], psi) if psi > 0 else None
-    seeds = sorted({c["seed"] for c in ca} & {c["seed"] for c in cb})
+    t = compare_cells(ca, cb, views)
+    if t is None:
+        return {"status": "unpaired", "why": "per-trial outcomes missing or evaluation seeds differ"}
     return {
         "status": "ok",
-        "seeds": seeds,
+        "seeds": t["seeds"],
         "n_pairs": t["n"],
-        "rate_a": 100 * sum(xa) / len(xa),
-        "rate_b": 100 * sum(xb) / len(xb),
+        "rate_a": 100 * t["rate_a"],
+        "rate_b": 100 * t["rate_b"],
         "diff": 100 * t["diff"],
         "a_only": t["a_only"],
         "b_only": t["b_only"],
         "p": t["p"],
-        "detectable_80": None if mdd is None else 100 * mdd,
+        "detectable_80": None if t["detectable_80"] is None else 100 * t["detectable_80"],
     }
 
 

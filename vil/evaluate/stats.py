@@ -18,7 +18,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["mcnemar", "detectable_difference", "paired_outcomes"]
+__all__ = ["mcnemar", "detectable_difference", "paired_outcomes", "compare_cells"]
 
 
 def _binom_two_sided(k: int, n: int) -> float:
@@ -106,3 +106,29 @@ def paired_outcomes(
         a_out += [int(x) for x in ea["outcomes"]]
         b_out += [int(x) for x in eb["outcomes"]]
     return (a_out, b_out) if a_out else None
+
+
+def compare_cells(
+    cells_a: Sequence[dict[str, Any]], cells_b: Sequence[dict[str, Any]], views: Sequence[str]
+) -> dict[str, Any] | None:
+    """Method a's cells against b's on `views` pooled: McNemar over every paired trial (same training
+    seed, same evaluation seed), the shared training seeds and the detectable difference at 80 %
+    power. None when some view's trials cannot be paired (see `paired_outcomes`)."""
+    xa: list[int] = []
+    xb: list[int] = []
+    for v in views:
+        pair = paired_outcomes(cells_a, cells_b, v)
+        if pair is None:
+            return None
+        xa += pair[0]
+        xb += pair[1]
+    t = mcnemar(xa, xb)
+    psi = (t["a_only"] + t["b_only"]) / t["n"]
+    seeds = sorted({c["seed"] for c in cells_a} & {c["seed"] for c in cells_b})
+    return {
+        **t,
+        "seeds": seeds,
+        "rate_a": sum(xa) / len(xa),
+        "rate_b": sum(xb) / len(xb),
+        "detectable_80": detectable_difference(t["n"], psi) if psi > 0 else None,
+    }
