@@ -100,6 +100,7 @@ def test_git_state_names_the_checkout_commit():
     repo = Path(__file__).resolve().parents[1]
     if not (repo / ".git").exists():
         pytest.skip("not a git checkout")
+    git_state.cache_clear()  # read once per process: a commit made while the suite runs would be missed
     head = subprocess.run(
         ["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True
     ).stdout
