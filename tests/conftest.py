@@ -18,14 +18,16 @@ from vil.config import CONF_DIR  # noqa: E402
 
 @pytest.fixture
 def compose_cfg(tmp_path: Path):
-    """compose_cfg(config_name, *overrides) -> DictConfig, with paths under tmp_path."""
+    """compose_cfg(config_name, *overrides) -> DictConfig, with paths under tmp_path (the smoke
+    preset unless the overrides name another)."""
 
     def _compose(config_name: str = "collect", *overrides: str):
+        preset = [] if any(o.startswith("preset=") for o in overrides) else ["preset=smoke"]
         GlobalHydra.instance().clear()
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
             return compose(
                 config_name=config_name,
-                overrides=[f"paths.root_dir={tmp_path}", "preset=smoke", *overrides],
+                overrides=[f"paths.root_dir={tmp_path}", *preset, *overrides],
             )
 
     yield _compose

@@ -243,3 +243,13 @@ def test_table_compares_methods_on_paired_trials(tmp_path):
     assert (swin["a_only"], swin["b_only"], swin["p"]) == (2, 0, 0.5)
     md = (tmp_path / "table1.md").read_text()
     assert "Paired comparisons" in md and "| transfer_cube | vil vs act | novel | [0, 1] | 40 | +60.0 |" in md
+
+
+def test_the_caption_states_a_methods_own_budget_where_it_differs():
+    from vil.table import _budget_text
+
+    act = [{"experiment": m, "max_steps": 2000, "lr": 2e-4} for m in ("act", "vil", "act_all_swin")]
+    dp = [{"experiment": "dp", "max_steps": 10000, "lr": 1e-3}]
+    assert _budget_text(act) == "2000 training steps"
+    assert _budget_text(act + dp) == "2000 training steps (dp: 10000 steps at lr 0.001)"
+    assert _budget_text([]) == "? training steps"

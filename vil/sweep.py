@@ -196,6 +196,7 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
             device=train_metrics.get("device"),
             image_hw=[run["data"]["height"], run["data"]["width"]],
             max_steps=run["trainer"]["max_steps_resolved"],
+            lr=run["policy"]["optimizer"].get("lr"),
             eval={k: _summary(v) for k, v in evals.items()},
             config_fingerprint=train_metrics.get("config_fingerprint", fingerprint),
             recipe=train_metrics.get("recipe", recipe),

@@ -29,6 +29,7 @@ import json
 import math
 import os
 import re
+from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -400,7 +401,7 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
     done = [c for c in cells if c["status"] == "done"]
     presets = sorted({c.get("preset", "?") for c in cells if "preset" in c or not c.get("untimed")}) or ["?"]
     sizes = sorted({"x".join(map(str, c["image_hw"])) for c in done if c.get("image_hw")})
-    steps = sorted({c["max_steps"] for c in done if c.get("max_steps")})
+    steps_text = _budget_text(done)
     weights = sorted(
         {c.get("weights") or "?" for c in done if "weights" in c or not c.get("untimed")}
         | {w for c in done for w in c.get("weights_in_table", [])}
@@ -435,7 +436,7 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
         f"Success rate (%) per task and viewpoint: mean ± std over training seeds {seeds} of each seed's "
         f"success over its trials, [Wilson 95 % interval of all trials pooled]; 'paper' = Table I of the "
         f"VIL paper (3 seeds x 20 trials, ImageNet-pretrained backbones). Ours: preset {', '.join(presets)}, "
-        f"images {', '.join(sizes) or '?'}, {', '.join(map(str, steps)) or '?'} training steps, "
+        f"images {', '.join(sizes) or '?'}, {steps_text}, "
         f"{', '.join(map(str, trials)) or '?'} trials per view and seed (evaluation seeds from 1000), "
         f"backbone weights: {'; '.join(weights)}; precision: {precision_text}. Cells: {len(done)} done, {n_fail} failed, "
         f"{n_missing} view cells missing. Compute recorded by the done cells: {fit / 3600:.2f} h training, "
@@ -443,6 +444,25 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
         f"where run here); sweep wall time {wall / 3600:.2f} h (cells trained before the sweep count only "
         f"their skip{untimed_text})."
     )
+
+
+def _budget_text(done: Sequence[dict[str, Any]]) -> str:
+    """The training budget: the most common one, and a method's own where it differs
+    ("2000 training steps (dp: 10000 steps at lr 0.001)")."""
+    budgets: dict[tuple, set[str]] = {}
+    for c in done:
+        if c.get("max_steps"):
+            budgets.setdefault((c["max_steps"], c.get("lr")), set()).add(method_of(c))
+    if not budgets:
+        return "? training steps"
+    counts = Counter(c.get("max_steps") for c in done if c.get("max_steps"))
+    base = max(counts, key=lambda k: (counts[k], -k))
+    own = [
+        f"{', '.join(sorted(ms))}: {n} steps" + (f" at lr {lr:g}" if lr is not None else "")
+        for (n, lr), ms in sorted(budgets.items(), key=lambda kv: (kv[0][0], kv[0][1] or 0))
+        if n != base
+    ]
+    return f"{base} training steps" + (f" ({'; '.join(own)})" if own else "")
 
 
 def to_markdown(rows, cap: str, title: str = "Table I (reproduction)", comps=None) -> str:

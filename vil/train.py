@@ -508,6 +508,7 @@ _VOLATILE = (
     "data.dir",
     "data.loader_workers",  # the batches are the same for any number of loader processes
     "data.frame_source",  # ... and whichever copy of the frames they are read from
+    "policy.quick_budget",  # read by the preset into trainer.max_steps and the lr, which stay in the hash
     "data.feature_batch",
     "data.shrink",  # a collection setting
 )

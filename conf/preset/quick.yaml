@@ -15,13 +15,13 @@ policy:
   n_decoder_layers: 1
   n_vae_layers: 1
   optimizer:
-    lr: 2.0e-4
+    lr: ${oc.select:policy.quick_budget.lr,2.0e-4}   # a policy's own quick budget wins (conf/policy/*.yaml)
   lr_backbone: 2.0e-4
   warmup_steps: 100
   lr_schedule: cosine   # measured: constant 2e-4 makes the last checkpoint a lottery (experiments/quick_steps)
   down_dims: [64, 128, 256]   # diffusion policy (ignored by ACT)
 trainer:
-  max_steps: 2000
+  max_steps: ${oc.select:policy.quick_budget.max_steps,2000}   # ACT's; a policy may set its own
   batch_size: 32
   steps_per_epoch: 250
   ckpt_every: 250

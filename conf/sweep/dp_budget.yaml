@@ -3,7 +3,7 @@
 # table's evaluation seeds: DP trained at each candidate budget, evaluated on the training view only
 # with evaluation seeds 5000-5019 (disjoint from Table I's 1000-1049). The rule, fixed before the
 # cells run: the budget with the highest training-view success summed over both tasks; ties go to
-# fewer steps. The chosen budget becomes DP's quick budget (conf/policy/diffusion.yaml) and is stated
+# fewer steps. The chosen budget becomes DP's `quick_budget` (conf/policy/diffusion.yaml) and is stated
 # in the table caption.
 #   python -m vil.train -m +sweep=dp_budget hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1
 defaults:

@@ -1,0 +1,47 @@
+"""A policy's own quick-preset budget (Table I issue: a Diffusion Policy row that can learn).
+
+The quick preset gives every policy ACT's 2000 steps at lr 2e-4 unless the policy config names its
+own `quick_budget`; the budget enters a cell's fingerprint through the resolved `trainer.max_steps`
+and learning rate, so a changed budget retrains the cell and an unchanged one does not."""
+
+from __future__ import annotations
+
+from omegaconf import OmegaConf
+
+from vil.train import _fingerprint
+
+
+def _resolved(cfg) -> dict:
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def test_act_keeps_the_presets_budget_and_dp_takes_its_own(compose_cfg):
+    act = _resolved(compose_cfg("train", "preset=quick", "experiment=act"))
+    assert act["trainer"]["max_steps"] == 2000 and act["policy"]["optimizer"]["lr"] == 2.0e-4
+    dp_unset = _resolved(compose_cfg("train", "preset=quick", "experiment=dp"))
+    assert dp_unset["trainer"]["max_steps"] == 2000 and dp_unset["policy"]["optimizer"]["lr"] == 2.0e-4
+    dp = _resolved(
+        compose_cfg(
+            "train", "preset=quick", "experiment=dp",
+            "+policy.quick_budget.max_steps=7000", "+policy.quick_budget.lr=1e-3",
+        )
+    )  # fmt: skip
+    assert dp["trainer"]["max_steps"] == 7000 and dp["policy"]["optimizer"]["lr"] == 1.0e-3
+    # a command-line budget still wins over the policy's (the dp_budget sweep's candidates)
+    cli = _resolved(
+        compose_cfg("train", "preset=quick", "experiment=dp", "+policy.quick_budget.max_steps=7000",
+                    "trainer.max_steps=5000")
+    )  # fmt: skip
+    assert cli["trainer"]["max_steps"] == 5000
+
+
+def test_the_budget_is_in_the_fingerprint_by_its_effect_not_by_where_it_is_written(compose_cfg):
+    unset = _resolved(compose_cfg("train", "preset=quick", "experiment=dp"))
+    same = _resolved(
+        compose_cfg("train", "preset=quick", "experiment=dp",
+                    "+policy.quick_budget.max_steps=2000", "+policy.quick_budget.lr=2e-4")
+    )  # fmt: skip
+    longer = _resolved(
+        compose_cfg("train", "preset=quick", "experiment=dp", "+policy.quick_budget.max_steps=7000")
+    )
+    assert _fingerprint(unset) == _fingerprint(same) != _fingerprint(longer)
