@@ -82,34 +82,35 @@ bench: $(STAMP)  ## simulation, collection, policy, evaluation, deployment, alig
 
 reproduce-table: $(STAMP)  ## the main job: collect (reused) -> Table I sweep -> experiments/table1/$(PRESET)/
 	$(BIN)/python -m vil.collect -m task=transfer_cube,insertion preset=$(PRESET)
-	$(BIN)/python -m vil.train -m +sweep=table1 preset=$(PRESET) $(ARGS)
+	$(BIN)/python -m vil.sweep -m +sweep=table1 preset=$(PRESET) $(ARGS)
 	$(BIN)/python -m vil.table outputs/sweeps/table1_$(PRESET) --out experiments/table1/$(PRESET)
 
 robustness: $(STAMP)  ## the robustness study: data (reused) -> pretrain -> sweep -> experiments/robustness/results/
 	$(BIN)/python -m vil.collect -m task=transfer_cube data=scripted,multiview preset=$(PRESET)
 	for m in pretrain pretrain_wide pretrain_appearance pretrain_wide_appearance; do $(BIN)/python -m vil.pretrain mechanism=$$m || exit 1; done
-	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) $(ARGS)
-	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) experiment=vil mechanism=none $(ARGS)
+	$(BIN)/python -m vil.sweep -m +sweep=robustness preset=$(PRESET) $(ARGS)
+	$(BIN)/python -m vil.sweep -m +sweep=robustness preset=$(PRESET) experiment=vil mechanism=none $(ARGS)
 # insertion for the best zero-shot mechanism measured on the cube (view_stable), its per-object
 # variant (identical to it on the cube, so measured on insertion only), the multi-view upper bound
 # (R12), 192x256 images (R13, mechanism=hires: its data recorded at that size) and both baselines
 	$(BIN)/python -m vil.collect -m task=insertion data=scripted,multiview preset=$(PRESET)
 	$(BIN)/python -m vil.collect task=insertion preset=$(PRESET) data.height=192 data.width=256
-	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) task=insertion mechanism=none,view_stable,view_stable_objects,multiview,hires $(ARGS)
-	$(BIN)/python -m vil.train -m +sweep=robustness preset=$(PRESET) task=insertion experiment=vil mechanism=none $(ARGS)
+	$(BIN)/python -m vil.sweep -m +sweep=robustness preset=$(PRESET) task=insertion mechanism=none,view_stable,view_stable_objects,multiview,hires $(ARGS)
+	$(BIN)/python -m vil.sweep -m +sweep=robustness preset=$(PRESET) task=insertion experiment=vil mechanism=none $(ARGS)
 	$(BIN)/python -m experiments.robustness.invariance --no-progress
 	$(BIN)/python -m experiments.robustness.report outputs/sweeps/robustness_$(PRESET) outputs/sweeps/table1_$(PRESET)
 
 pretrained:  ## the pretrained-trunk study: data (reused) -> core-pair sweep -> ablation + grid -> experiments/pretrained/results/
 	$(BIN)/python -m vil.collect -m task=transfer_cube,insertion preset=$(PRESET)
-	$(BIN)/python -m vil.train -m +sweep=pretrained preset=$(PRESET) $(ARGS)
-	for t in transfer_cube insertion; do for s in 0 1 2; do \
-		$(BIN)/python -m vil.eval run_dir='"outputs/sweeps/pretrained_$(PRESET)/experiment=vil_effnet_imagenet,seed='$$s',task='$$t'"'  \
-			'viewpoints=[same,symmetric,novel]' 'ablate=[exocentric]' n_trials=50 progress=false || exit 1; done; done
+	$(BIN)/python -m vil.sweep -m +sweep=pretrained preset=$(PRESET) $(ARGS)
+	for m in vil_effnet_imagenet vil_effnet_random; do for t in transfer_cube insertion; do for s in 0 1 2; do \
+		$(BIN)/python -m vil.eval run_dir='"outputs/sweeps/pretrained_$(PRESET)/experiment='$$m',seed='$$s',task='$$t'"'  \
+			'viewpoints=[same,symmetric,novel]' 'ablate=[exocentric]' n_trials=50 progress=false || exit 1; done; done; done
 	for m in vil_effnet_imagenet vil_effnet_random; do \
 		$(BIN)/python -m vil.eval run_dir='"outputs/sweeps/pretrained_$(PRESET)/experiment='$$m',seed=0,task=transfer_cube"'  \
 			'viewpoints=[grid]' n_trials=20 progress=false || exit 1; done
-	$(BIN)/python -m experiments.pretrained.report outputs/sweeps/pretrained_$(PRESET) outputs/sweeps/table1_$(PRESET)
+	# quick: the report's default sources (these live folders, then its archives); another preset: its folders only
+	$(BIN)/python -m experiments.pretrained.report $(if $(filter quick,$(PRESET)),,outputs/sweeps/pretrained_$(PRESET) outputs/sweeps/table1_$(PRESET))
 
 clean:  ## remove caches and outputs (keeps .venv and data/)
 	rm -rf outputs multirun .pytest_cache .ruff_cache

@@ -38,7 +38,7 @@ render:
   light_jitter: 0.3
   table_scale: [0.6, 1.4]
 pretrain:
-  steps: 1000               # the measured run (31 min here); its loss curve flattens by ~800 steps
+  steps: 1000               # pretraining steps (experiments/robustness/ has the loss curve and timing)
   batch: 64                 # states per step (2 views each)
   lr: 1.0e-3
   weight_decay: 1.0e-4

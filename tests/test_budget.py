@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from omegaconf import OmegaConf
 
-from vil.train import _fingerprint
+from vil.runs import fingerprint
 
 
 def _resolved(cfg) -> dict:
@@ -44,4 +44,4 @@ def test_the_budget_is_in_the_fingerprint_by_its_effect_not_by_where_it_is_writt
     longer = _resolved(
         compose_cfg("train", "preset=quick", "experiment=dp", "+policy.quick_budget.max_steps=7000")
     )
-    assert _fingerprint(unset) == _fingerprint(same) != _fingerprint(longer)
+    assert fingerprint(unset) == fingerprint(same) != fingerprint(longer)

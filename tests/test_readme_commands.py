@@ -16,13 +16,15 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from vil.config import CONF_DIR
 
 README = Path(__file__).resolve().parent.parent / "README.md"
+# entry point -> its root config (conf/<name>.yaml); a sweep's cells compose the training config
 HYDRA_ENTRIES = {
-    "train",
-    "collect",
-    "eval",
-    "pretrain",
-    "calibrate",
-}  # their root config is conf/<entry>.yaml
+    "train": "train",
+    "sweep": "train",
+    "collect": "collect",
+    "eval": "eval",
+    "pretrain": "pretrain",
+    "calibrate": "calibrate",
+}
 OTHER_ENTRIES = {"table": "argparse (tests/test_table.py runs it)"}
 
 
@@ -58,7 +60,7 @@ def _compose(entry: str, overrides: list[str], tmp: Path):
 def test_the_readme_has_commands_of_every_entry():
     entries = {e for e, _ in readme_commands()}
     assert {"train", "collect", "eval"} <= entries
-    assert entries <= HYDRA_ENTRIES | set(OTHER_ENTRIES), entries
+    assert entries <= set(HYDRA_ENTRIES) | set(OTHER_ENTRIES), entries
 
 
 @pytest.mark.parametrize(
@@ -70,12 +72,12 @@ def test_readme_command_composes(entry, args, tmp_path):
     from hydra.core.hydra_config import HydraConfig
 
     for job in expand(args):
-        cfg = _compose(entry, job, tmp_path)
+        cfg = _compose(HYDRA_ENTRIES[entry], job, tmp_path)
         HydraConfig.instance().set_config(cfg)  # ${hydra:...} interpolations, as in a real job
         _resolve(cfg)
         sweep = cfg.hydra.sweeper.get("params") or {}
         for cell in expand([f"{k}={v}" for k, v in sweep.items()]) if "+sweep=table1" in args else []:
-            _resolve(_compose(entry, [*job, *cell], tmp_path))
+            _resolve(_compose(HYDRA_ENTRIES[entry], [*job, *cell], tmp_path))
     GlobalHydra.instance().clear()
 
 
@@ -97,27 +99,27 @@ def _table1_experiments(tmp: Path) -> list[str]:
 def test_the_weights_switch_reaches_every_backbone_at_the_paper_preset(switch, want, tmp_path):
     """`make reproduce-table PRESET=paper ARGS=weights=...` composes for all seven columns, and every
     backbone follows the switch (default at the paper preset: imagenet)."""
-    from vil.train import _encoder_cfg
+    from vil.models.policy_io import encoder_config
 
     experiments = _table1_experiments(tmp_path)
     assert len(experiments) == 7
     for e in experiments:
         ovr = ["+sweep=table1", "preset=paper", f"experiment={e}", *([f"weights={switch}"] if switch else [])]
-        enc = _encoder_cfg(_compose("train", ovr, tmp_path))
+        enc = encoder_config(_compose("train", ovr, tmp_path))
         sides = [s for s in ("egocentric", "exocentric") if enc.get(s)]
         assert sides and all(enc[s]["weights"] == want for s in sides), (e, enc)
     GlobalHydra.instance().clear()
 
 
 def test_a_side_can_still_set_its_own_weights(tmp_path):
-    from vil.train import _encoder_cfg
+    from vil.models.policy_io import encoder_config
 
-    enc = _encoder_cfg(
+    enc = encoder_config(
         _compose(
             "train", ["experiment=vil", "weights=random", "encoder.exocentric.weights=imagenet"], tmp_path
         )
     )
     assert enc["egocentric"]["weights"] is None and enc["exocentric"]["weights"] == "imagenet"
-    quick = _encoder_cfg(_compose("train", ["experiment=act"], tmp_path))  # quick preset: random init
+    quick = encoder_config(_compose("train", ["experiment=act"], tmp_path))  # quick preset: random init
     assert quick["egocentric"]["weights"] is None and quick["exocentric"]["weights"] is None
     GlobalHydra.instance().clear()

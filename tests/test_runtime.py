@@ -80,7 +80,8 @@ def test_a_run_records_the_precision_it_used(train_cfg):
 def test_compiled_training_keeps_the_policy_file_loadable(train_cfg):
     """`trainer.compile=true` compiles the policy in place: the run's files hold the same parameter
     names as an uncompiled run, so evaluation loads them without torch.compile."""
-    from vil.train import load_policy, train
+    from vil.models.policy_io import load_policy
+    from vil.train import train
 
     base = ("experiment=act", "trainer.max_steps=2", "trainer.ckpt_every=2", "threads=1")
     plain = train_cfg(*base)

@@ -18,7 +18,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def _cli(*args: str, root: Path, timeout: int = 900, sweep: str = "table1") -> subprocess.CompletedProcess:
     env = {**os.environ, "MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl", "HYDRA_FULL_ERROR": "1"}
-    cmd = [sys.executable, "-m", "vil.train", "-m", f"+sweep={sweep}", "preset=smoke",
+    cmd = [sys.executable, "-m", "vil.sweep", "-m", f"+sweep={sweep}", "preset=smoke",
            f"paths.root_dir={root}", "trainer.progress=false", *args]  # fmt: skip
     p = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
@@ -156,7 +156,16 @@ def test_robustness_sweep_labels_mechanisms_and_reports_verdicts(sweep_root, tmp
     )
     rep = report([sweep], tmp_path / "report")
     v = {x["hypothesis"]: x for x in rep["verdicts"]}
-    assert v["R4"]["verdict"] in {"supported", "refuted", "neither"} and v["R4"]["provisional"]
+
+    # R4's verdict is the pre-registered rule applied to the rows (plucker's gain over act on each
+    # shifted view: refuted at >= +12 of 60, supported at <= +6 of 60), recomputed here from the table
+    def rate(m, view):
+        r = rows[(m, view)]
+        return round(r["successes"] / r["trials"], 9)
+
+    top = max(round(rate("act+plucker", s) - rate("act", s), 9) for s in ("symmetric", "novel"))
+    want = "refuted" if top >= 0.2 else ("supported" if top <= 0.1 else "neither")
+    assert v["R4"]["verdict"] == want and v["R4"]["provisional"]
     assert v["R6"]["verdict"] == "not measured"
     assert "act+plucker" in (tmp_path / "report" / "robustness.md").read_text()
     assert (tmp_path / "report" / "robustness.png").stat().st_size > 1000
@@ -208,7 +217,7 @@ def test_killed_sweep_parent_takes_its_joblib_workers(sweep_root, tmp_path):
     import psutil
 
     env = {**os.environ, "MUJOCO_GL": "egl", "PYOPENGL_PLATFORM": "egl"}
-    cmd = [sys.executable, "-m", "vil.train", "-m", "+sweep=table1", "preset=smoke", f"paths.root_dir={sweep_root}",
+    cmd = [sys.executable, "-m", "vil.sweep", "-m", "+sweep=table1", "preset=smoke", f"paths.root_dir={sweep_root}",
            f"paths.output_dir={tmp_path}", "experiment=act_ego_only", "task=transfer_cube", "seed=0,1",
            "trainer.max_steps=2000", "threads=1", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2"]  # fmt: skip
     p = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from vil.pretrain import _check_recipe, stated_trunk, trunk_file, trunk_mechanisms
-from vil.train import _fingerprint
+from vil.runs import fingerprint
 
 
 @pytest.fixture
@@ -97,7 +97,7 @@ def test_the_stated_recipe_leaves_a_policy_fingerprint_as_before_a_changed_one_d
     }
     stated = {**before, "trunk": stated_trunk("pretrain_wide")}
     changed = {**before, "trunk": {**stated_trunk("pretrain_wide"), "episodes": 100}}
-    assert _fingerprint(stated) == _fingerprint(before) != _fingerprint(changed)
+    assert fingerprint(stated) == fingerprint(before) != fingerprint(changed)
 
 
 def test_a_trunk_file_made_with_another_recipe_is_refused_by_pretrain_and_by_the_policy(

@@ -1,10 +1,12 @@
 """`python -m vil.calibrate rig=<name> source=<port|log file> [seconds=2] [baud=115200] [out=...]`
 
 Records the trigger's open and closed readings (from a serial port or a recorded log) and writes
-the rig's calibration file, by default `conf/calibration/<rig>.yaml` (other fields kept).
+the rig's calibration file, by default `<paths.rigs_dir>/calibration/<rig>.yaml` (other fields kept;
+never into the installed `conf/`). A run uses it with `hydra.searchpath=[file://<rigs_dir>]
+calibration=<rig>` (printed at the end).
 
 Every input is checked before a port is opened or a file written (`check_inputs`): `rig` must be a
-plain file stem (it names a file in conf/calibration/), `seconds` a recording time per state in
+plain file stem (it names a file), `seconds` a recording time per state in
 [SECONDS_MIN, SECONDS_MAX] s, `baud` one of STANDARD_BAUDS, and `source` an existing log file, a serial
 device (`/dev/...`, `COMn`) or a pyserial URL (`loop://`, `socket://...`): a path that is none of these
 (a mistyped log name) is refused instead of being opened as a serial port. The rig file and the raw
@@ -25,7 +27,7 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from vil.config import CONF_DIR
+from vil.config import group_options
 
 __all__ = ["run_calibrate", "check_inputs", "CalibrateInputs", "STANDARD_BAUDS", "RIG_NAME"]
 
@@ -69,17 +71,16 @@ def _port_errors(src: str) -> list[str] | None:
 def check_inputs(cfg: DictConfig) -> CalibrateInputs:
     """The entry point's inputs, checked together before anything is opened or written; raises
     vil.validate.ConfigError naming each bad key, its value and the valid values."""
-    from vil.config import validate
-    from vil.validate import ConfigError
+    from vil.validate import ConfigError, startup
 
-    validate(cfg, "calibrate")  # unknown keys (a `+second=3` typo), as every entry point does
+    startup(cfg, "calibrate")  # unknown keys (a `+second=3` typo), as every entry point does
     errors: list[str] = []
 
     rig = _get(cfg, "rig")
     if rig == "???" or rig is None or isinstance(rig, bool) or not RIG_NAME.fullmatch(str(rig)):
         errors.append(
             f"rig={rig!r} is not a plain rig name: valid names are file stems of letters, digits, '_' "
-            f"and '-' (regex {RIG_NAME.pattern}, e.g. my_rig), since it names conf/calibration/<rig>.yaml"
+            f"and '-' (regex {RIG_NAME.pattern}, e.g. my_rig), since it names <paths.rigs_dir>/calibration/<rig>.yaml"
             + (" (drop the .yaml)" if str(rig).endswith(".yaml") else "")
         )
 
@@ -145,14 +146,15 @@ def check_inputs(cfg: DictConfig) -> CalibrateInputs:
     if errors:
         lines = "\n".join(f"  - {e}" for e in errors)
         raise ConfigError(f"invalid configuration for vil.calibrate ({len(errors)} problem(s)):\n{lines}")
-    own = CONF_DIR / "calibration" / f"{rig}.yaml"
+    own = Path(str(cfg.paths.rigs_dir)) / "calibration" / f"{rig}.yaml"
+    shipped = str(rig) in group_options("calibration")
     return CalibrateInputs(
         rig=str(rig),
         source=str(source),
         is_log=is_log,
         seconds=float(seconds),
         baud=int(baud),
-        base=str(base or (rig if own.exists() else "sim")),
+        base=str(base or (own if own.exists() else rig if shipped else "sim")),
         out=out or own,
         log_out=log_out,
     )
@@ -180,6 +182,10 @@ def run_calibrate(cfg: DictConfig) -> Path:
     rig.save(a.out)  # atomic: a temporary file renamed over the old one
     t = rig.trigger
     print(f"rig {rig.name}: open {t.open_reading:.1f}, closed {t.closed_reading:.1f} -> {a.out}")
+    if a.out.parent.name == "calibration":  # a config folder: how a run takes it as `calibration=<rig>`
+        print(
+            f"use it: python -m vil.train hydra.searchpath=[file://{a.out.parent.parent.resolve()}] calibration={rig.name}"
+        )
     return a.out
 
 

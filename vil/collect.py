@@ -11,12 +11,13 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig
 
-from vil.config import ensure_render_backend, to_dict, validate
+from vil.config import ensure_render_backend, to_dict
+from vil.validate import startup
 
 
 def run_collect(cfg: DictConfig) -> dict[str, Any]:
     """Plain function behind the CLI: compose → validate → collect → manifest."""
-    validate(cfg, "collect")
+    startup(cfg, "collect")
     ensure_render_backend()
     from vil.data.collect import CollectSpec, collect
     from vil.sim import get_task

@@ -1,11 +1,19 @@
-"""Config helpers shared by the entry points: validation at start-up with clear messages."""
+"""The one place that reads the project's configs: `compose` (Hydra's composition of `conf/`, inside
+or outside a running Hydra app), the option names of a config group, what a mechanism states (its
+pretrained trunk's recipe and file), console verbosity, and the sweep cells' folder names."""
 
 from __future__ import annotations
 
+import copy
+import functools
+import json
 import os
+import re
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import yaml
 from omegaconf import DictConfig, OmegaConf
 
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
@@ -20,19 +28,155 @@ def group_options(group: str) -> list[str]:
     return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
 
 
+# --- the key index (for typo checks: vil.validate) --------------------------------------------------
+# Every dotted key some config file defines, read from the files themselves (their `@package` lines and
+# the `group@package` placements of defaults lists), so a `+second=3` typo is caught with close matches.
+def _package(path: Path) -> str | None:
+    """The package a config file's content lands at by default (None: a Hydra-internal file)."""
+    rel = path.relative_to(CONF_DIR)
+    if rel.parts[0] == "hydra":
+        return None
+    group = ".".join(rel.parts[:-1])
+    with open(path) as fh:
+        for line in fh:
+            m = re.match(r"^#\s*@package\s+(\S+)", line)
+            if m:
+                pkg = m.group(1)
+                if pkg == "_global_":
+                    return ""
+                if pkg.startswith("_global_."):
+                    return pkg[len("_global_.") :]
+                return pkg.replace("_group_", group)
+            if line.strip() and not line.startswith("#"):
+                break
+    return group
+
+
+def _join(*parts: str) -> str:
+    return ".".join(p for p in parts if p)
+
+
+def _walk(d: Any, prefix: str, keys: set[str], free: set[str], top: bool = True) -> None:
+    if not isinstance(d, dict):
+        return
+    for k, v in d.items():
+        if k == "defaults" and top:  # a file's defaults list, not a key
+            continue
+        p = _join(prefix, str(k))
+        keys.add(p)
+        if v is None or v == {}:
+            free.add(p)  # free-form (a mapping the user may fill, or null that may become one)
+        elif isinstance(v, dict):
+            _walk(v, p, keys, free, top=False)
+
+
+@functools.lru_cache(maxsize=4)
+def _index(conf_dir: str, stamp: float) -> tuple[frozenset[str], frozenset[str], frozenset[str]]:
+    del stamp  # in the cache key only: a changed conf/ is read again
+    files = {p: _package(p) for p in sorted(Path(conf_dir).rglob("*.yaml"))}
+    content = {p: yaml.safe_load(p.read_text()) or {} for p, pkg in files.items() if pkg is not None}
+    placements: dict[Path, set[str]] = {p: {files[p]} for p in content}
+    # defaults entries `/group@pkg: option` place a group's files elsewhere (relative to the includer)
+    for p, d in content.items():
+        for entry in d.get("defaults") or [] if isinstance(d, dict) else []:
+            if not isinstance(entry, dict):
+                continue
+            for k in entry:
+                spec = re.sub(r"^(override|optional)\s+", "", str(k)).strip()
+                if "@" not in spec:
+                    continue
+                group, pkg = spec.split("@", 1)
+                gdir = (CONF_DIR / group.lstrip("/")) if group.startswith("/") else (p.parent / group)
+                target = (
+                    pkg[len("_global_") :].lstrip(".") if pkg.startswith("_global_") else _join(files[p], pkg)
+                )
+                for q in gdir.glob("*.yaml"):
+                    if q in placements:
+                        placements[q].add(target)
+    keys: set[str] = set()
+    free: set[str] = set()
+    for p, d in content.items():
+        for prefix in placements[p]:
+            for i in range(1, len(prefix.split(".")) + 1 if prefix else 0):
+                keys.add(".".join(prefix.split(".")[:i]))
+            _walk(d, prefix, keys, free)
+    groups = {".".join(q.relative_to(conf_dir).parts) for q in Path(conf_dir).rglob("*") if q.is_dir()}
+    return frozenset(keys), frozenset(free), frozenset(groups)
+
+
+def known_keys() -> tuple[frozenset[str], frozenset[str], frozenset[str]]:
+    """(every dotted key some config file defines, free-form keys, config group names)."""
+    stamp = max((p.stat().st_mtime for p in CONF_DIR.rglob("*.yaml")), default=0.0)
+    return _index(str(CONF_DIR), stamp)
+
+
 def ensure_render_backend() -> None:
     """Headless rendering: EGL is the backend that works without a display (osmesa/glfw do not here)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
 
-def validate(cfg: DictConfig, entry: str) -> None:
-    """Start-up of an entry point: the console's verbosity (`verbose`), then the checks of the composed
-    config (vil.validate.validate: ranges, unknown keys, cameras)."""
-    from vil.validate import validate as _validate
+def compose(config_name: str, overrides: Sequence[str] = ()) -> DictConfig:
+    """A root config of `conf/` composed by Hydra with `overrides`, as its entry point would see it
+    (inside a running Hydra app through that app's Hydra, else through a temporary one)."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
 
-    set_verbosity(bool(cfg.get("verbose", False)), lightning=entry in ("train", "eval", "pretrain"))
-    _validate(cfg, entry)
+    if GlobalHydra.instance().is_initialized():
+        return hydra_compose(config_name=config_name, overrides=list(overrides))
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        return hydra_compose(config_name=config_name, overrides=list(overrides))
+
+
+def group_option(group: str, name: str) -> dict[str, Any]:
+    """One option of a config group, composed by Hydra (its defaults and interpolations applied) and
+    resolved: `group_option("viewpoint", "symmetric")`. An unknown name lists the valid ones."""
+    valid = group_options(group)
+    if str(name) not in valid:
+        raise ValueError(f"unknown {group} {name!r}; valid {group} options: {valid}")
+    return copy.deepcopy(_group_option(group, str(name)))
+
+
+@functools.cache
+def _group_option(group: str, name: str) -> dict[str, Any]:
+    c = OmegaConf.to_container(compose(None, [f"+{group}={name}"]), resolve=True)
+    return c.get(group, c)  # a `@package _global_` option merges at the root
+
+
+@functools.cache
+def _mechanism_part(mechanism: str, root: str | None) -> tuple[str | None, str | None]:
+    """(its `trunk` as JSON, its `pretrain_weights`) of a training config with this mechanism."""
+    if mechanism not in group_options("mechanism"):
+        return None, None
+    over = [f"mechanism={mechanism}"] + ([f"paths.root_dir={root}"] if root is not None else [])
+    c = compose("train", over)
+    trunk = OmegaConf.to_container(c.trunk, resolve=True) if c.get("trunk") is not None else None
+    weights = str(c.pretrain_weights) if trunk is not None and c.get("pretrain_weights") else None
+    return (json.dumps(trunk) if trunk is not None else None), weights
+
+
+def stated_trunk(mechanism: str) -> dict[str, Any] | None:
+    """The `trunk` recipe a mechanism states (`conf/mechanism/<it>.yaml` over the ones it inherits),
+    or None for a mechanism without a pretrained trunk."""
+    trunk, _ = _mechanism_part(str(mechanism), None)
+    return json.loads(trunk) if trunk is not None else None
+
+
+def trunk_mechanisms() -> list[str]:
+    """The mechanisms whose config (or one it inherits) states a `trunk` recipe."""
+    return [m for m in group_options("mechanism") if stated_trunk(m)]
+
+
+def trunk_file(mechanism: str, root: str | None = None) -> Path:
+    """The weights file `mechanism`'s policy reads (`pretrain_weights`, which `python -m vil.pretrain
+    mechanism=<it>` writes), under `paths.root_dir=root` (default: conf/paths')."""
+    _, weights = _mechanism_part(str(mechanism), root)
+    if weights is None:
+        raise ValueError(
+            f"mechanism {mechanism!r} has no pretrained trunk; choose one of {trunk_mechanisms()}"
+        )
+    return Path(weights)
 
 
 # libraries whose INFO lines (Lightning's "GPU available", tips, checkpoint notes, printed twice under

@@ -23,7 +23,8 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig
 
-from vil.config import ensure_render_backend, to_dict, validate
+from vil.config import ensure_render_backend, to_dict
+from vil.validate import startup
 
 __all__ = ["run_eval", "eval_dir"]
 
@@ -43,26 +44,10 @@ def eval_dir(
 
 
 def _write_json(path: Path, obj: Any) -> None:
-    from vil.data.collect import atomic_write_json
+    from vil.io import atomic_write_json
 
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_json(path, obj)
-
-
-def _protocol_key(res: dict[str, Any]) -> dict[str, Any]:
-    p = res.get("protocol", {})
-    return {
-        "seeds": p.get("seeds"),
-        "max_steps": p.get("max_steps"),
-        "query_every": p.get("query_every"),
-        "temporal_ensemble": p.get("temporal_ensemble"),
-        "checkpoint_step": res.get("checkpoint_step"),
-        "viewpoint_path": res.get("viewpoint_path"),
-        "appearance": p.get("appearance", "robot"),
-        "preprocess": p.get("preprocess", "none"),
-        "ablate": p.get("ablate", []),
-        "noise": p.get("noise"),
-    }
 
 
 def _viewpoint_overrides() -> list[str]:
@@ -80,7 +65,7 @@ def _viewpoint_overrides() -> list[str]:
 
 
 def run_eval(cfg: DictConfig) -> dict[str, Any]:
-    validate(cfg, "eval")
+    startup(cfg, "eval")
     from vil.evaluate.conditions import PARAMETRIC
 
     if (set_by := _viewpoint_overrides()) and PARAMETRIC not in [str(v) for v in cfg.viewpoints]:
@@ -91,14 +76,13 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     ensure_render_backend()
     import torch
 
-    from vil.align import is_active
     from vil.evaluate.conditions import expand_conditions, grid_summary
-    from vil.evaluate.rollout import NOISE, evaluate_policy
+    from vil.evaluate.protocol import EvalProtocol
+    from vil.evaluate.rollout import evaluate_policy
+    from vil.models.policy_io import load_policy
     from vil.runtime import provenance
-    from vil.sim import get_task
     from vil.sim.env import ViewpointError
     from vil.sim.viewpoints import path_from_config
-    from vil.train import load_policy
 
     torch.set_num_threads(int(cfg.threads))
     run_dir = Path(cfg.run_dir)
@@ -109,36 +93,19 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     conditions = expand_conditions(list(cfg.viewpoints), run_cfg["viewpoint"], grid, adhoc)
     ckpt_step = run_cfg.get("checkpoint_step", run_cfg["trainer"].get("max_steps_resolved"))
     ablate = policy.encoder.set_ablation([str(s) for s in cfg.get("ablate") or []])
-    n, seed = int(cfg.n_trials), int(cfg.seed)
+    protocol = EvalProtocol.from_config(cfg).with_(ablate=tuple(ablate))
+    resolved = protocol.resolve(run_cfg, ablate)  # the one place the run's defaults are filled in
+    n = protocol.n_trials
     tag = cfg.get("tag")
     if tag is not None and (not str(tag) or "/" in str(tag) or str(tag).startswith(".")):
         raise ValueError(f"tag={tag!r}: a plain folder name (e.g. steps700), or null for eval/ itself")
     results: dict[str, Any] = {}
     for cond in conditions:
-        look = str(cfg.get("appearance", "robot"))
-        out = eval_dir(run_dir, ck, look, ablate, tag) / cond.label
+        out = eval_dir(run_dir, ck, protocol.appearance, ablate, tag) / cond.label
         path = path_from_config(cond.viewpoint)
         if (out / "metrics.json").exists() and not cfg.overwrite:
             old = json.loads((out / "metrics.json").read_text())
-            want = {  # what evaluate_policy would run now (the same defaults)
-                "seeds": [seed, seed + n - 1],
-                "max_steps": int(
-                    cfg.max_steps
-                    or run_cfg["task"].get("eval_len")
-                    or get_task(run_cfg["task"]["name"]).eval_len
-                ),
-                "query_every": int(cfg.query_every or run_cfg["policy"].get("query_every") or 35),
-                "temporal_ensemble": bool(cfg.temporal_ensemble),
-                "checkpoint_step": ckpt_step,
-                "viewpoint_path": path.describe(),
-                "appearance": look,
-                "preprocess": (run_cfg.get("preprocess") or {}).get("name", "none")
-                if is_active(run_cfg.get("preprocess"))
-                else "none",
-                "ablate": ablate,
-                "noise": NOISE if run_cfg["policy"]["name"] == "diffusion" else None,
-            }
-            if _protocol_key(old) == want:
+            if resolved.same_trials(old, ckpt_step, path.describe()):
                 print(f"{cond.label}: done before ({old['successes']}/{old['n']}), skipped")
                 results[cond.label] = old
                 continue
@@ -149,17 +116,9 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
                 run_cfg,
                 cond.viewpoint["name"],
                 path,
-                n_trials=n,
-                seed=seed,
-                query_every=cfg.query_every,
-                temporal_ensemble=bool(cfg.temporal_ensemble),
-                max_steps=cfg.max_steps,
-                progress=bool(cfg.progress),
-                videos=int(cfg.videos),
+                protocol,
                 video_dir=out / "videos",
-                video_stride=int(cfg.video_stride),
-                appearance=look,
-                ablate=ablate,
+                progress=bool(cfg.progress),
                 workers=int(cfg.get("workers", 0)),
                 device=cfg.get("device"),
                 exact=bool(cfg.get("exact", False)),

@@ -34,7 +34,9 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig
 
-from vil.config import CONF_DIR, ensure_render_backend, to_dict, validate
+from vil.config import ensure_render_backend, stated_trunk, to_dict, trunk_file, trunk_mechanisms
+from vil.io import atomic_savez, atomic_torch_save, atomic_write_json
+from vil.validate import startup
 
 __all__ = [
     "APPEARANCE",
@@ -44,6 +46,7 @@ __all__ = [
     "stated_trunk",
     "recipe_of",
     "check_trunk_file",
+    "check_pretrained_trunk",
     "trunk_mechanisms",
     "trunk_file",
 ]
@@ -157,47 +160,6 @@ def nt_xent(z1, z2, temperature: float):
     return F.cross_entropy(sim, target)
 
 
-def _chain(mechanism: str) -> list[dict[str, Any]]:
-    """`conf/mechanism/<mechanism>.yaml` after the mechanism files it inherits (parents first)."""
-    from omegaconf import OmegaConf
-
-    f = CONF_DIR / "mechanism" / f"{mechanism}.yaml"
-    if not f.exists():
-        return []
-    c = OmegaConf.to_container(OmegaConf.load(f))
-    parents = [d for d in c.get("defaults", []) if isinstance(d, str) and d != "_self_"]
-    return [p for d in parents for p in _chain(d)] + [c]
-
-
-def stated_trunk(mechanism: str) -> dict[str, Any] | None:
-    """The `trunk` recipe `conf/mechanism/<mechanism>.yaml` states (merged over the ones it inherits),
-    or None for a mechanism without a pretrained trunk."""
-    stated = [c["trunk"] for c in _chain(mechanism) if "trunk" in c]
-    return {k: v for t in stated for k, v in t.items()} if stated else None
-
-
-def trunk_mechanisms() -> list[str]:
-    """The robustness mechanisms whose config (or one it inherits) states a `trunk` recipe."""
-    return sorted(f.stem for f in (CONF_DIR / "mechanism").glob("*.yaml") if stated_trunk(f.stem))
-
-
-def trunk_file(mechanism: str, root: str | None = None) -> Path:
-    """The weights file `mechanism`'s policy reads (`pretrain_weights`, which `python -m vil.pretrain
-    mechanism=<it>` writes) under `paths.root_dir=root` (default: conf/paths'), from the config files
-    alone (no Hydra composition, so it works inside a running Hydra app too)."""
-    from omegaconf import OmegaConf
-
-    if (trunk := stated_trunk(mechanism)) is None:
-        raise ValueError(
-            f"mechanism {mechanism!r} has no pretrained trunk; choose one of {trunk_mechanisms()}"
-        )
-    paths = OmegaConf.load(CONF_DIR / "paths" / "default.yaml")
-    if root is not None:
-        paths.root_dir = root
-    weights = [c["pretrain_weights"] for c in _chain(mechanism) if "pretrain_weights" in c][-1]
-    return Path(OmegaConf.create({"paths": paths, "trunk": trunk, "w": weights}).w)
-
-
 def recipe_of(c: dict[str, Any]) -> dict[str, Any]:
     """The trunk recipe (the keys of a mechanism's `trunk`) of a pretraining config."""
     r = c["render"]
@@ -218,6 +180,23 @@ def _recipe_diff(want: dict[str, Any], made: dict[str, Any], name) -> str:
     return ", ".join(
         f"{name(k)}={v!r} (the file: {made[k]!r})" for k, v in want.items() if k in made and made[k] != v
     )
+
+
+def check_pretrained_trunk(cfg) -> None:
+    """Before a policy trains on a pretrain* mechanism: its trunk file (`pretrain_weights`) exists and
+    was made with the recipe the mechanism states. Nothing to check for other mechanisms."""
+    weights = cfg.get("pretrain_weights")
+    if not weights:
+        return
+    mech = (cfg.get("mechanism") or {}).get("name")
+    if not Path(weights).exists():
+        raise FileNotFoundError(
+            f"mechanism={mech}: pretrained weights {weights} do not exist; run `python -m vil.pretrain "
+            f"mechanism={mech}` with the same paths first (it makes that file with the recipe the "
+            "mechanism's `trunk` states), or set pretrain_weights=<file>"
+        )
+    if cfg.get("trunk"):
+        check_trunk_file(weights, to_dict(cfg.trunk), mech)
 
 
 def check_trunk_file(weights: str | Path, trunk: dict[str, Any], mechanism: str) -> None:
@@ -248,7 +227,7 @@ def _check_recipe(c: dict[str, Any]) -> None:
 
 
 def pretrain(cfg: DictConfig) -> dict[str, Any]:
-    validate(cfg, "pretrain")
+    startup(cfg, "pretrain")
     ensure_render_backend()
     import torch
     import torchvision
@@ -290,9 +269,7 @@ def pretrain(cfg: DictConfig) -> dict[str, Any]:
         imgs, cams = render_pairs({**c["render"], "seed": c["seed"]}, progress=bool(c["progress"]))
         render_s = time.perf_counter() - t0
         out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = renders_path.with_name(renders_path.name + ".partial.npz")
-        np.savez(tmp, imgs=imgs, cams=json.dumps(cams), key=json.dumps(key), render_s=render_s)
-        tmp.replace(renders_path)
+        atomic_savez(renders_path, imgs=imgs, cams=json.dumps(cams), key=json.dumps(key), render_s=render_s)
     net = getattr(torchvision.models, arch)(weights=None)
     trunk = nn.Sequential(*list(net.children())[:-2])
     names = [n for n, _ in net.named_children()][:-2]
@@ -345,9 +322,7 @@ def pretrain(cfg: DictConfig) -> dict[str, Any]:
             ck = {"key": key, "step": step + 1, "losses": losses, "train_s": train_s0 + time.perf_counter() - t1,
                   "trunk": trunk.state_dict(), "head": head.state_dict(), "opt": opt.state_dict(),
                   "sched": sched.state_dict(), "generator": g.get_state()}  # fmt: skip
-            tmp = ckpt_path.with_name(ckpt_path.name + ".partial")
-            torch.save(ck, tmp)
-            tmp.replace(ckpt_path)
+            atomic_torch_save(ck, ckpt_path)
     train_s = train_s0 + time.perf_counter() - t1
     sd = {f"{names[int(k.split('.')[0])]}.{k.split('.', 1)[1]}": v for k, v in trunk.state_dict().items()}
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -366,7 +341,7 @@ def pretrain(cfg: DictConfig) -> dict[str, Any]:
         "samples_per_s": 2 * min(B, N) * steps / max(train_s, 1e-9),
         "resumed_at_step": start or None,
     }
-    out.with_suffix(".json").write_text(json.dumps(meta, indent=1))
+    atomic_write_json(out.with_suffix(".json"), meta, indent=1)
     _plot(losses, meta["chance_loss"], out.with_suffix(".png"))
     tmp.replace(out)
     for f in (ckpt_path, renders_path):  # the run is complete: its resume state is not needed any more

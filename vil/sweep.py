@@ -1,4 +1,5 @@
-"""One cell of a sweep (`python -m vil.train -m +sweep=table1 ...`): train, then evaluate every condition.
+"""`python -m vil.sweep -m +sweep=table1 [experiment=a,b seed=0,1,2 ...]`: a sweep of cells, each
+trained (vil.train), then evaluated on every condition (vil.eval), then recorded.
 
 A cell's folder is named by the swept keys and the method's identity (`vil.config.cell_dirname`), under
 a fixed sweep folder, and holds the run (config, checkpoints, policy.pt, eval/) and `result.json`:
@@ -19,12 +20,14 @@ import traceback
 from pathlib import Path
 from typing import Any
 
+import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from vil.config import to_dict
-from vil.data.collect import atomic_write_json
+from vil.evaluate.protocol import EvalProtocol
+from vil.io import atomic_write_json
 
-__all__ = ["run_cell", "RESULT"]
+__all__ = ["run_cell", "RESULT", "main"]
 
 RESULT = "result.json"
 SUMMARY_KEYS = (
@@ -70,18 +73,14 @@ def _identity(cfg: DictConfig) -> dict[str, Any]:
     }
 
 
-def _eval_protocol(cfg: DictConfig) -> dict[str, Any]:
-    s = cfg.sweep
-    conditions = list(s.conditions)
+def _eval_protocol(cfg: DictConfig) -> EvalProtocol:
+    """The cell's evaluation protocol, from its sweep section (`conditions`, `n_trials`, `eval_seed`,
+    `max_steps`, `videos`); a policy without an exocentric camera is evaluated on the first condition
+    only (other views are the same input: n/a)."""
+    p = EvalProtocol.from_config(to_dict(cfg.sweep))
     if cfg.encoder.get("exocentric") is None:
-        conditions = conditions[:1]  # no exocentric camera: other views are the same input (n/a)
-    return {
-        "conditions": conditions,
-        "n_trials": int(s.n_trials),
-        "seed": int(s.eval_seed),
-        "max_steps": s.get("max_steps"),
-        "videos": int(s.get("videos", 0)),
-    }
+        p = p.with_(conditions=p.conditions[:1])
+    return p
 
 
 _WATCHED: list[bool] = []  # one watcher per worker process, however many cells it runs
@@ -102,7 +101,7 @@ def _end_with_launcher() -> None:
 
 def _training_identity(cfg: DictConfig) -> tuple[str | None, str | None, str | None]:
     """(fingerprint, recipe, why not known) of the training this cell's config asks for."""
-    from vil.train import resolve_run
+    from vil.runs import resolve_run
 
     try:
         resolved, _, _ = resolve_run(cfg)
@@ -114,13 +113,15 @@ def _training_identity(cfg: DictConfig) -> tuple[str | None, str | None, str | N
 def run_cell(cfg: DictConfig) -> dict[str, Any]:
     from vil.config import job_progress, set_verbosity
     from vil.eval import run_eval
-    from vil.train import run_fingerprint, supersede, train
+    from vil.runs import run_fingerprint, supersede
+    from vil.train import train
 
     _end_with_launcher()
     set_verbosity(bool(cfg.get("verbose", False)))
     cell = Path(cfg.run_dir)
     cell.mkdir(parents=True, exist_ok=True)
-    ident, protocol = _identity(cfg), _eval_protocol(cfg)
+    ident, eval_protocol = _identity(cfg), _eval_protocol(cfg)
+    protocol = eval_protocol.sweep_record()  # result.json's: a done cell is skipped only under the same
     fingerprint, recipe, unknown = _training_identity(cfg)
     f = cell / RESULT
     old: dict[str, Any] = json.loads(f.read_text()) if f.exists() else {}
@@ -153,28 +154,7 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
             train_metrics = train(cfg)
         if train_metrics.get("rank", 0) != 0:  # DDP under SLURM: every task trains, rank 0 evaluates
             return train_metrics
-        ecfg = OmegaConf.create(
-            {
-                "run_dir": str(cell),
-                "checkpoint": "final",
-                "viewpoints": protocol["conditions"],
-                "n_trials": protocol["n_trials"],
-                "seed": protocol["seed"],
-                "query_every": None,
-                "temporal_ensemble": False,
-                "max_steps": protocol["max_steps"],
-                "videos": protocol["videos"],
-                "video_stride": 2,
-                "grid": to_dict(cfg.sweep.get("grid")) if cfg.sweep.get("grid") else None,
-                "overwrite": False,
-                "trust_pickle": False,  # the cell's own policy.pt: tensors and plain data only
-                "threads": int(cfg.threads),
-                "progress": bool(cfg.trainer.progress),
-                "workers": int(cfg.sweep.get("eval_workers", 0)),
-                "device": None,
-                "verbose": bool(cfg.get("verbose", False)),
-            }
-        )
+        ecfg = _eval_config(cfg, cell, eval_protocol)
         with _captured(log_file, quiet):
             evals = run_eval(ecfg)
         run = OmegaConf.to_container(OmegaConf.load(cell / "config.yaml"))
@@ -215,6 +195,28 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
     return result
 
 
+def _eval_config(cfg: DictConfig, cell: Path, p: EvalProtocol) -> DictConfig:
+    """vil.eval's own config (conf/eval.yaml, composed) with the cell's protocol and run-time knobs."""
+    from vil.config import compose
+
+    return OmegaConf.merge(
+        compose("eval"),
+        {
+            "run_dir": str(cell),
+            "viewpoints": list(p.conditions),
+            "n_trials": p.n_trials,
+            "seed": p.seed,
+            "max_steps": p.max_steps,
+            "videos": p.videos,
+            **({"grid": to_dict(cfg.sweep.grid)} if cfg.sweep.get("grid") else {}),  # else eval.yaml's
+            "threads": int(cfg.threads),
+            "progress": bool(cfg.trainer.progress),
+            "workers": int(cfg.sweep.get("eval_workers", 0)),
+            "verbose": bool(cfg.get("verbose", False)),
+        },
+    )
+
+
 @contextlib.contextmanager
 def _captured(log_file: Path, quiet: bool):
     """quiet: the cell's own prints go to its log file, so the console holds one line per cell."""
@@ -223,3 +225,19 @@ def _captured(log_file: Path, quiet: bool):
         return
     with open(log_file, "a") as fh, contextlib.redirect_stdout(fh):
         yield
+
+
+@hydra.main(config_path="../conf", config_name="train", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    if not cfg.get("sweep"):
+        from vil.config import group_options
+
+        raise ValueError(
+            f"python -m vil.sweep runs the cells of a sweep config: add +sweep=<one of "
+            f"{group_options('sweep')}> (to train without evaluating: python -m vil.train)"
+        )
+    run_cell(cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -27,7 +27,6 @@ import csv
 import io
 import json
 import math
-import os
 import re
 from collections import Counter
 from collections.abc import Sequence
@@ -37,8 +36,9 @@ from typing import Any
 from hydra.experimental.callback import Callback
 
 from vil.evaluate.metrics import wilson
+from vil.io import atomic_write_text
+from vil.runs import SUPERSEDED
 from vil.sweep import RESULT
-from vil.train import SUPERSEDED
 
 __all__ = ["build_table", "TableCallback", "METHODS", "PAPER"]
 
@@ -559,12 +559,6 @@ def to_latex(rows, cap: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def build_table(
     sweep_dir: str | Path | Sequence[str | Path], out: str | Path | None = None, layout: str = "table1"
 ) -> dict[str, Any]:
@@ -604,12 +598,12 @@ def build_table(
     out.mkdir(parents=True, exist_ok=True)
     stem = lay["stem"]
     comps = comparisons(cells) if layout == "table1" else []
-    _atomic(out / f"{stem}.md", to_markdown(rows, cap, lay["title"], comps))
-    _atomic(out / f"{stem}.csv", to_csv(rows))
-    _atomic(out / f"{stem}.tex", to_latex(rows, cap))
+    atomic_write_text(out / f"{stem}.md", to_markdown(rows, cap, lay["title"], comps))
+    atomic_write_text(out / f"{stem}.csv", to_csv(rows))
+    atomic_write_text(out / f"{stem}.tex", to_latex(rows, cap))
     records = [{k: v for k, v in c.items() if k != "traceback"} for c in cells]  # the archive (see above)
     other = [{k: v for k, v in c.items() if k != "traceback"} for c in aside]
-    _atomic(
+    atomic_write_text(
         out / f"{stem}.json",
         json.dumps(
             {

@@ -15,18 +15,14 @@ All problems are reported together in one `ConfigError` (a ValueError).
 from __future__ import annotations
 
 import difflib
-import functools
 import math
-import re
 from collections.abc import Iterator
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
-import yaml
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from vil.config import CONF_DIR
+from vil.config import known_keys, set_verbosity
 
 __all__ = ["ConfigError", "validate", "known_keys", "ENTRIES"]
 
@@ -236,83 +232,8 @@ def _camera_errors(cfg: DictConfig, entry: str) -> list[str]:
 
 
 # --------------------------------------------------------------------------------------- unknown keys
-def _package(path: Path) -> str | None:
-    """The package a config file's content lands at by default (None: a Hydra-internal file)."""
-    rel = path.relative_to(CONF_DIR)
-    if rel.parts[0] == "hydra":
-        return None
-    group = ".".join(rel.parts[:-1])
-    with open(path) as fh:
-        for line in fh:
-            m = re.match(r"^#\s*@package\s+(\S+)", line)
-            if m:
-                pkg = m.group(1)
-                if pkg == "_global_":
-                    return ""
-                if pkg.startswith("_global_."):
-                    return pkg[len("_global_.") :]
-                return pkg.replace("_group_", group)
-            if line.strip() and not line.startswith("#"):
-                break
-    return group
-
-
 def _join(*parts: str) -> str:
     return ".".join(p for p in parts if p)
-
-
-def _walk(d: Any, prefix: str, keys: set[str], free: set[str], top: bool = True) -> None:
-    if not isinstance(d, dict):
-        return
-    for k, v in d.items():
-        if k == "defaults" and top:  # a file's defaults list, not a key
-            continue
-        p = _join(prefix, str(k))
-        keys.add(p)
-        if v is None or v == {}:
-            free.add(p)  # free-form (a mapping the user may fill, or null that may become one)
-        elif isinstance(v, dict):
-            _walk(v, p, keys, free, top=False)
-
-
-@functools.lru_cache(maxsize=4)
-def _index(conf_dir: str, stamp: float) -> tuple[frozenset[str], frozenset[str], frozenset[str]]:
-    del stamp  # in the cache key only: a changed conf/ is read again
-    files = {p: _package(p) for p in sorted(Path(conf_dir).rglob("*.yaml"))}
-    content = {p: yaml.safe_load(p.read_text()) or {} for p, pkg in files.items() if pkg is not None}
-    placements: dict[Path, set[str]] = {p: {files[p]} for p in content}
-    # defaults entries `/group@pkg: option` place a group's files elsewhere (relative to the includer)
-    for p, d in content.items():
-        for entry in d.get("defaults") or [] if isinstance(d, dict) else []:
-            if not isinstance(entry, dict):
-                continue
-            for k in entry:
-                spec = re.sub(r"^(override|optional)\s+", "", str(k)).strip()
-                if "@" not in spec:
-                    continue
-                group, pkg = spec.split("@", 1)
-                gdir = (CONF_DIR / group.lstrip("/")) if group.startswith("/") else (p.parent / group)
-                target = (
-                    pkg[len("_global_") :].lstrip(".") if pkg.startswith("_global_") else _join(files[p], pkg)
-                )
-                for q in gdir.glob("*.yaml"):
-                    if q in placements:
-                        placements[q].add(target)
-    keys: set[str] = set()
-    free: set[str] = set()
-    for p, d in content.items():
-        for prefix in placements[p]:
-            for i in range(1, len(prefix.split(".")) + 1 if prefix else 0):
-                keys.add(".".join(prefix.split(".")[:i]))
-            _walk(d, prefix, keys, free)
-    groups = {".".join(q.relative_to(conf_dir).parts) for q in Path(conf_dir).rglob("*") if q.is_dir()}
-    return frozenset(keys), frozenset(free), frozenset(groups)
-
-
-def known_keys() -> tuple[frozenset[str], frozenset[str], frozenset[str]]:
-    """(every dotted key some config file defines, free-form keys, config group names)."""
-    stamp = max((p.stat().st_mtime for p in CONF_DIR.rglob("*.yaml")), default=0.0)
-    return _index(str(CONF_DIR), stamp)
 
 
 def _cfg_keys(node: DictConfig, prefix: str = "") -> Iterator[str]:
@@ -402,3 +323,10 @@ def validate(cfg: DictConfig, entry: str) -> None:
     if errors:
         lines = "\n".join(f"  - {e}" for e in errors)
         raise ConfigError(f"invalid configuration for vil.{entry} ({len(errors)} problem(s)):\n{lines}")
+
+
+def startup(cfg: DictConfig, entry: str) -> None:
+    """Start-up of an entry point: the console's verbosity (`verbose`), then the checks of the composed
+    config (`validate`: ranges, unknown keys, cameras)."""
+    set_verbosity(bool(cfg.get("verbose", False)), lightning=entry in ("train", "eval", "pretrain"))
+    validate(cfg, entry)

@@ -18,7 +18,7 @@ policy:
     lr: ${oc.select:policy.quick_budget.lr,2.0e-4}   # a policy's own quick budget wins (conf/policy/*.yaml)
   lr_backbone: 2.0e-4
   warmup_steps: 100
-  lr_schedule: cosine   # measured: constant 2e-4 makes the last checkpoint a lottery (experiments/quick_steps)
+  lr_schedule: cosine   # chosen in experiments/quick_steps (why: there)
   down_dims: [64, 128, 256]   # diffusion policy (ignored by ACT)
 trainer:
   max_steps: ${oc.select:policy.quick_budget.max_steps,2000}   # ACT's; a policy may set its own

@@ -5,7 +5,7 @@
 # cells run: the budget with the highest training-view success summed over both tasks; ties go to
 # fewer steps. The chosen budget becomes DP's `quick_budget` (conf/policy/diffusion.yaml) and is stated
 # in the table caption.
-#   python -m vil.train -m +sweep=dp_budget hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1
+#   python -m vil.sweep -m +sweep=dp_budget hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1
 defaults:
   - table1
   - _self_
@@ -17,7 +17,7 @@ sweep:
 
 policy:
   optimizer:
-    lr: 1.0e-3   # the candidates share DP's own learning rate (measured to learn: 18/20 on the cube)
+    lr: 1.0e-3   # the candidates share one learning rate (the Table I issue's note: DP learns at it)
 
 hydra:
   sweeper:

@@ -3,9 +3,9 @@
 # (EfficientNet-Lite0 ImageNet frozen on the exocentric camera, and its random-init control) x task x
 # training seed, 50 trials per view (evaluation seeds 1000-1049). Same cell protocol and naming as
 # Table I; at the end a callback writes the table of the folder.
-#   python -m vil.train -m +sweep=pretrained                                   # the core pair, seeds 0-2
-#   python -m vil.train -m +sweep=pretrained task=transfer_cube seed=0         # one seed of the cube
-#   python -m vil.train -m +sweep=pretrained hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1
+#   python -m vil.sweep -m +sweep=pretrained                                   # the core pair, seeds 0-2
+#   python -m vil.sweep -m +sweep=pretrained task=transfer_cube seed=0         # one seed of the cube
+#   python -m vil.sweep -m +sweep=pretrained hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1
 defaults:
   - table1   # the same cell protocol and naming
   - _self_

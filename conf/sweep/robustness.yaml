@@ -4,11 +4,11 @@
 # are cells of the same folder. Every cell trains, evaluates same / symmetric / novel (20 trials from
 # evaluation seed 1000, the protocol of Table I) and records result.json; at the end a callback writes
 # robustness.md / .csv / .tex / .json / .png into the sweep folder.
-#   python -m vil.train -m +sweep=robustness                                 # all mechanisms, seeds 0-2
-#   python -m vil.train -m +sweep=robustness mechanism=plucker,multiview seed=0
-#   python -m vil.train -m +sweep=robustness experiment=vil mechanism=none   # the second baseline
-#   python -m vil.train -m +sweep=robustness mechanism=plucker sweep.conditions=[same,symmetric,novel,grid]
-#   python -m vil.train -m +sweep=robustness task=insertion mechanism=none,view_stable,view_stable_objects,multiview,hires   # on insertion (multiview: python -m vil.collect task=insertion data=multiview; hires: ... data.height=192 data.width=256)
+#   python -m vil.sweep -m +sweep=robustness                                 # all mechanisms, seeds 0-2
+#   python -m vil.sweep -m +sweep=robustness mechanism=plucker,multiview seed=0
+#   python -m vil.sweep -m +sweep=robustness experiment=vil mechanism=none   # the second baseline
+#   python -m vil.sweep -m +sweep=robustness mechanism=plucker sweep.conditions=[same,symmetric,novel,grid]
+#   python -m vil.sweep -m +sweep=robustness task=insertion mechanism=none,view_stable,view_stable_objects,multiview,hires   # on insertion (multiview: python -m vil.collect task=insertion data=multiview; hires: ... data.height=192 data.width=256)
 # `pretrain` (and `pretrain_appearance`, `pretrain_wide_appearance`) need `python -m vil.pretrain
 # mechanism=<it>` first (their cells fail with that message otherwise, and a rerun completes it).
 # Cells are named by their overrides, so reruns skip finished cells; the report with the

@@ -1,9 +1,9 @@
 # @package _global_
 # Table I as a Hydra multirun: experiment x task x seed; every cell trains, then evaluates each
 # condition, and records <sweep dir>/<cell>/result.json. At the end a callback writes the table.
-#   python -m vil.train -m +sweep=table1                      # quick preset, seed 0, serial
-#   python -m vil.train -m +sweep=table1 seed=0,1,2 preset=paper hydra/launcher=slurm
-#   python -m vil.train -m +sweep=table1 hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1
+#   python -m vil.sweep -m +sweep=table1                      # quick preset, seed 0, serial
+#   python -m vil.sweep -m +sweep=table1 seed=0,1,2 preset=paper hydra/launcher=slurm
+#   python -m vil.sweep -m +sweep=table1 hydra/launcher=joblib hydra.launcher.n_jobs=2 threads=1
 # Cell folders are named by the swept keys and the method's identity (not job numbers, not constant
 # overrides), so rerunning the same command skips finished cells, resumes interrupted ones and
 # retries failed ones.

@@ -55,7 +55,7 @@ def main() -> None:
 
     from vil.align.pipeline import build_aligner
     from vil.config import CONF_DIR, to_dict
-    from vil.train import _encoder_cfg, build_policy
+    from vil.models.policy_io import build_policy, encoder_config
 
     torch.set_num_threads(2)
     base = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "preprocess" / "inpaint_sim.yaml"))
@@ -69,7 +69,7 @@ def main() -> None:
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose("train", ["experiment=vil"])
     r = to_dict(cfg)
-    r["encoder_resolved"] = _encoder_cfg(cfg)
+    r["encoder_resolved"] = encoder_config(cfg)
     policy, _ = build_policy(r, 14, 14)
     policy.eval()
     for hw in ((240, 320), (480, 640)):

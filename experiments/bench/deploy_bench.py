@@ -43,7 +43,7 @@ def main() -> None:
     from vil.config import CONF_DIR, to_dict
     from vil.hardware.deploy import LoopConfig, MujocoRobot, run_loop
     from vil.hardware.recorder import HANDHELD_SPEC
-    from vil.train import _encoder_cfg, build_policy
+    from vil.models.policy_io import build_policy, encoder_config
 
     torch.set_num_threads(a.threads)
     GlobalHydra.instance().clear()
@@ -51,7 +51,7 @@ def main() -> None:
         cfg = compose("train", ["experiment=vil", "task=handheld", "viewpoint=handheld_exo", "data=handheld",
                                 "policy.chunk_size=30"])  # fmt: skip
     r = to_dict(cfg)
-    r["encoder_resolved"] = _encoder_cfg(cfg)
+    r["encoder_resolved"] = encoder_config(cfg)
     policy, norm = build_policy(r, 1, 10)
     policy.eval()
     loop = LoopConfig(fps=FPS, duration=5.0)  # execute = query_period x fps (15)

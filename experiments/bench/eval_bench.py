@@ -32,14 +32,14 @@ def _untrained(preset: str = "quick", experiment: str = "act"):
     from hydra.core.global_hydra import GlobalHydra
 
     from vil.config import CONF_DIR, to_dict
+    from vil.models.policy_io import build_policy, encoder_config
     from vil.sim import get_task
-    from vil.train import _encoder_cfg, build_policy
 
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose(config_name="train", overrides=[f"experiment={experiment}", f"preset={preset}"])
     r = to_dict(cfg)
-    r["encoder_resolved"] = _encoder_cfg(cfg)
+    r["encoder_resolved"] = encoder_config(cfg)
     r["dataset"] = {"action_spec": {}, "state_dim": 14, "action_dim": 14}
     r["task"]["eval_len"] = get_task(r["task"]["name"]).eval_len
     import torch
@@ -76,7 +76,7 @@ def main() -> None:
     a = ap.parse_args()
     torch.set_num_threads(2)
     if a.run:
-        from vil.train import load_policy
+        from vil.models.policy_io import load_policy
 
         policy, norm, run = load_policy(a.run)
     else:
@@ -102,6 +102,7 @@ def main() -> None:
 
 def _render_cost(policy, norm, run, vp_name, path, a) -> dict:
     """Figure 1: rendering at query steps only vs every step, alternated."""
+    from vil.evaluate.protocol import EvalProtocol
     from vil.evaluate.rollout import evaluate_policy
 
     times: dict[str, list[float]] = {"query_steps": [], "every_step": []}
@@ -115,8 +116,7 @@ def _render_cost(policy, norm, run, vp_name, path, a) -> dict:
                 run,
                 vp_name,
                 path,
-                n_trials=1,
-                seed=1000 + i,
+                EvalProtocol(n_trials=1, seed=1000 + i),
                 progress=False,
                 record_every=every,
                 device=a.device,
@@ -142,6 +142,7 @@ def _batched(policy, norm, run, vp_name, path, a) -> dict:
     """Episodes/min: serial loop vs N env workers + batched queries, same seeds, alternated."""
     import torch
 
+    from vil.evaluate.protocol import EvalProtocol
     from vil.evaluate.rollout import evaluate_policy
 
     counts = [int(w) for w in str(a.workers).split(",") if w.strip()]
@@ -161,8 +162,8 @@ def _batched(policy, norm, run, vp_name, path, a) -> dict:
         for key, kw in modes.items():
             t = time.perf_counter()
             r = evaluate_policy(
-                policy, norm, run, vp_name, path, n_trials=a.batched_episodes, seed=1000, progress=False,
-                device=a.device, **kw,
+                policy, norm, run, vp_name, path, EvalProtocol(n_trials=a.batched_episodes, seed=1000),
+                progress=False, device=a.device, **kw,
             )  # fmt: skip
             times[key].append(time.perf_counter() - t)
             starts[key].append(r.get("worker_start_seconds", 0.0))

@@ -32,7 +32,7 @@ def _cfg(experiment: str, preset: str, *extra: str):
     from hydra.core.global_hydra import GlobalHydra
 
     from vil.config import CONF_DIR, to_dict
-    from vil.train import _encoder_cfg
+    from vil.models.policy_io import encoder_config
 
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
@@ -40,12 +40,12 @@ def _cfg(experiment: str, preset: str, *extra: str):
         ovr = [f"experiment={experiment}", f"preset={preset}", "weights=random", *extra]
         cfg = compose(config_name="train", overrides=ovr)
     r = to_dict(cfg)
-    r["encoder_resolved"] = _encoder_cfg(cfg)
+    r["encoder_resolved"] = encoder_config(cfg)
     return r
 
 
 def _policy(r):
-    from vil.train import build_policy
+    from vil.models.policy_io import build_policy
 
     return build_policy(r, 14, 14)[0]
 

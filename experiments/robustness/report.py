@@ -474,7 +474,7 @@ def _verdicts_md(
                          f"{side(s['first_below_positive'])}")  # fmt: skip
         else:
             lines.append(
-                f"- `{m}`: not evaluated on the grid yet: `python -m vil.train -m +sweep=robustness "
+                f"- `{m}`: not evaluated on the grid yet: `python -m vil.sweep -m +sweep=robustness "
                 f"mechanism={m.split('+', 1)[1]} seed=0,1,2 'sweep.conditions=[same,symmetric,novel,grid]'`"
             )
     if p_insertion:
@@ -491,7 +491,7 @@ def report(sweeps: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
     if not dirs:
         raise FileNotFoundError(
             f"none of the sweep folders {[str(d) for d in sweeps]} exists; run "
-            "`python -m vil.train -m +sweep=robustness` first"
+            "`python -m vil.sweep -m +sweep=robustness` first"
         )
     out = Path(out)
     table = build_table(dirs, out, layout="robustness")

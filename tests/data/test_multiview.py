@@ -38,7 +38,8 @@ def test_multiview_data_trains_on_every_view(compose_cfg, tmp_path):
 
     from vil.config import CONF_DIR
     from vil.data.datamodule import EpisodeDataModule, load_dataset_info
-    from vil.train import load_policy, train
+    from vil.models.policy_io import load_policy
+    from vil.train import train
 
     run_collect(compose_cfg("collect", "data=multiview", "data.train_views=[az-30]", "data.num_episodes=1"))
     GlobalHydra.instance().clear()

@@ -38,7 +38,8 @@ def _eval_cfg(*overrides: str):
 
 
 def _adhoc(*overrides: str):
-    from vil.config import to_dict, validate
+    from vil.config import to_dict
+    from vil.validate import validate
 
     cfg = _eval_cfg(*overrides)
     validate(cfg, "eval")  # the command line's keys are known ones

@@ -25,14 +25,14 @@ def _untrained(experiment: str):
     from hydra.core.global_hydra import GlobalHydra
 
     from vil.config import CONF_DIR, to_dict
-    from vil.train import _encoder_cfg, build_policy
+    from vil.models.policy_io import build_policy, encoder_config
 
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = compose(config_name="train", overrides=[f"experiment={experiment}", "preset=smoke"])
     GlobalHydra.instance().clear()
     r = to_dict(cfg)
-    r["encoder_resolved"] = _encoder_cfg(cfg)
+    r["encoder_resolved"] = encoder_config(cfg)
     r["dataset"] = {"action_spec": {}, "state_dim": 14, "action_dim": 14}
     with torch.random.fork_rng():
         torch.manual_seed(0)  # the same random init in every run
@@ -52,8 +52,13 @@ def act():
 
 def _eval(pol, vp=SAME, **kw):
     policy, norm, run = pol
+    from vil.evaluate.protocol import EvalProtocol
+
     kw = {"n_trials": 3, "max_steps": 40, "progress": False, "device": "cpu", "record_actions": True, **kw}
-    return evaluate_policy(policy, norm, run, vp["name"], path_from_config(vp), **kw)
+    names = ("n_trials", "seed", "max_steps", "query_every", "temporal_ensemble", "videos", "video_stride",
+             "appearance", "ablate")  # fmt: skip
+    fields = {k: kw.pop(k) for k in names if k in kw}
+    return evaluate_policy(policy, norm, run, vp["name"], path_from_config(vp), EvalProtocol(**fields), **kw)
 
 
 def _outcomes(res):

@@ -112,9 +112,11 @@ def test_ports_and_urls_pass_the_source_check(tmp_path):
     for src in ("loop://", "socket://localhost:7777", "COM3", "/dev/null"):
         a = check_inputs(_cfg("rig=my_rig", f"source={src}"))
         assert not a.is_log and a.baud == 115200 and a.seconds == 2.0
-        assert a.out == CONF_DIR / "calibration" / "my_rig.yaml" and a.base == "sim"
+        assert (
+            a.out == Path("rigs/calibration/my_rig.yaml") and a.base == "sim"
+        )  # the user's folder, not conf/
     a = check_inputs(_cfg("rig=d435i_rig", f"source={_log(tmp_path / 'c.log')}", "baud=9600", "seconds=1"))
-    assert a.is_log and a.baud == 9600 and a.base == "d435i_rig"  # the rig's own file is the base
+    assert a.is_log and a.baud == 9600 and a.base == "d435i_rig"  # a shipped rig of that name is the base
 
 
 def test_a_refused_calibration_keeps_the_old_rig_file_and_the_raw_log(tmp_path, monkeypatch):

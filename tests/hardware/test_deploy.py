@@ -70,7 +70,10 @@ def test_loop_executes_at_the_demonstrations_frame_rate(tmp_path):
         stroke, vmax = robot.rig.gripper.stroke, robot.rig.gripper.speed_limit
         assert np.abs(np.diff(widths)).max() <= vmax / 30 + 1e-9  # the 2F-85 limit holds per 1/30 s
         assert widths[-1] < 0.2 * stroke  # and the close completes within the second
-        assert all(q["latency_s"] >= 0 for q in log.queries)
+        # each query's latency is the measured policy time: positive, and under 5 s for this tiny
+        # policy even on a busy machine (an unmeasured or stalled query fails)
+        lat = np.array([q["latency_s"] for q in log.queries])
+        assert (lat > 0).all() and lat.max() < 5.0, lat
     finally:
         robot.close()
 

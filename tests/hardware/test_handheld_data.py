@@ -32,7 +32,8 @@ def test_handheld_episodes_train_with_relative_actions(compose_cfg, tmp_path):
     from vil.config import CONF_DIR
     from vil.data.datamodule import EpisodeStore, load_dataset_info
     from vil.data.normalizer import Normalizer
-    from vil.train import load_policy, train
+    from vil.models.policy_io import load_policy
+    from vil.train import train
 
     rng = np.random.default_rng(0)
     demos = [

@@ -53,8 +53,8 @@ def test_pretrain_writes_weights_the_backbone_loads_and_the_mechanism_uses(tmp_p
 
     from vil.config import CONF_DIR
     from vil.models.backbones import build_backbone
+    from vil.models.policy_io import encoder_config
     from vil.pretrain import pretrain, random_views
-    from vil.train import _encoder_cfg
 
     out = tmp_path / "xview.pt"
     GlobalHydra.instance().clear()
@@ -79,7 +79,7 @@ def test_pretrain_writes_weights_the_backbone_loads_and_the_mechanism_uses(tmp_p
         random_views(np.random.default_rng(0), 3, {"azimuth": [80, 100], "elevation": [40, 50], "distance": [0.8, 0.9],
                      "target_jitter": [0, 0, 0]}, ["symmetric"], 60.0)  # fmt: skip
     tcfg = compose_cfg("train", "experiment=act", "mechanism=pretrain", f"pretrain_weights={out}")
-    enc = _encoder_cfg(tcfg)
+    enc = encoder_config(tcfg)
     assert (
         enc["shared"] is False
         and enc["exocentric"]["weights"] == str(out)

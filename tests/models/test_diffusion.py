@@ -8,7 +8,8 @@ import torch
 
 from vil.data.datamodule import EpisodeDataModule, load_dataset_info
 from vil.evaluate.rollout import GripperFilter
-from vil.train import load_policy, train
+from vil.models.policy_io import load_policy
+from vil.train import train
 
 FAST = ("experiment=dp", "freeze_backbones=true", "data.cache_features=true")  # cached: seconds, not minutes
 

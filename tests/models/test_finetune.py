@@ -4,14 +4,14 @@ under a preset that freezes every other backbone; the frozen overlays keep their
 from __future__ import annotations
 
 from vil.config import to_dict
-from vil.train import _encoder_cfg, build_policy
+from vil.models.policy_io import build_policy, encoder_config
 
 
 def test_finetune_overlay_trains_the_exocentric_trunk_at_its_own_lr(train_cfg):
     from vil.models.lit import param_groups
 
     cfg = train_cfg("experiment=vil_effnet_imagenet_ft", "freeze_backbones=true")
-    enc = _encoder_cfg(cfg)
+    enc = encoder_config(cfg)
     assert enc["exocentric"]["freeze"] is False and enc["egocentric"]["freeze"] is True
     policy, _ = build_policy({**to_dict(cfg), "encoder_resolved": enc}, 14, 14)
     exo = policy.encoder.backbone_for(policy.encoder.exocentric)
@@ -28,8 +28,8 @@ def test_finetune_overlay_trains_the_exocentric_trunk_at_its_own_lr(train_cfg):
 
 def test_frozen_pretrained_overlays_keep_every_trunk_frozen(train_cfg):
     for exp in ("vil_effnet_imagenet", "vil_effnet_random", "all_effnet_imagenet"):
-        enc = _encoder_cfg(train_cfg(f"experiment={exp}", "freeze_backbones=true"))
+        enc = encoder_config(train_cfg(f"experiment={exp}", "freeze_backbones=true"))
         assert enc["exocentric"]["freeze"] and enc["egocentric"]["freeze"], exp
-    enc = _encoder_cfg(train_cfg("experiment=all_effnet_imagenet"))
+    enc = encoder_config(train_cfg("experiment=all_effnet_imagenet"))
     assert enc["egocentric"]["name"] == enc["exocentric"]["name"] == "effnet_lite0"
     assert enc["egocentric"]["weights"] == "imagenet"

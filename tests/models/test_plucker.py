@@ -40,7 +40,8 @@ def test_plucker_mechanism_trains_and_evaluates_with_the_camera_pose(train_cfg, 
 
     from vil.config import CONF_DIR
     from vil.eval import run_eval
-    from vil.train import load_policy, train
+    from vil.models.policy_io import load_policy
+    from vil.train import train
 
     # bf16-mixed as the quick preset trains: the rays stay float32 under autocast
     assert train(train_cfg("mechanism=plucker", "trainer.precision=bf16-mixed"))["status"] == "done"

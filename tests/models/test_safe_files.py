@@ -9,7 +9,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from vil.train import UnsafeFileError, load_policy, train
+from vil.io import UnsafeFileError
+from vil.models.policy_io import load_policy
+from vil.train import train
 
 
 class _Payload:

@@ -9,7 +9,8 @@ import torch
 
 from vil.data.datamodule import EpisodeDataModule, load_dataset_info
 from vil.eval import run_eval
-from vil.train import build_policy, load_policy, train
+from vil.models.policy_io import build_policy, load_policy
+from vil.train import train
 
 
 def test_overfits_two_episodes(train_cfg):
@@ -64,10 +65,10 @@ def test_cached_features_give_the_same_loss_as_live(train_cfg):
     cfg = train_cfg("experiment=vil")
     info = load_dataset_info(cfg.data.dir)
     from vil.config import to_dict
-    from vil.train import _encoder_cfg
+    from vil.models.policy_io import encoder_config
 
     resolved = to_dict(cfg)
-    resolved["encoder_resolved"] = _encoder_cfg(cfg)
+    resolved["encoder_resolved"] = encoder_config(cfg)
     policy, norm = build_policy(resolved, info.state_dim, info.action_dim)
     policy.eval()
     enc = policy.encoder

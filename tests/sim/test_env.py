@@ -64,10 +64,19 @@ def test_insertion_sampling_ranges():
 
 
 def test_control_timing(cube_env):
+    """A control step is 10 physics steps of 2 ms (50 Hz), and a joint command is followed within
+    that time scale: the arm covers most of a small commanded offset in 10 steps (0.2 s)."""
     cube_env.reset(seed=0)
+    assert cube_env.model.opt.timestep == pytest.approx(0.002)
     t0 = cube_env.data.time
-    cube_env.step(cube_env.observe()["qpos"])
-    assert cube_env.data.time - t0 == pytest.approx(0.02)  # DT = 10 x 0.002 s
+    q0 = cube_env.observe()["qpos"].copy()
+    target = q0.copy()
+    target[1] += 0.1  # the left shoulder, 0.1 rad
+    for _ in range(10):
+        cube_env.step(target)
+    assert cube_env.data.time - t0 == pytest.approx(10 * 0.02)  # DT = 10 x 0.002 s
+    moved = cube_env.observe()["qpos"][1] - q0[1]
+    assert 0.05 < moved < 0.12, moved
 
 
 def test_render_on_demand_only(cube_env, monkeypatch):

@@ -5,8 +5,8 @@ offline pass over a dataset (`preprocess_dataset`) and the online pass at every 
 """
 
 from vil.align.inpaint import INPAINTERS, make_inpainter
-from vil.align.pipeline import Aligner, build_aligner, is_active
-from vil.align.segment import SEGMENTERS, SegmentationFailed, SimSegmenter, make_segmenter
+from vil.align.pipeline import SEGMENTERS, Aligner, build_aligner, is_active, make_segmenter
+from vil.align.segment import SegmentationFailed, SimSegmenter
 
 __all__ = [
     "Aligner",

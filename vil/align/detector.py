@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vil.io import atomic_torch_save
+
 __all__ = ["ArmDetector", "SimBoxDetector", "boxes_from_mask", "finetune_detector"]
 
 
@@ -135,7 +137,7 @@ def finetune_detector(
 
 
 def _sim_labels(root: Path, n_frames: int, camera: str, seed: int):
-    from vil.align.preprocess import replay_segmentation
+    from vil.align.replay import replay_segmentation
     from vil.data.episode import EpisodeReader
 
     manifest = json.loads((root / "manifest.json").read_text())
@@ -167,7 +169,6 @@ def main(argv=None) -> None:
     ap.add_argument("--steps", type=int, default=300)
     ap.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
-    import torch
 
     import vil  # noqa: F401
     from vil.data.episode import EpisodeReader
@@ -184,10 +185,7 @@ def main(argv=None) -> None:
                     boxes.append(np.asarray(b, np.float32).reshape(-1, 4))
     det = ArmDetector(a.arch, a.init)
     losses = finetune_detector(det, frames, boxes, steps=a.steps)
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = a.out.with_name(a.out.name + ".partial")
-    torch.save(det.model.state_dict(), tmp)
-    tmp.replace(a.out)
+    atomic_torch_save(det.model.state_dict(), a.out)
     print(
         f"{len(frames)} frames, loss {np.mean(losses[:10]):.3f} -> {np.mean(losses[-10:]):.3f}; wrote {a.out}"
     )

@@ -18,11 +18,26 @@ from typing import Any
 import numpy as np
 
 from vil.align.inpaint import Inpainter, make_inpainter
-from vil.align.segment import SegmentationFailed, Segmenter, make_segmenter
+from vil.align.segment import SegmentationFailed, Segmenter, SimSegmenter
 
 __all__ = ["Aligner", "build_aligner", "is_active"]
 
 STAT_KEYS = ("frames", "inpainted", "bypass_empty", "bypass_full", "bypass_failed")
+
+
+def _sam2(**kw):
+    from vil.align.sam2 import Sam2Segmenter
+
+    return Sam2Segmenter(**kw)
+
+
+SEGMENTERS = {"sim": SimSegmenter, "sam2": _sam2}
+
+
+def make_segmenter(kind: str, **kwargs) -> Segmenter:
+    if kind not in SEGMENTERS:
+        raise ValueError(f"unknown segmenter {kind!r}; valid: {list(SEGMENTERS)}")
+    return SEGMENTERS[kind](**kwargs)
 
 
 class Aligner:

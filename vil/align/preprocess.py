@@ -5,70 +5,30 @@ own manifest and `dataset.json` (the source identity plus the preprocessing conf
 caches and training runs see a different dataset and never mix the two. Episodes are written
 atomically one by one; a rerun skips finished ones (an interrupted job resumes).
 
-Simulation ground truth for recorded frames: the episode is replayed in MuJoCo from its recorded
-object pose and joint actions (physics is deterministic), its segmentation rendered at every step;
-the replayed proprioception is checked against the recorded one, so a replay that diverged (another
-MuJoCo version, another scene) is refused instead of producing wrong masks.
+Simulation ground truth for recorded frames comes from replaying the episode (vil.align.replay).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Iterator, Mapping, Sequence
+import time
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from vil.align.pipeline import Aligner, build_aligner
-from vil.data.collect import atomic_write_json
+from vil.align.replay import ReplayDiverged, replay_segmentation
 from vil.data.episode import EpisodeReader, is_complete, write_episode
+from vil.io import atomic_write_json
 
-__all__ = ["aligned_dir", "preprocess_dataset", "replay_segmentation", "ReplayDiverged"]
-
-REPLAY_TOLERANCE = 1e-6
-
-
-class ReplayDiverged(RuntimeError):
-    """A replayed episode's state differs from the recorded one."""
+__all__ = ["aligned_dir", "aligned_dataset", "preprocess_dataset", "replay_segmentation", "ReplayDiverged"]
 
 
 def aligned_dir(root: Path, cfg: Mapping[str, Any], cameras: Sequence[str]) -> Path:
     key = {"preprocess": dict(cfg), "cameras": sorted(cameras)}
     digest = hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:10]
     return Path(root) / "aligned" / f"{cfg.get('name', 'aligned')}-{digest}"
-
-
-def replay_segmentation(reader: EpisodeReader, cameras: Sequence[str]) -> Iterator[dict[str, np.ndarray]]:
-    """Class maps of `cameras` for every recorded step of a simulated episode (see module doc)."""
-    from vil.sim import AlohaEnv
-    from vil.sim.viewpoints import path_from_config
-
-    a = reader.attrs
-    if not a.get("sim", False) or "object_pose" not in a:
-        raise ValueError(
-            f"{reader.path}: not a simulated episode (no object pose); the simulation segmenter needs "
-            "sim data, use preprocess=inpaint_sam2 for real recordings"
-        )
-    paths = {n: path_from_config(c) for n, c in (a.get("camera_paths") or {}).items()}
-    H, W = reader.images(cameras[0]).shape[:2]
-    env = AlohaEnv(a["task"], viewpoints=paths, height=H, width=W, appearance=a.get("appearance", "robot"))
-    try:
-        obs = env.reset(object_pose=np.asarray(a["object_pose"], float))
-        qpos, action = reader.qpos, reader.action
-        for t in range(len(action)):
-            err = float(np.abs(obs["qpos"] - qpos[t]).max())
-            if err > REPLAY_TOLERANCE:
-                raise ReplayDiverged(
-                    f"{reader.path}: replay diverged from the recording at step {t} (|qpos error| "
-                    f"{err:.2e} > {REPLAY_TOLERANCE}); recorded with MuJoCo {a.get('mujoco_version')}"
-                )
-            yield env.segment(cameras)
-            env.step(action[t])
-            obs = env.observe()
-    finally:
-        env.close()
 
 
 def _align_episode(src: Path, dst: Path, aligner: Aligner, cameras: Sequence[str]) -> dict[str, Any]:
@@ -142,3 +102,26 @@ def preprocess_dataset(
         },
     )
     return out
+
+
+def aligned_dataset(pre: Mapping[str, Any], info, egocentric: Sequence[str], resolved: dict[str, Any],
+                    progress: bool = False):  # fmt: skip
+    """The dataset as the policy sees it: with the preprocess `pre` active, its aligned copy of the
+    exocentric (or `cameras: all`) streams, made once; recorded in `resolved["dataset"]`."""
+    from vil.align.pipeline import is_active
+    from vil.data.dataset import load_dataset_info
+
+    if not is_active(pre):
+        return info
+    which = pre.get("cameras", "exocentric")
+    if which not in ("exocentric", "all"):
+        raise ValueError(f"preprocess.cameras={which!r}; valid: ['all', 'exocentric']")
+    cams = list(info.cameras) if which == "all" else [c for c in info.cameras if c not in egocentric]
+    if not cams:
+        raise ValueError(f"preprocess {pre['name']!r}: no exocentric camera in {info.cameras}")
+    t0 = time.perf_counter()
+    out = preprocess_dataset(info.root, dict(pre), cams, progress=progress)
+    resolved["dataset"]["aligned_dir"] = str(out)
+    resolved["dataset"]["aligned_cameras"] = cams
+    resolved["dataset"]["align_seconds"] = time.perf_counter() - t0
+    return load_dataset_info(out)

@@ -19,7 +19,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-__all__ = ["SEGMENTERS", "Segmenter", "SegmentationFailed", "SimSegmenter", "make_segmenter"]
+__all__ = ["Segmenter", "SegmentationFailed", "SimSegmenter"]
 
 
 class SegmentationFailed(RuntimeError):
@@ -75,18 +75,3 @@ class SimSegmenter:
 
     def reset(self) -> None:
         pass
-
-
-def _sam2(**kw):
-    from vil.align.sam2 import Sam2Segmenter
-
-    return Sam2Segmenter(**kw)
-
-
-SEGMENTERS = {"sim": SimSegmenter, "sam2": _sam2}
-
-
-def make_segmenter(kind: str, **kwargs) -> Segmenter:
-    if kind not in SEGMENTERS:
-        raise ValueError(f"unknown segmenter {kind!r}; valid: {list(SEGMENTERS)}")
-    return SEGMENTERS[kind](**kwargs)

@@ -20,9 +20,11 @@ from typing import Any
 
 import numpy as np
 
+from vil.io import atomic_write_json
+
 from .episode import CODECS, EpisodeReader, is_complete, write_episode
 
-__all__ = ["CollectSpec", "collect", "episode_path", "atomic_write_json", "episodes_held"]
+__all__ = ["CollectSpec", "collect", "episode_path", "episodes_held"]
 
 
 @dataclass
@@ -75,17 +77,6 @@ def episodes_held(out_dir: Path) -> int:
         if stem.isdigit():
             n = max(n, int(stem) + 1)
     return n
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write `text` to a temporary name beside `path`, then rename: readers never see half a file."""
-    tmp = path.with_name(path.name + f".partial-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def atomic_write_json(path: Path, obj: Any) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=2, default=str))
 
 
 # ------------------------------------------------------------------------------------------- worker

@@ -36,7 +36,6 @@ import math
 import os
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +45,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, Dataset, Sampler
 
+from vil.data.dataset import DatasetInfo, load_dataset_info, split_episodes
 from vil.data.episode import EpisodeError, EpisodeReader, NonFiniteError
 from vil.data.normalizer import Normalizer
 from vil.models.backbones import Backbone
@@ -57,54 +57,6 @@ __all__ = ["DatasetInfo", "EpisodeDataModule", "feature_cache", "frame_cache", "
 CACHE_VERSION = 1
 FRAME_CACHE_VERSION = 1
 FRAME_SOURCES = ("cache", "episodes")
-
-
-@dataclass
-class DatasetInfo:
-    root: Path
-    episodes: list[Path]
-    cameras: list[str]
-    action_spec: dict
-    state_dim: int
-    action_dim: int
-    identity: dict
-
-
-def load_dataset_info(root: str | Path) -> DatasetInfo:
-    root = Path(root)
-    mpath = root / "manifest.json"
-    if not mpath.is_file():
-        raise FileNotFoundError(
-            f"{root}: no manifest.json; record the dataset first (python -m vil.collect ...)"
-        )
-    m = json.loads(mpath.read_text())
-    eps = [root / e["file"] for e in m.get("episodes") or []]
-    if not eps:
-        raise ValueError(
-            f"{mpath}: the manifest lists no episodes; record some first (python -m vil.collect "
-            "data.num_episodes=<n >= 1> ...)"
-        )
-    with EpisodeReader(eps[0]) as r:
-        cams, P, A = r.cameras, r.qpos.shape[1], r.action.shape[1]
-        spec = r.attrs.get("spec", {})
-    aspec = m.get("action_spec") or spec.get("action") or {}
-    if aspec.get("dim", A) != A:
-        raise ValueError(f"{root}: declared action dim {aspec.get('dim')} but episodes hold {A}")
-    if aspec.get("serve_state") is not None:  # e.g. handheld data: only the gripper is proprioception
-        P = len(aspec["serve_state"])
-    if aspec.get("frame", "absolute") not in ("absolute", "relative_to_current"):
-        raise ValueError(
-            f"{root}: unknown action frame {aspec['frame']!r}; valid: ['absolute', 'relative_to_current']"
-        )
-    ident = json.loads((root / "dataset.json").read_text()) if (root / "dataset.json").exists() else {}
-    return DatasetInfo(root, eps, cams, aspec, P, A, ident)
-
-
-def split_episodes(n: int, train_frac: float, seed: int) -> tuple[list[int], list[int]]:
-    perm = np.random.default_rng(seed).permutation(n).tolist()
-    k = max(1, int(round(train_frac * n)))
-    train, val = sorted(perm[:k]), sorted(perm[k:])
-    return train, (val or train)  # with every episode in training, validate on them
 
 
 # --------------------------------------------------------------------------------- feature cache

@@ -73,3 +73,25 @@ def check_separation(
                 "multi-view training must not see the test views: choose offsets away from them"
             )
     return seps
+
+
+def training_slots(
+    data: Mapping[str, Any], train_view: Mapping[str, Any], cameras: Sequence[str], exocentric: str | None
+) -> tuple[dict[str, Any], dict[str, str]]:
+    """(training slots, validation slots) of a policy's cameras: each slot reads its own camera; with
+    multi-view data (`data.train_views`) the exocentric slot samples every training view, checked to
+    stay `min_test_separation_deg` from the test views; `data.val_exocentric` (opt-in: the authors'
+    leaky protocol) validates the exocentric slot on another camera."""
+    slots: dict[str, Any] = {c: c for c in cameras}
+    val_slots: dict[str, str] = dict(slots)
+    if data.get("train_views") and exocentric:
+        extra = extra_views(train_view, list(data["train_views"]))
+        check_separation(
+            {exocentric: dict(train_view), **extra},
+            list(data.get("test_views") or ["symmetric", "novel"]),
+            float(data.get("min_test_separation_deg", 15.0)),
+        )
+        slots[exocentric] = [exocentric, *(camera_name(v) for v in data["train_views"])]
+    if data.get("val_exocentric") and exocentric:
+        val_slots[exocentric] = str(data["val_exocentric"])
+    return slots, val_slots

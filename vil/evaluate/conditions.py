@@ -26,7 +26,7 @@ from typing import Any
 
 __all__ = [
     "Condition",
-    "DEFAULT_GRID",
+    "default_grid",
     "GRID_FORMS",
     "expand_conditions",
     "grid_point",
@@ -36,11 +36,15 @@ __all__ = [
     "parse_grid_point",
 ]
 
-DEFAULT_GRID: dict[str, list[float]] = {
-    "azimuth": [-90, -60, -45, -30, -15, 0, 15, 30, 45, 60, 90],
-    "elevation": [-15, 15],
-    "distance": [-0.2, 0.2],  # fractions of the training view's distance
-}
+
+def default_grid() -> dict[str, list[float]]:
+    """The evaluation grid of `conf/eval.yaml` (`grid`: offsets from the training view; distance in
+    fractions of its distance), its one source."""
+    from vil.config import compose, to_dict
+
+    return to_dict(compose("eval").grid)
+
+
 AXES = ("azimuth", "elevation", "distance")
 PARAMETRIC = "parametric"  # the condition name of the ad-hoc view (the eval config's `viewpoint` node)
 GRID_FORMS = (
@@ -104,7 +108,7 @@ def grid_points(
     train_view: Mapping[str, Any], grid: Mapping[str, Sequence[float]] | None = None
 ) -> list[Condition]:
     """The grid around `train_view` (the run's viewpoint config); azimuth 0 is the training view itself."""
-    grid = dict(DEFAULT_GRID if grid is None else grid)
+    grid = dict(default_grid() if grid is None else grid)
     bad = set(grid) - set(AXES)
     if bad:
         raise ValueError(f"unknown grid axes {sorted(bad)}; valid axes: {list(AXES)}")

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -23,15 +24,11 @@ import torch
 
 from vil.evaluate.episode import GripperFilter, run_episode
 from vil.evaluate.metrics import aggregate
+from vil.evaluate.protocol import NOISE, EvalProtocol
 from vil.runtime import default_device, module_device
-from vil.sim import AlohaEnv, CameraPath, get_task
+from vil.sim import AlohaEnv, CameraPath
 
 __all__ = ["GripperFilter", "NOISE", "PolicyRunner", "run_episode", "evaluate_policy"]
-
-# How a stochastic policy's sampling noise is drawn (the protocol of its results): from a generator
-# seeded by each episode's own seed. Diffusion results recorded before had one generator for a whole
-# condition, so they do not count as the same protocol.
-NOISE = "per_episode_seed"
 
 
 class PolicyRunner:
@@ -103,34 +100,28 @@ def evaluate_policy(
     run_cfg: dict[str, Any],
     viewpoint_name: str,
     viewpoint: CameraPath,
-    n_trials: int = 20,
-    seed: int = 1000,
-    query_every: int | None = None,
-    temporal_ensemble: bool = False,
-    max_steps: int | None = None,
-    progress: bool = True,
-    on_frame: Callable[[int, int, dict[str, np.ndarray]], None] | None = None,
-    videos: int = 0,
+    protocol: EvalProtocol | None = None,
+    *,
     video_dir: Path | None = None,
-    video_stride: int = 2,
+    on_frame: Callable[[int, int, dict[str, np.ndarray]], None] | None = None,
     record_every: int | None = None,
-    appearance: str = "robot",
     preprocess: Mapping[str, Any] | None = None,
-    ablate: list[str] | None = None,
     workers: int = 0,
     device: str | torch.device | None = None,
     exact: bool = False,
     record_actions: bool = False,
+    progress: bool = True,
 ) -> dict[str, Any]:
-    """Roll out `n_trials` episodes (seeds seed, seed+1, ...) under one viewpoint; metrics dict.
+    """Roll out `protocol.n_trials` episodes (seeds seed, seed+1, ...) under one viewpoint; metrics dict.
 
-    videos: the first `videos` trials are also written to `video_dir/trial<i>_seed<s>.mp4`, every
-    `video_stride`-th step, the evaluated exocentric view beside the wrist views. `record_every`
-    renders every that many steps in *all* trials without keeping the frames (the rendering-cost
-    benchmark). `appearance`: how the arms look at evaluation (robot by default, whatever the
-    training data looked like). `preprocess`: the alignment config applied at every query (default:
-    the run's own `preprocess`). `ablate`: camera slots whose frozen features are replaced by their
-    training mean for these trials (`ImageEncoder.set_ablation`).
+    `protocol` (vil.evaluate.protocol.EvalProtocol, default: its defaults) says which trials, how
+    long, how the policy is queried, how the arms look (`appearance`), which camera slots have their
+    frozen features replaced by the training mean (`ablate`, `ImageEncoder.set_ablation`; empty: the
+    policy's current ablation) and how many videos: the first `videos` trials are also written to
+    `video_dir/trial<i>_seed<s>.mp4`, every `video_stride`-th step, the evaluated exocentric view
+    beside the wrist views. `record_every` renders every that many steps in *all* trials without
+    keeping the frames (the rendering-cost benchmark). `preprocess`: the alignment config applied at
+    every query (default: the run's own `preprocess`).
 
     workers: 0 runs the episodes one after another in this process; N >= 1 steps N envs in N worker
     processes ('spawn'; each renders its own frames and runs the aligners and gripper filter) while
@@ -145,6 +136,14 @@ def evaluate_policy(
     also keeps its executed actions (`actions`, (steps, A) numpy), for comparisons."""
     from vil.align import build_aligner, is_active
 
+    protocol = protocol or EvalProtocol()
+    n_trials, seed, videos, video_stride = (
+        protocol.n_trials,
+        protocol.seed,
+        protocol.videos,
+        protocol.video_stride,
+    )
+    appearance, temporal_ensemble = protocol.appearance, protocol.temporal_ensemble
     workers = int(workers)
     if workers < 0:
         raise ValueError(f"workers={workers}: 0 (serial, in this process) or the number of env processes")
@@ -168,12 +167,10 @@ def evaluate_policy(
         which = pre.get("cameras", "exocentric")
         aligners = {s: build_aligner(pre) for s in slots if which == "all" or s == exo}
     pcfg = run_cfg["policy"]
-    query_every = int(query_every or pcfg.get("query_every") or 35)
     gf = None
     if pcfg.get("gripper_filter"):
         lo, hi = pcfg["gripper_filter"]
         gf = GripperFilter(run_cfg["dataset"]["action_spec"].get("gripper_indices", [6, 13]), lo, hi)
-    T = int(max_steps or task.get("eval_len") or get_task(task["name"]).eval_len)
     dev = torch.device(device if device is not None else default_device())
     home = module_device(policy)
     before = sorted(policy.encoder.ablated)
@@ -205,8 +202,8 @@ def evaluate_policy(
 
     episode_kwargs = dict(
         slot_to_camera=slot_to_camera,
-        max_steps=T,
-        query_every=query_every,
+        max_steps=None,  # set below, from the resolved protocol
+        query_every=None,
         temporal_ensemble=temporal_ensemble,
         gripper_filter=gf,
         record_actions=record_actions,
@@ -216,7 +213,11 @@ def evaluate_policy(
     bar = tqdm(total=n_trials, desc=f"eval {viewpoint_name}", disable=not progress, leave=False)
     try:
         policy.to(dev)
-        ablate = policy.encoder.set_ablation(ablate if ablate is not None else before)
+        ablate = policy.encoder.set_ablation(list(protocol.ablate) if protocol.ablate else before)
+        resolved = protocol.resolve(run_cfg, ablate)
+        if preprocess is not None:  # an alignment other than the run's own: named in the record
+            resolved = replace(resolved, preprocess=str(pre.get("name", "none")) if aligners else "none")
+        episode_kwargs.update(max_steps=resolved.max_steps, query_every=resolved.query_every)
         runner = PolicyRunner(policy, normalizer, slots, seed, device=dev)
         if workers == 0:
             episodes = []
@@ -264,17 +265,7 @@ def evaluate_policy(
         "viewpoint": viewpoint_name,
         "viewpoint_path": viewpoint.describe(),
         "slot_to_camera": slot_to_camera,
-        "protocol": {
-            "seeds": [seed, seed + n_trials - 1],
-            "max_steps": T,
-            "query_every": query_every,
-            "temporal_ensemble": temporal_ensemble,
-            "gripper_filter": pcfg.get("gripper_filter"),
-            **({"appearance": appearance} if appearance != "robot" else {}),
-            **({"preprocess": pre.get("name")} if aligners else {}),
-            **({"ablate": ablate} if ablate else {}),
-            **({"noise": NOISE} if pcfg.get("name") == "diffusion" else {}),
-        },
+        "protocol": resolved.record(),
         **({"alignment": {s: al.summary() for s, al in aligners.items()}} if aligners else {}),
         "episodes": episodes,
         **aggregate(episodes),

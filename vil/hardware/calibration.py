@@ -13,7 +13,6 @@ fuses the two trackers' trajectories of the same gripper, which only agree once 
 
 from __future__ import annotations
 
-import os
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -172,12 +171,11 @@ class RigCalibration:
     def save(self, path: str | Path) -> Path:
         import yaml
 
+        from vil.io import atomic_write_text
+
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + f".partial-{os.getpid()}")
         body = yaml.safe_dump(_plain(self.to_dict()), sort_keys=False)
-        tmp.write_text(f"# Rig calibration written by python -m vil.calibrate\n{body}")
-        os.replace(tmp, path)
+        atomic_write_text(path, f"# Rig calibration written by python -m vil.calibrate\n{body}")
         return path
 
 
@@ -197,14 +195,15 @@ def load_calibration(cfg: Mapping[str, Any] | str | Path) -> RigCalibration:
     if not isinstance(cfg, Mapping):
         from omegaconf import OmegaConf
 
-        from vil.config import CONF_DIR, group_options
+        from vil.config import group_option, group_options
 
         p = Path(cfg)
-        if not p.suffix:
+        if not p.suffix:  # a rig name: an option of the `calibration` group
             if str(cfg) not in group_options("calibration"):
                 raise ValueError(f"unknown rig {cfg!r}; valid rigs: {group_options('calibration')}")
-            p = CONF_DIR / "calibration" / f"{cfg}.yaml"
-        cfg = OmegaConf.to_container(OmegaConf.load(p), resolve=True)
+            cfg = group_option("calibration", str(cfg))
+        else:  # a file of the user's (e.g. one vil.calibrate wrote)
+            cfg = OmegaConf.to_container(OmegaConf.load(p), resolve=True)
     cfg = dict(cfg)
     bad = set(cfg) - KNOWN
     if bad:

@@ -306,11 +306,11 @@ def policy_fn_from_run(
 ) -> Callable[[Observation], np.ndarray]:
     """A trained handheld run (vil.train on data=handheld) as the loop's policy function; `rig` gives
     the stroke that normalises the measured jaw width into the policy's gripper state. The policy file
-    is read without unpickling code unless `trust_pickle` (vil.train.load_policy). Run it with the
+    is read without unpickling code unless `trust_pickle` (vil.models.policy_io.load_policy). Run it with the
     rate of the run's training data: run_loop(robot, fn, LoopConfig(fps=run_fps(run_dir)))."""
     import torch
 
-    from vil.train import load_policy
+    from vil.models.policy_io import load_policy
 
     policy, norm, run = load_policy(run_dir, trust_pickle=trust_pickle)
     spec = run["dataset"]["action_spec"]

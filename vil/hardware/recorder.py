@@ -23,8 +23,6 @@ stream (`vil.hardware.calibrate.record_from_serial` / trigger_log) on the host c
 
 from __future__ import annotations
 
-import json
-import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +32,7 @@ import numpy as np
 
 from vil.data.episode import write_episode
 from vil.hardware.actions import pose_to_vec
+from vil.io import atomic_write_json
 
 __all__ = [
     "HANDHELD_SPEC",
@@ -132,9 +131,7 @@ def write_handheld_dataset(
         ("manifest.json", manifest),
         ("dataset.json", {"source": "handheld", "name": name, "rig": rig, "fps": fps}),
     ):
-        tmp = root / f"{fname}.partial-{os.getpid()}"
-        tmp.write_text(json.dumps(obj, indent=1))
-        os.replace(tmp, root / fname)
+        atomic_write_json(root / fname, obj, indent=1)
     return manifest
 
 

@@ -11,7 +11,6 @@ jaw width interpolated to the frames.
 
 from __future__ import annotations
 
-import os
 import threading
 import time
 from collections.abc import Mapping
@@ -26,6 +25,7 @@ from vil.hardware.slam import UsabilityRule, fuse, read_tum
 from vil.hardware.sync import fit_clock, to_frames
 from vil.hardware.tracking import track
 from vil.hardware.trigger_log import read_log
+from vil.io import atomic_savez, atomic_write_text
 
 __all__ = ["Camera", "record_session", "session_to_demo"]
 
@@ -75,14 +75,10 @@ def record_session(
         raise RuntimeError(
             f"trigger port {trigger_port}: only {len(lines)} samples in {duration} s (is the firmware running?)"
         )
-    tmp = out / f"trigger.log.partial-{os.getpid()}"
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, out / "trigger.log")
+    atomic_write_text(out / "trigger.log", "\n".join(lines) + "\n")
     arrays = {f"images_{c}": np.stack(v) for c, v in frames.items()}
     arrays.update({f"t_{c}": np.asarray(v) for c, v in stamps.items()})
-    tmp = out / f"session.partial-{os.getpid()}.npz"
-    np.savez(tmp, **arrays)
-    os.replace(tmp, out / "session.npz")
+    atomic_savez(out / "session.npz", **arrays)
     return out
 
 

@@ -9,6 +9,9 @@ augmentation turns the feature cache off).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor
@@ -57,3 +60,9 @@ class ImageAugment:
             x = (x - grey) * factor() + grey  # saturation
             x = x.clamp(0, 1)
         return x.contiguous()
+
+
+def is_active(augment: Mapping[str, Any] | None) -> bool:
+    """Does a policy's `augment` change any frame (then the frozen-feature cache is off)?"""
+    a = augment or {}
+    return bool(a.get("shift_px", 0)) or bool(a.get("color_jitter", 0))

@@ -11,6 +11,7 @@ arbitrary targets and cameras that move during an episode possible.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
@@ -28,7 +29,7 @@ __all__ = [
     "mat_to_quat",
     "project",
     "intrinsics",
-    "NAMED_VIEWPOINTS",
+    "named_viewpoints",
 ]
 
 
@@ -139,12 +140,30 @@ class Viewpoint:
         return d
 
 
-# The authors' cameras (the VIL authors' code), all aimed at the table body at (0, 0.6, 0).
-NAMED_VIEWPOINTS: dict[str, Viewpoint] = {
-    "left": Viewpoint.from_position("left", (-0.2, 0.0, 0.6)),
-    "right": Viewpoint.from_position("right", (0.2, 0.0, 0.6)),
-    "top": Viewpoint.from_position("top", (0.0, 0.6, 0.8)),
-}
+# The authors' cameras (the VIL authors' code), all aimed at the table body at (0, 0.6, 0): the paper's
+# three views, i.e. the `viewpoint` options same (`left`), symmetric (`right`) and novel (`top`) of
+# conf/viewpoint/, their one source. Every simulated scene has them as named cameras.
+PAPER_VIEW_OPTIONS = ("same", "symmetric", "novel")
+
+
+@functools.cache
+def named_viewpoints() -> dict[str, Viewpoint]:
+    """{camera name: Viewpoint} of the paper's three views, from their viewpoint configs."""
+    from vil.config import group_option
+
+    out = {}
+    for option in PAPER_VIEW_OPTIONS:
+        c = group_option("viewpoint", option)
+        out[c["name"]] = Viewpoint.from_position(
+            c["name"], c["position"], tuple(float(v) for v in c["target"]), float(c["fovy"]), float(c["roll"])
+        )
+    return out
+
+
+def __getattr__(name: str):  # NAMED_VIEWPOINTS: read from the configs on first use, not at import
+    if name == "NAMED_VIEWPOINTS":
+        return dict(named_viewpoints())
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # ----------------------------------------------------------------------------------------------

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,14 +51,17 @@ class GripperCalibration:
         return finger_vel / (self.open - self.closed)
 
 
+@functools.lru_cache(maxsize=1)
 def sim_gripper_calibration() -> GripperCalibration:
-    """The simulation's gripper constants from `conf/calibration/sim.yaml` (the `sim` rig)."""
-    import yaml
+    """The simulation's gripper constants: the `sim` rig of the `calibration` config group
+    (`conf/calibration/sim.yaml`, its one source)."""
+    from vil.config import group_option
 
-    from vil.config import CONF_DIR
-
-    g = yaml.safe_load((CONF_DIR / "calibration" / "sim.yaml").read_text())["gripper"]
+    g = group_option("calibration", "sim")["gripper"]
     return GripperCalibration(open=float(g["finger_open"]), closed=float(g["finger_closed"]))
 
 
-PUPPET_GRIPPER = sim_gripper_calibration()
+def __getattr__(name: str):  # PUPPET_GRIPPER: read from the config on first use, not at import
+    if name == "PUPPET_GRIPPER":
+        return sim_gripper_calibration()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

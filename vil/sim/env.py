@@ -20,15 +20,15 @@ import mujoco
 import numpy as np
 
 from .assets import WRIST_CAMERAS, build_model
-from .cameras import NAMED_VIEWPOINTS, CameraPath, StaticPath, Viewpoint, project
+from .cameras import CameraPath, StaticPath, Viewpoint, named_viewpoints, project
 from .constants import (
     MOCAP_INIT_LEFT,
     MOCAP_INIT_QUAT,
     MOCAP_INIT_RIGHT,
     N_SUBSTEPS,
-    PUPPET_GRIPPER,
     START_ARM_POSE,
     GripperCalibration,
+    sim_gripper_calibration,
 )
 from .tasks import Task, get_task
 
@@ -119,16 +119,16 @@ class AlohaEnv:
         shadows: bool = False,
         multisample: int = 4,
         weld_torquescale: float = 20.0,
-        gripper: GripperCalibration = PUPPET_GRIPPER,
+        gripper: GripperCalibration | None = None,
         appearance: str = "robot",
     ):
         self.task = task if isinstance(task, Task) else get_task(task)
         if control not in ("joint", "ee"):
             raise ValueError(f"unknown control {control!r}; valid: ['ee', 'joint']")
         self.control = control
-        self.gripper = gripper
+        self.gripper = gripper or sim_gripper_calibration()  # default: the `sim` rig (conf/calibration)
         self.height, self.width = int(height), int(width)
-        paths: dict[str, CameraPath] = {n: StaticPath(v) for n, v in NAMED_VIEWPOINTS.items()}
+        paths: dict[str, CameraPath] = {n: StaticPath(v) for n, v in named_viewpoints().items()}
         for name, vp in (viewpoints or {}).items():
             paths[name] = vp if isinstance(vp, CameraPath) else StaticPath(vp)
         xml = self.task.joint_xml if control == "joint" else self.task.ee_xml
@@ -162,7 +162,7 @@ class AlohaEnv:
         """Re-aim exocentric camera `name` (no recompilation). Checks that it sees the table at
         every step of a moving path's episode."""
         path = viewpoint if isinstance(viewpoint, CameraPath) else StaticPath(viewpoint)
-        if name not in self.paths and name not in NAMED_VIEWPOINTS and self._cam_id(name) is None:
+        if name not in self.paths and name not in named_viewpoints() and self._cam_id(name) is None:
             raise ValueError(f"unknown camera {name!r}; exocentric cameras: {sorted(self.paths)}")
         steps = [0] if not path.dynamic else range(0, max(self.task.eval_len, self.task.episode_len) + 1, 10)
         for t in steps:

@@ -21,15 +21,12 @@ from .viewpoints import path_from_config
 
 
 def load_viewpoint(viewpoint: str | dict) -> dict:
+    """A viewpoint config: a mapping as it is, or the name of a `conf/viewpoint/` option."""
     if isinstance(viewpoint, dict):
         return viewpoint
-    from omegaconf import OmegaConf
+    from vil.config import group_option
 
-    from vil.config import CONF_DIR, group_options
-
-    if viewpoint not in group_options("viewpoint"):
-        raise ValueError(f"unknown viewpoint {viewpoint!r}; valid viewpoints: {group_options('viewpoint')}")
-    return OmegaConf.to_container(OmegaConf.load(CONF_DIR / "viewpoint" / f"{viewpoint}.yaml"), resolve=True)
+    return group_option("viewpoint", viewpoint)
 
 
 class AlohaGymEnv(gym.Env):

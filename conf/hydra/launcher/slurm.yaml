@@ -1,5 +1,5 @@
 # A SLURM cluster through Hydra's submitit plugin: one GPU job per sweep cell.
-#   python -m vil.train -m +sweep=table1 preset=paper seed=0,1,2 hydra/launcher=slurm \
+#   python -m vil.sweep -m +sweep=table1 preset=paper seed=0,1,2 hydra/launcher=slurm \
 #       hydra.launcher.partition=gpu hydra.launcher.timeout_min=600
 # Every key of hydra-submitit-launcher's SlurmQueueConf can be overridden the same way
 # (account, qos, constraint, mem_gb, array_parallelism, setup commands, ...).

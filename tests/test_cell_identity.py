@@ -1,0 +1,39 @@
+"""A cell's identity (`config_fingerprint`) is what decides whether a sweep retrains it: a refactor
+that changes the composed config of an existing cell would silently retrain every archived cell, or
+worse, a changed training config that kept its fingerprint would be skipped. The golden file holds
+the fingerprints of the Table I / study / mechanism cells as composed before the redesign (with a
+fixed dataset shape and precision, so they do not depend on this machine)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from vil.runs import resolved_config
+
+GOLDEN = json.loads((Path(__file__).parent / "golden" / "cell_fingerprints.json").read_text())
+DATASET = {"dir": "/x", "state_dim": 14, "action_dim": 14, "action_spec": {"kind": "joint"},
+           "cameras": ["cam_left_wrist", "cam_right_wrist", "top"]}  # fmt: skip
+
+
+@pytest.mark.parametrize("overrides", sorted(GOLDEN))
+def test_a_cells_fingerprint_is_the_one_it_had(compose_cfg, overrides):
+    ov = overrides.split()
+    if not any(o.startswith("preset=") for o in ov):
+        ov.append("preset=quick")
+    cfg = compose_cfg("train", *ov, "paths.root_dir=/r")
+    assert resolved_config(cfg, DATASET, "bf16-mixed")["config_fingerprint"] == GOLDEN[overrides]
+
+
+def test_the_golden_file_covers_every_experiment_and_mechanism():
+    from vil.config import group_options
+
+    keys = [k.split() for k in GOLDEN]
+    assert {o.split("=")[1] for k in keys for o in k if o.startswith("experiment=")} == set(
+        group_options("experiment")
+    )
+    assert {o.split("=")[1] for k in keys for o in k if o.startswith("mechanism=")} == set(
+        group_options("mechanism")
+    )

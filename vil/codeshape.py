@@ -1,0 +1,213 @@
+"""The shape of the code, read from the source with `ast` (nothing is imported or run):
+
+    python -m vil.codeshape            # longest functions, import circles, layer violations, YAML read by path
+
+- `import_graph()`: module -> the `vil` modules it imports, function-level imports included (an
+  import inside a function is still a dependency; hiding it there only hides a circle).
+- `cycles()`: the import circles (strongly connected components with more than one module).
+- `layer_violations()`: imports that go up the layers of `LAYERS` (README, *Architecture*).
+- `functions()`: every function with its length in lines.
+- `yaml_readers()`: files under `vil/` that open one of the project's config files by path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+from dataclasses import dataclass
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parent
+
+# Layers, lowest first: a module may import its own layer and the layers below it, never above.
+# (Matched by the longest prefix; `vil.codeshape` itself imports nothing of `vil`.)
+LAYERS: tuple[tuple[str, ...], ...] = (
+    ("vil.io", "vil.config", "vil.runtime", "vil.codeshape"),  # foundations: files, configs, devices
+    ("vil.sim", "vil.validate"),  # the simulated world and its cameras; input checks
+    (
+        "vil.data",
+        "vil.align",
+        "vil.hardware.calibration",
+        "vil.hardware.sync",
+        "vil.hardware.trigger_log",
+        "vil.hardware.tracking",
+        "vil.hardware.slam",
+        "vil.hardware.actions",
+        "vil.hardware.recorder",
+        "vil.hardware.session",
+    ),  # fmt: skip
+    ("vil.models", "vil.data.datamodule", "vil.runs"),  # backbones, encoders, policies, their training
+    # module, data module (it computes the frozen trunks' features) and I/O; a run folder's identity
+    ("vil.evaluate", "vil.hardware.deploy", "vil.hardware.calibrate", "vil.plots"),
+    ("vil.collect", "vil.pretrain", "vil.train", "vil.eval", "vil.calibrate"),  # entry points
+    ("vil.sweep", "vil.table", "vil.report"),  # sweeps over entry points, their tables and reports
+    ("vil",),  # the package itself
+)
+
+
+def _module_name(path: Path, root: Path) -> str:
+    rel = path.relative_to(root.parent).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _sources(root: Path = PACKAGE) -> dict[str, Path]:
+    return {_module_name(p, root): p for p in sorted(root.rglob("*.py"))}
+
+
+def _resolve(module: str, is_package: bool, node: ast.ImportFrom) -> str:
+    if node.level == 0:
+        return node.module or ""
+    base = module.split(".") if is_package else module.split(".")[:-1]
+    base = base[: len(base) - (node.level - 1)]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
+def import_graph(root: Path = PACKAGE) -> dict[str, set[str]]:
+    """module -> the package's modules it imports anywhere in its source (module-level or not)."""
+    sources = _sources(root)
+    known = set(sources)
+    graph: dict[str, set[str]] = {m: set() for m in sources}
+    for module, path in sources.items():
+        tree = ast.parse(path.read_text(), filename=str(path))
+        is_package = path.name == "__init__.py"
+        for node in ast.walk(tree):
+            targets: list[str] = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = _resolve(module, is_package, node)
+                targets = [f"{base}.{a.name}" for a in node.names] + [base]
+            for t in targets:
+                # the deepest known module the name falls in (`from vil.sim import env` -> vil.sim.env)
+                while t and t not in known:
+                    t = t.rpartition(".")[0]
+                if t and t != module and not (t == root.name and not targets[0].startswith(root.name)):
+                    graph[module].add(t)
+    for module in graph:  # importing a package's submodule runs the package: not an edge to count
+        graph[module] = {t for t in graph[module] if not module.startswith(t + ".")}
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The import circles: strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    out: list[list[str]] = []
+    counter = [0]
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(out)
+
+
+def layer_of(module: str) -> int:
+    best, layer = -1, len(LAYERS)
+    for i, prefixes in enumerate(LAYERS):
+        for p in prefixes:
+            if (module == p or module.startswith(p + ".")) and len(p) > best:
+                best, layer = len(p), i
+    return layer
+
+
+def layer_violations(graph: dict[str, set[str]]) -> list[tuple[str, str]]:
+    """(importer, imported) pairs where the imported module sits in a higher layer."""
+    return sorted((a, b) for a, bs in graph.items() for b in bs if layer_of(b) > layer_of(a))
+
+
+@dataclass(frozen=True)
+class Function:
+    module: str
+    name: str
+    lines: int
+
+
+def functions(root: Path = PACKAGE) -> list[Function]:
+    """Every function and method, longest first."""
+    out = []
+    for module, path in _sources(root).items():
+        tree = ast.parse(path.read_text(), filename=str(path))
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                out.append(Function(module, node.name, node.end_lineno - node.lineno + 1))
+    return sorted(out, key=lambda f: (-f.lines, f.module, f.name))
+
+
+def yaml_readers(root: Path = PACKAGE, allowed: tuple[str, ...] = ("vil.config",)) -> dict[str, list[int]]:
+    """Modules that read one of the project's own config files by path: a call to a YAML loader
+    (`OmegaConf.load`, `yaml.safe_load`, ...) in a module that also names `CONF_DIR` or a `conf/`
+    path. A run folder's saved `config.yaml` is a record, not a config source, and is not counted."""
+    loaders = {"load", "safe_load", "full_load"}
+    found: dict[str, list[int]] = {}
+    for module, path in _sources(root).items():
+        if module in allowed:
+            continue
+        text = path.read_text()
+        names_conf = "CONF_DIR" in text or '"conf"' in text or "'conf'" in text or "conf/" in text
+        if not names_conf:
+            continue
+        lines = []
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
+                owner = node.func.value
+                owner_name = owner.id if isinstance(owner, ast.Name) else ""
+                if node.func.attr in loaders and owner_name in {"OmegaConf", "yaml"}:
+                    lines.append(node.lineno)
+        if lines and "CONF_DIR" in text:
+            found[module] = lines
+    return found
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--top", type=int, default=10, help="how many of the longest functions to list")
+    ap.add_argument("--long", type=int, default=80, help="a function longer than this counts as long")
+    args = ap.parse_args(argv)
+    fs = functions()
+    graph = import_graph()
+    circles = cycles(graph)
+    ups = layer_violations(graph)
+    readers = yaml_readers()
+    print(f"functions: {len(fs)}; over {args.long} lines: {sum(f.lines > args.long for f in fs)}")
+    for f in fs[: args.top]:
+        print(f"  {f.lines:4d}  {f.module}.{f.name}")
+    print(f"import circles: {len(circles)}")
+    for c in circles:
+        print("  " + " <-> ".join(c))
+    print(f"imports up the layers: {len(ups)}")
+    for a, b in ups:
+        print(f"  {a} -> {b}")
+    print(f"modules reading conf/ YAML by path (besides vil.config): {len(readers)}")
+    for m, ls in sorted(readers.items()):
+        print(f"  {m}: lines {', '.join(map(str, ls))}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,135 @@
+"""Policies from configs and from run folders: `build_policy` (a resolved run config -> policy +
+normaliser) and `load_policy` (a finished run folder -> the policy it trained). What the trainer,
+the evaluator and the real-robot deployment share, so none of them imports another's entry point."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig
+
+from vil.config import to_dict
+from vil.io import load_blob
+
+__all__ = ["encoder_config", "describe_weights", "build_policy", "load_policy"]
+
+
+def encoder_config(cfg: DictConfig) -> dict[str, Any]:
+    """The encoder section as the policy is built from it: each side's `freeze` after the preset's
+    `freeze_backbones` (a side marked `finetune` trains whatever the preset says), one spelling of
+    random init."""
+    enc = to_dict(cfg.encoder)
+    for side in ("egocentric", "exocentric"):
+        b = enc.get(side)
+        if not b:
+            continue
+        if b.get("finetune"):  # trained even where a preset freezes every backbone (freeze_backbones)
+            b["freeze"] = False
+        elif cfg.get("freeze_backbones") is not None:
+            b["freeze"] = bool(cfg.freeze_backbones)
+        if b.get("weights") in ("random", "none", "null", ""):
+            b["weights"] = None  # one spelling of random init (runs' fingerprints and caches agree)
+    return enc
+
+
+def build_policy(cfg: dict[str, Any], state_dim: int, action_dim: int):
+    """Policy + normaliser from a resolved run config (what `load_policy` also uses)."""
+    from vil.data.normalizer import Normalizer
+    from vil.models.act import ACT
+    from vil.models.encoder import build_encoder
+
+    p = cfg["policy"]
+    if p["name"] not in ("act", "diffusion"):
+        raise ValueError(f"unknown policy {p['name']!r}; valid policies: ['act', 'diffusion']")
+    encoder = build_encoder(
+        cfg["encoder_resolved"],
+        cfg["task"]["egocentric"],
+        cfg["viewpoint"]["name"],
+        p["hidden"],
+        p.get("crop"),
+        image_hw=(cfg["data"].get("height"), cfg["data"].get("width")) if cfg["data"].get("height") else None,
+    )
+    if p["name"] == "diffusion":
+        from vil.models.diffusion import DiffusionPolicy
+
+        policy = DiffusionPolicy(
+            encoder,
+            state_dim,
+            action_dim,
+            horizon=p["horizon"],
+            action_stride=p["action_stride"],
+            down_dims=tuple(p["down_dims"]),
+            train_steps=p["train_steps"],
+            inference_steps=p["inference_steps"],
+        )
+        return policy, Normalizer(state_dim, action_dim, mode="minmax")
+    policy = ACT(
+        encoder,
+        state_dim,
+        action_dim,
+        chunk_size=p["chunk_size"],
+        hidden=p["hidden"],
+        ff=p["ff"],
+        heads=p["heads"],
+        n_encoder_layers=p["n_encoder_layers"],
+        n_decoder_layers=p["n_decoder_layers"],
+        n_vae_layers=p["n_vae_layers"],
+        latent_dim=p["latent_dim"],
+        dropout=p["dropout"],
+        kl_weight=p["kl_weight"],
+    )
+    return policy, Normalizer(state_dim, action_dim)
+
+
+def describe_weights(enc: dict) -> str:
+    """`egocentric=resnet18:random-init(seed 0):frozen, exocentric=...`: what every result states."""
+    parts = []
+    for side in ("egocentric", "exocentric"):
+        b = enc.get(side)
+        if b:
+            w = b.get("weights") or f"random-init(seed {b.get('init_seed', 0)})"
+            parts.append(f"{side}={b['name']}:{w}:{'frozen' if b.get('freeze', True) else 'trained'}")
+    return ", ".join(parts)
+
+
+def load_policy(
+    run_dir: str | Path, checkpoint: str = "final", device: str | None = None, trust_pickle: bool = False
+):
+    """(policy in eval mode, normaliser, run config) from a run folder alone.
+
+    checkpoint: "final" (policy.pt), or the name of a Lightning checkpoint of the same run
+    ("last", "best", or any other file in checkpoints/). device: where the policy and normaliser go
+    (default: the CPU); files are always read onto the CPU first, so a GPU-trained run loads anywhere.
+    Files are read with `torch.load(weights_only=True)` (no code runs); one that needs unpickling is
+    refused (`UnsafeFileError`) unless `trust_pickle` (see `load_blob`)."""
+    run_dir = Path(run_dir)
+    f = run_dir / "policy.pt"
+    if not f.is_file():
+        raise FileNotFoundError(f"{run_dir}: no policy.pt (is this a finished vil.train run folder?)")
+    blob = load_blob(f, trust_pickle)
+    cfg = blob["config"]
+    policy, norm = build_policy(cfg, cfg["dataset"]["state_dim"], cfg["dataset"]["action_dim"])
+    from vil.models.frozen import fill_frozen, frozen_keys
+
+    keys = frozen_keys(policy)
+    if checkpoint == "final":
+        policy.load_state_dict(fill_frozen(blob["state_dict"], policy.state_dict(), keys, blob.get("frozen")))
+        norm.load_state_dict(blob["normalizer"])
+    else:
+        f = run_dir / "checkpoints" / (checkpoint if checkpoint.endswith(".ckpt") else f"{checkpoint}.ckpt")
+        if not f.is_file():
+            valid = ["final", *sorted(p.stem for p in (run_dir / "checkpoints").glob("*.ckpt"))]
+            raise ValueError(f"unknown checkpoint {checkpoint!r} in {run_dir}; valid: {valid}")
+        ck = load_blob(f, trust_pickle)
+        # a checkpoint's frozen-trunk digest is over the LightningModule's names ("policy." + key)
+        rebuilt = {f"policy.{k}": v for k, v in policy.state_dict().items()}
+        sd = fill_frozen(ck["state_dict"], rebuilt, [f"policy.{k}" for k in keys], ck.get("frozen"))
+        policy.load_state_dict({k[len("policy.") :]: v for k, v in sd.items() if k.startswith("policy.")})
+        norm.load_state_dict(
+            {k[len("normalizer.") :]: v for k, v in sd.items() if k.startswith("normalizer.")}
+        )
+        cfg = {**cfg, "checkpoint_step": int(ck.get("global_step", -1))}
+    if device is not None:
+        policy, norm = policy.to(device), norm.to(device)
+    return policy.eval(), norm.eval(), cfg

@@ -1,0 +1,158 @@
+"""A run folder's identity: the resolved config a run records (`resolve_run`, `resolved_config`), the
+fingerprint of what determines its weights (`fingerprint`; `recipe` = the same without the seed), and
+what happens to a folder holding a run of another configuration (`supersede`: moved aside, never
+resumed or mixed). Used by the trainer, the sweep's skip-if-done check and the table."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from vil.config import stated_trunk, to_dict
+from vil.models.policy_io import describe_weights, encoder_config
+from vil.runtime import precision_for, provenance
+
+__all__ = ["resolve_run", "resolved_config", "fingerprint", "run_fingerprint", "supersede", "finished",
+           "SUPERSEDED"]  # fmt: skip
+
+
+def resolve_run(cfg: DictConfig) -> tuple[dict[str, Any], Any, Any]:
+    """The run's resolved config (what config.yaml records), its dataset and device.
+
+    Holds `config_fingerprint` (what determines the trained weights) and `recipe` (the same without
+    the seed: what the seeds of one table cell share)."""
+    from vil.data.dataset import load_dataset_info
+
+    info = load_dataset_info(cfg.data.dir)
+    tr = cfg.trainer
+    precision, reason, caps = precision_for(str(tr.precision), str(tr.accelerator))
+    dataset = {
+        "dir": str(info.root),
+        "state_dim": info.state_dim,
+        "action_dim": info.action_dim,
+        "action_spec": info.action_spec,
+        "cameras": info.cameras,
+    }
+    runtime = {"precision_requested": str(tr.precision), "precision_reason": reason, **provenance(caps)}
+    return resolved_config(cfg, dataset, precision, runtime), info, caps
+
+
+def resolved_config(
+    cfg: DictConfig, dataset: dict[str, Any], precision: str, runtime: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """The run config as config.yaml records it, from the composed config, the dataset's shape and
+    the precision that runs (what the fingerprint hashes, not `auto`): no file is read."""
+    resolved = to_dict(cfg)
+    resolved["encoder_resolved"] = encoder_config(cfg)
+    resolved["weights"] = describe_weights(resolved["encoder_resolved"])
+    resolved["trainer"]["precision"] = precision
+    resolved["runtime"] = dict(runtime or {})
+    resolved["dataset"] = dict(dataset)
+    resolved["config_fingerprint"] = fingerprint(resolved)
+    resolved["recipe"] = fingerprint(
+        {k: v for k, v in resolved.items() if k not in ("seed", "config_fingerprint")}
+    )
+    return resolved
+
+
+def run_fingerprint(run_dir: Path) -> str | None:
+    """The fingerprint of the configuration a run folder holds (None: no run there, or too old to say)."""
+    for name, key in (("config.yaml", "config_fingerprint"), ("metrics.json", "config_fingerprint")):
+        f = Path(run_dir) / name
+        if f.exists():
+            d = (
+                OmegaConf.to_container(OmegaConf.load(f))
+                if name.endswith("yaml")
+                else json.loads(f.read_text())
+            )
+            if d.get(key):
+                return str(d[key])
+    return None
+
+
+SUPERSEDED = "_superseded"
+
+
+def supersede(run_dir: Path, new_fingerprint: str) -> Path | None:
+    """Move a run of another configuration out of `run_dir` (to `<parent>/_superseded/<name>@<its
+    fingerprint>/`), so it is neither resumed from nor mixed with the new run. Returns where it went."""
+    old = run_fingerprint(run_dir)
+    if old is None or old == new_fingerprint:
+        return None
+    dest = run_dir.parent / SUPERSEDED / f"{run_dir.name}@{old}"
+    n = 1
+    while dest.exists():
+        dest, n = run_dir.parent / SUPERSEDED / f"{run_dir.name}@{old}.{n}", n + 1
+    dest.mkdir(parents=True)
+    for item in list(run_dir.iterdir()):
+        item.rename(dest / item.name)
+    print(f"{run_dir}: held a run of another configuration ({old}, now {new_fingerprint}); moved to {dest}")
+    return dest
+
+
+_VOLATILE = (
+    "config_fingerprint",  # the hashes themselves (config.yaml records them)
+    "recipe",
+    "run_dir",
+    "runtime",
+    "threads",
+    "verbose",
+    "resume",
+    "trainer.progress",
+    "logger",
+    "paths",
+    "hydra",
+    "sweep",
+    "data.dir",
+    "data.loader_workers",  # the batches are the same for any number of loader processes
+    "data.frame_source",  # ... and whichever copy of the frames they are read from
+    "policy.quick_budget",  # read by the preset into trainer.max_steps and the lr, which stay in the hash
+    "data.feature_batch",
+    "data.shrink",  # a collection setting
+)
+
+
+def fingerprint(resolved: dict[str, Any]) -> str:
+    """Hash of what determines the trained weights (not where they go, threads or progress bars).
+    Keys added after runs existed count only away from their neutral value, so an old run keeps its
+    identity (tests/golden/cell_fingerprints.json holds the identities of the Table I cells)."""
+    import hashlib
+
+    d = json.loads(json.dumps(resolved, default=str))
+    for k in _VOLATILE:
+        head, _, tail = k.partition(".")
+        if tail:
+            d.get(head, {}).pop(tail, None)
+        else:
+            d.pop(head, None)
+    d.get("dataset", {}).pop("dir", None)
+    d.get("dataset", {}).pop("aligned_dir", None)
+    # options added after runs existed, at their neutral value: such a run's weights are unchanged
+    if d.get("data", {}).get("appearance") == "robot":
+        d["data"].pop("appearance")
+    neutral = {"devices": 1, "num_nodes": 1, "strategy": "auto", "compile": False}
+    for k, v in neutral.items():  # how the steps are run, at the single-process default
+        if d.get("trainer", {}).get(k, v) == v:
+            d.get("trainer", {}).pop(k, None)
+    if d.get("data", {}).get("skip_bad_episodes") is False:  # added later; off = every episode, as before
+        d["data"].pop("skip_bad_episodes")
+    if (d.get("preprocess") or {}).get("name", "none") == "none":
+        d.pop("preprocess", None)
+    if (d.get("mechanism") or {}).get("name", "none") == "none":
+        d.pop("mechanism", None)
+    if "trunk" in d:  # a pretrained trunk's recipe: neutral when it is the one its mechanism states
+        if d["trunk"] == stated_trunk(d.get("mechanism", {}).get("name", "")):
+            d.pop("trunk")
+    return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def finished(run_dir: Path, config_fingerprint: str) -> dict[str, Any] | None:
+    """metrics.json of a run in `run_dir` that finished with this configuration, else None."""
+    f = run_dir / "metrics.json"
+    if not (f.exists() and (run_dir / "policy.pt").exists()):
+        return None
+    m = json.loads(f.read_text())
+    return m if m.get("status") == "done" and m.get("config_fingerprint") == config_fingerprint else None
