@@ -65,28 +65,20 @@ def _viewpoint_overrides() -> list[str]:
 
 
 def run_eval(cfg: DictConfig) -> dict[str, Any]:
+    """Evaluate a run folder's policy on every condition of `cfg.viewpoints`; {condition: metrics}.
+    A condition whose metrics.json already holds the same trials is skipped (`overwrite=true` redoes it)."""
     startup(cfg, "eval")
-    from vil.evaluate.conditions import PARAMETRIC
-
-    if (set_by := _viewpoint_overrides()) and PARAMETRIC not in [str(v) for v in cfg.viewpoints]:
-        raise ValueError(
-            f"{set_by} set the ad-hoc view, which only the condition {PARAMETRIC!r} evaluates, but "
-            f"viewpoints={list(cfg.viewpoints)} does not list it: add it (viewpoints=[{PARAMETRIC}]) or drop them"
-        )
+    _check_adhoc_view(cfg)
     ensure_render_backend()
     import torch
 
-    from vil.evaluate.conditions import expand_conditions, grid_summary
+    from vil.evaluate.conditions import expand_conditions
     from vil.evaluate.protocol import EvalProtocol
-    from vil.evaluate.rollout import evaluate_policy
     from vil.models.policy_io import load_policy
-    from vil.runtime import provenance
-    from vil.sim.env import ViewpointError
     from vil.sim.viewpoints import path_from_config
 
     torch.set_num_threads(int(cfg.threads))
-    run_dir = Path(cfg.run_dir)
-    ck = str(cfg.checkpoint)
+    run_dir, ck, tag = Path(cfg.run_dir), str(cfg.checkpoint), _tag(cfg)
     policy, norm, run_cfg = load_policy(run_dir, ck, trust_pickle=bool(cfg.get("trust_pickle", False)))
     grid = to_dict(cfg.grid) if cfg.get("grid") else None
     adhoc = to_dict(cfg.viewpoint) if cfg.get("viewpoint") else None  # what `parametric` stands for
@@ -95,85 +87,108 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     ablate = policy.encoder.set_ablation([str(s) for s in cfg.get("ablate") or []])
     protocol = EvalProtocol.from_config(cfg).with_(ablate=tuple(ablate))
     resolved = protocol.resolve(run_cfg, ablate)  # the one place the run's defaults are filled in
-    n = protocol.n_trials
-    tag = cfg.get("tag")
-    if tag is not None and (not str(tag) or "/" in str(tag) or str(tag).startswith(".")):
-        raise ValueError(f"tag={tag!r}: a plain folder name (e.g. steps700), or null for eval/ itself")
+    base = eval_dir(run_dir, ck, protocol.appearance, ablate, tag)
     results: dict[str, Any] = {}
     for cond in conditions:
-        out = eval_dir(run_dir, ck, protocol.appearance, ablate, tag) / cond.label
-        path = path_from_config(cond.viewpoint)
-        if (out / "metrics.json").exists() and not cfg.overwrite:
-            old = json.loads((out / "metrics.json").read_text())
-            if resolved.same_trials(old, ckpt_step, path.describe()):
-                print(f"{cond.label}: done before ({old['successes']}/{old['n']}), skipped")
-                results[cond.label] = old
-                continue
-        try:
-            res = evaluate_policy(
-                policy,
-                norm,
-                run_cfg,
-                cond.viewpoint["name"],
-                path,
-                protocol,
-                video_dir=out / "videos",
-                progress=bool(cfg.progress),
-                workers=int(cfg.get("workers", 0)),
-                device=cfg.get("device"),
-                exact=bool(cfg.get("exact", False)),
-            )
-        except ViewpointError as e:
-            if cond.group != "grid":
-                raise
-            # a grid point from which the scene cannot be seen is recorded as such, not evaluated
-            res = {"refused": str(e), "n": 0, "successes": 0, "success_rate": None, "protocol": {}}
-        res.update(
-            {
-                "condition": cond.label,
-                "group": cond.group,
-                "grid": {"axis": cond.axis, "offset": cond.offset} if cond.group == "grid" else None,
-                "viewpoint_config": cond.viewpoint,  # as configured; the resolved pose: viewpoint_path
-                "checkpoint": ck,
-                "run_dir": str(run_dir),
-                "weights": run_cfg.get("weights"),
-                "experiment": run_cfg.get("experiment_name"),
-                "task": run_cfg["task"]["name"],
-                "train_seed": run_cfg.get("seed"),
-                "checkpoint_step": ckpt_step,
-                "provenance": provenance(),  # git commit + dirty, versions, device of this evaluation
-            }
-        )
+        out, path = base / cond.label, path_from_config(cond.viewpoint)
+        old = json.loads((out / "metrics.json").read_text()) if (out / "metrics.json").exists() else None
+        if old is not None and not cfg.overwrite and resolved.same_trials(old, ckpt_step, path.describe()):
+            print(f"{cond.label}: done before ({old['successes']}/{old['n']}), skipped")
+            results[cond.label] = old
+            continue
+        res = _evaluate_condition(cfg, policy, norm, run_cfg, cond, path, protocol, out / "videos")
+        res.update(_condition_record(cond, ck, run_dir, run_cfg, ckpt_step))
         _write_json(out / "metrics.json", res)
         if res.get("refused"):
             print(f"{cond.label}: refused ({res['refused']})")
         else:
-            print(
-                f"{res['experiment']} {res['task']} {cond.label}: {res['successes']}/{res['n']} success, "
-                f"stages {res['stage_rates']}"
-            )
+            print(f"{res['experiment']} {res['task']} {cond.label}: {res['successes']}/{res['n']} success, "
+                  f"stages {res['stage_rates']}")  # fmt: skip
         results[cond.label] = res
+    _grid_report(results, run_cfg, base / "grid", protocol.n_trials)
+    return results
+
+
+def _check_adhoc_view(cfg: DictConfig) -> None:
+    """`viewpoint.*` on the command line sets the ad-hoc view, which only `parametric` evaluates."""
+    from vil.evaluate.conditions import PARAMETRIC
+
+    if (set_by := _viewpoint_overrides()) and PARAMETRIC not in [str(v) for v in cfg.viewpoints]:
+        raise ValueError(
+            f"{set_by} set the ad-hoc view, which only the condition {PARAMETRIC!r} evaluates, but "
+            f"viewpoints={list(cfg.viewpoints)} does not list it: add it (viewpoints=[{PARAMETRIC}]) or drop them"
+        )
+
+
+def _tag(cfg: DictConfig) -> str | None:
+    tag = cfg.get("tag")
+    if tag is not None and (not str(tag) or "/" in str(tag) or str(tag).startswith(".")):
+        raise ValueError(f"tag={tag!r}: a plain folder name (e.g. steps700), or null for eval/ itself")
+    return None if tag is None else str(tag)
+
+
+def _evaluate_condition(cfg, policy, norm, run_cfg, cond, path, protocol, video_dir) -> dict[str, Any]:
+    """One condition's rollouts; a grid point from which the scene cannot be seen is recorded as
+    refused, not evaluated (any other condition's refusal is an error)."""
+    from vil.evaluate.rollout import evaluate_policy
+    from vil.sim.env import ViewpointError
+
+    try:
+        return evaluate_policy(
+            policy, norm, run_cfg, cond.viewpoint["name"], path, protocol, video_dir=video_dir,
+            progress=bool(cfg.progress), workers=int(cfg.get("workers", 0)), device=cfg.get("device"),
+            exact=bool(cfg.get("exact", False)),
+        )  # fmt: skip
+    except ViewpointError as e:
+        if cond.group != "grid":
+            raise
+        return {"refused": str(e), "n": 0, "successes": 0, "success_rate": None, "protocol": {}}
+
+
+def _condition_record(cond, ck: str, run_dir: Path, run_cfg: dict[str, Any], ckpt_step) -> dict[str, Any]:
+    """What a condition's metrics.json says about where its numbers come from."""
+    from vil.runtime import provenance
+
+    return {
+        "condition": cond.label,
+        "group": cond.group,
+        "grid": {"axis": cond.axis, "offset": cond.offset} if cond.group == "grid" else None,
+        "viewpoint_config": cond.viewpoint,  # as configured; the resolved pose: viewpoint_path
+        "checkpoint": ck,
+        "run_dir": str(run_dir),
+        "weights": run_cfg.get("weights"),
+        "experiment": run_cfg.get("experiment_name"),
+        "task": run_cfg["task"]["name"],
+        "train_seed": run_cfg.get("seed"),
+        "checkpoint_step": ckpt_step,
+        "provenance": provenance(),  # git commit + dirty, versions, device of this evaluation
+    }
+
+
+def _grid_report(results: dict[str, Any], run_cfg: dict[str, Any], gdir: Path, n: int) -> None:
+    """With grid points among the results: eval/grid/summary.json, grid.png and the console line."""
+    from vil.evaluate.conditions import grid_summary
+
     grid = {
         k: v for k, v in results.items() if v.get("group") == "grid" and v.get("success_rate") is not None
     }
-    if grid:
-        summary = grid_summary(grid)
-        summary.update(experiment=run_cfg.get("experiment_name"), task=run_cfg["task"]["name"], n_trials=n)
-        gdir = eval_dir(run_dir, ck, str(cfg.get("appearance", "robot")), ablate, tag) / "grid"
-        _write_json(gdir / "summary.json", summary)
-        from vil.plots import plot_grid
+    if not grid:
+        return
+    summary = grid_summary(grid)
+    summary.update(experiment=run_cfg.get("experiment_name"), task=run_cfg["task"]["name"], n_trials=n)
+    _write_json(gdir / "summary.json", summary)
+    from vil.plots import plot_grid
 
-        plot_grid({f"{summary['experiment']} seed{run_cfg.get('seed')}": (summary, grid)}, gdir / "grid.png")
+    plot_grid({f"{summary['experiment']} seed{run_cfg.get('seed')}": (summary, grid)}, gdir / "grid.png")
 
-        def _side(v):
-            return "never (within the grid)" if v is None else f"{v:+g} deg"
+    def side(v):
+        return "never (within the grid)" if v is None else f"{v:+g} deg"
 
-        print(
-            f"grid: AUC {summary.get('auc', float('nan')):.3f}; azimuth offset where success first falls below "
-            f"50 %: negative side {_side(summary['first_below_negative'])}, positive side "
-            f"{_side(summary['first_below_positive'])}"
-        )
-    return results
+    print(
+        f"grid: AUC {summary.get('auc', float('nan')):.3f}; azimuth offset where success first falls below "
+        f"50 %: negative side {side(summary['first_below_negative'])}, positive side "
+        f"{side(summary['first_below_positive'])}"
+    )
 
 
 @hydra.main(config_path="../conf", config_name="eval", version_base="1.3")

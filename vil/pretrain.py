@@ -227,26 +227,18 @@ def _check_recipe(c: dict[str, Any]) -> None:
 
 
 def pretrain(cfg: DictConfig) -> dict[str, Any]:
+    """Self-supervised cross-view pretraining of a trunk on simulation renders (module doc); writes
+    `out` (+ `.json` record, `.png` loss curve) and returns the record. Resumes an interrupted run
+    from its renders and checkpoint, to the same weights."""
     startup(cfg, "pretrain")
     ensure_render_backend()
     import torch
-    import torchvision
-    from torch import nn
-    from tqdm import tqdm
-
-    from vil.models.augment import ImageAugment
-    from vil.models.backbones import IMAGENET_MEAN, IMAGENET_STD
 
     c = to_dict(cfg)
     _check_recipe(c)
     out = Path(c["out"])
-    if out.exists() and not c.get("overwrite", False):
-        meta = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").exists() else {}
-        if "config" in meta and (diff := _recipe_diff(recipe_of(c), recipe_of(meta["config"]), _WHERE.get)):
-            raise ValueError(f"{out} exists with another recipe: {diff}; give out=<another file> "
-                             "(with mechanism=: pretrain_weights=<it>) or overwrite=true")  # fmt: skip
-        print(f"{out} exists (pretrained before); overwrite=true redoes it")
-        return meta
+    if (done := _done_before(c, out)) is not None:
+        return done
     ckpt_path, renders_path = _work_files(out)
     if c.get("overwrite", False):
         for f in (ckpt_path, renders_path):
@@ -259,96 +251,161 @@ def pretrain(cfg: DictConfig) -> dict[str, Any]:
     # what a resumed run must share with the interrupted one (how often it checkpoints may change)
     key = {"backbone": arch, "seed": c["seed"], "render": c["render"],
            "pretrain": {k: v for k, v in c["pretrain"].items() if k != "checkpoint_every"}}  # fmt: skip
+    imgs, cams, render_s = _renders(c, key, renders_path, out)
+    run = _Run(c, arch, imgs)
+    start, train_s0 = run.resume(ckpt_path, key)
+    t1 = time.perf_counter()
+    run.train(start, ckpt_path, key, train_s0, t1)
+    train_s = train_s0 + time.perf_counter() - t1
+    meta = run.write(out, cams, render_s, train_s, start)
+    for f in (ckpt_path, renders_path):  # the run is complete: its resume state is not needed any more
+        f.unlink(missing_ok=True)
+    print(f"{out}: {run.N} states x {run.V} views, loss {meta['loss_first10']:.3f} -> {meta['loss_last10']:.3f} "
+          f"(chance {meta['chance_loss']:.3f}); renders {render_s:.0f} s, training {train_s:.0f} s")  # fmt: skip
+    return meta
+
+
+def _done_before(c: dict[str, Any], out: Path) -> dict[str, Any] | None:
+    """The record of `out` made before with this recipe (None: make it); another recipe's file is refused."""
+    if not out.exists() or c.get("overwrite", False):
+        return None
+    meta = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").exists() else {}
+    if "config" in meta and (diff := _recipe_diff(recipe_of(c), recipe_of(meta["config"]), _WHERE.get)):
+        raise ValueError(f"{out} exists with another recipe: {diff}; give out=<another file> "
+                         "(with mechanism=: pretrain_weights=<it>) or overwrite=true")  # fmt: skip
+    print(f"{out} exists (pretrained before); overwrite=true redoes it")
+    return meta
+
+
+def _renders(c: dict[str, Any], key: dict[str, Any], renders_path: Path, out: Path):
+    """(images (N, V, H, W, 3), cameras, render seconds): rendered, or read back from an interrupted run."""
     t0 = time.perf_counter()
     if renders_path.exists():  # an interrupted run rendered these already
         with np.load(renders_path, allow_pickle=False) as z:
-            saved = json.loads(str(z["key"]))
-            _check_resumable(saved, key, renders_path)
-            imgs, cams, render_s = z["imgs"], json.loads(str(z["cams"])), float(z["render_s"])
-    else:
-        imgs, cams = render_pairs({**c["render"], "seed": c["seed"]}, progress=bool(c["progress"]))
-        render_s = time.perf_counter() - t0
-        out.parent.mkdir(parents=True, exist_ok=True)
-        atomic_savez(renders_path, imgs=imgs, cams=json.dumps(cams), key=json.dumps(key), render_s=render_s)
-    net = getattr(torchvision.models, arch)(weights=None)
-    trunk = nn.Sequential(*list(net.children())[:-2])
-    names = [n for n, _ in net.named_children()][:-2]
-    feat = 512 if arch == "resnet18" else 2048
-    head = nn.Sequential(nn.Linear(feat, 512), nn.ReLU(), nn.Linear(512, int(c["pretrain"]["proj_dim"])))
-    p = c["pretrain"]
-    opt = torch.optim.AdamW(
-        [*trunk.parameters(), *head.parameters()], lr=float(p["lr"]), weight_decay=float(p["weight_decay"])
-    )
-    steps, B = int(p["steps"]), int(p["batch"])
-    sched = torch.optim.lr_scheduler.LambdaLR(
-        opt, lambda s: min(1.0, (s + 1) / max(1, p["warmup"])) * 0.5 * (1 + math.cos(math.pi * s / steps))
-    )
-    aug = ImageAugment(int(p["shift_px"]), float(p["color_jitter"]))
-    mean, std = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
-    data = torch.from_numpy(imgs).permute(0, 1, 4, 2, 3)  # (N, V, 3, H, W) uint8
-    N, V = data.shape[:2]
-    g = torch.Generator().manual_seed(int(c["seed"]))
-    losses, start, train_s0 = [], 0, 0.0
-    if ckpt_path.exists():
+            _check_resumable(json.loads(str(z["key"])), key, renders_path)
+            return z["imgs"], json.loads(str(z["cams"])), float(z["render_s"])
+    imgs, cams = render_pairs({**c["render"], "seed": c["seed"]}, progress=bool(c["progress"]))
+    render_s = time.perf_counter() - t0
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_savez(renders_path, imgs=imgs, cams=json.dumps(cams), key=json.dumps(key), render_s=render_s)
+    return imgs, cams, render_s
+
+
+class _Run:
+    """The trunk, its projection head, optimiser, schedule and sampling generator of one pretraining."""
+
+    def __init__(self, c: dict[str, Any], arch: str, imgs: np.ndarray):
+        import torch
+        import torchvision
+        from torch import nn
+
+        from vil.models.augment import ImageAugment
+        from vil.models.backbones import IMAGENET_MEAN, IMAGENET_STD
+
+        self.c, self.arch, p = c, arch, c["pretrain"]
+        net = getattr(torchvision.models, arch)(weights=None)
+        self.trunk = nn.Sequential(*list(net.children())[:-2])
+        self.names = [n for n, _ in net.named_children()][:-2]
+        feat = 512 if arch == "resnet18" else 2048
+        self.head = nn.Sequential(nn.Linear(feat, 512), nn.ReLU(), nn.Linear(512, int(p["proj_dim"])))
+        self.opt = torch.optim.AdamW([*self.trunk.parameters(), *self.head.parameters()], lr=float(p["lr"]),
+                                     weight_decay=float(p["weight_decay"]))  # fmt: skip
+        self.steps, self.B = int(p["steps"]), int(p["batch"])
+        steps = self.steps
+        self.sched = torch.optim.lr_scheduler.LambdaLR(
+            self.opt,
+            lambda s: min(1.0, (s + 1) / max(1, p["warmup"])) * 0.5 * (1 + math.cos(math.pi * s / steps)),
+        )
+        self.aug = ImageAugment(int(p["shift_px"]), float(p["color_jitter"]))
+        self.mean = torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
+        self.std = torch.tensor(IMAGENET_STD).view(1, 3, 1, 1)
+        self.data = torch.from_numpy(imgs).permute(0, 1, 4, 2, 3)  # (N, V, 3, H, W) uint8
+        self.N, self.V = self.data.shape[:2]
+        self.g = torch.Generator().manual_seed(int(c["seed"]))
+        self.losses: list[float] = []
+
+    def resume(self, ckpt_path: Path, key: dict[str, Any]) -> tuple[int, float]:
+        """(start step, training seconds so far): from the checkpoint of an interrupted run, if any."""
+        import torch
+
+        if not ckpt_path.exists():
+            return 0, 0.0
         ck = torch.load(ckpt_path, map_location="cpu", weights_only=True)  # its own file: plain data
         _check_resumable(ck["key"], key, ckpt_path)
-        trunk.load_state_dict(ck["trunk"])
-        head.load_state_dict(ck["head"])
-        opt.load_state_dict(ck["opt"])
-        sched.load_state_dict(ck["sched"])
-        g.set_state(ck["generator"])
-        losses, start, train_s0 = list(ck["losses"]), int(ck["step"]), float(ck["train_s"])
-        print(f"resuming pretraining at step {start}/{steps} from {ckpt_path}")
-    every = max(1, int(p.get("checkpoint_every", 100)))
-    trunk.train()
-    t1 = time.perf_counter()
-    for step in tqdm(
-        range(start, steps), desc="pretrain", disable=not bool(c["progress"]), initial=start, total=steps
-    ):
-        idx = torch.randperm(N, generator=g)[: min(B, N)]
-        va = torch.randint(V, (len(idx),), generator=g)
-        vb = (va + torch.randint(1, V, (len(idx),), generator=g)) % V if V > 1 else va
-        xa = aug(data[idx, va].float() / 255, generator=g)
-        xb = aug(data[idx, vb].float() / 255, generator=g)
-        za = head(trunk((xa - mean) / std).mean((2, 3)))
-        zb = head(trunk((xb - mean) / std).mean((2, 3)))
-        loss = nt_xent(za, zb, float(p["temperature"]))
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        sched.step()
-        losses.append(float(loss.detach()))
-        if (step + 1) % every == 0 and step + 1 < steps:
-            ck = {"key": key, "step": step + 1, "losses": losses, "train_s": train_s0 + time.perf_counter() - t1,
-                  "trunk": trunk.state_dict(), "head": head.state_dict(), "opt": opt.state_dict(),
-                  "sched": sched.state_dict(), "generator": g.get_state()}  # fmt: skip
-            atomic_torch_save(ck, ckpt_path)
-    train_s = train_s0 + time.perf_counter() - t1
-    sd = {f"{names[int(k.split('.')[0])]}.{k.split('.', 1)[1]}": v for k, v in trunk.state_dict().items()}
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".partial")
-    torch.save(sd, tmp)
-    meta = {
-        "backbone": arch,
-        "objective": "cross-view NT-Xent (SimCLR) on pooled layer4 features",
-        "renders": {"states": int(N), "views_per_state": int(V), "seconds": render_s, "cameras": cams},
-        "config": c,
-        "loss_first10": float(np.mean(losses[:10])),
-        "loss_last10": float(np.mean(losses[-10:])),
-        "chance_loss": float(math.log(2 * min(B, N) - 1)),
-        "losses": losses,
-        "train_seconds": train_s,
-        "samples_per_s": 2 * min(B, N) * steps / max(train_s, 1e-9),
-        "resumed_at_step": start or None,
-    }
-    atomic_write_json(out.with_suffix(".json"), meta, indent=1)
-    _plot(losses, meta["chance_loss"], out.with_suffix(".png"))
-    tmp.replace(out)
-    for f in (ckpt_path, renders_path):  # the run is complete: its resume state is not needed any more
-        f.unlink(missing_ok=True)
-    print(f"{out}: {N} states x {V} views, loss {meta['loss_first10']:.3f} -> {meta['loss_last10']:.3f} "
-          f"(chance {meta['chance_loss']:.3f}); renders {render_s:.0f} s, training {train_s:.0f} s")  # fmt: skip
-    return meta
+        self.trunk.load_state_dict(ck["trunk"])
+        self.head.load_state_dict(ck["head"])
+        self.opt.load_state_dict(ck["opt"])
+        self.sched.load_state_dict(ck["sched"])
+        self.g.set_state(ck["generator"])
+        self.losses = list(ck["losses"])
+        print(f"resuming pretraining at step {int(ck['step'])}/{self.steps} from {ckpt_path}")
+        return int(ck["step"]), float(ck["train_s"])
+
+    def train(self, start: int, ckpt_path: Path, key: dict[str, Any], train_s0: float, t1: float) -> None:
+        import torch
+        from tqdm import tqdm
+
+        p, g, N, V = self.c["pretrain"], self.g, self.N, self.V
+        every = max(1, int(p.get("checkpoint_every", 100)))
+        self.trunk.train()
+        bar = tqdm(range(start, self.steps), desc="pretrain", disable=not bool(self.c["progress"]), initial=start,
+                   total=self.steps)  # fmt: skip
+        for step in bar:
+            idx = torch.randperm(N, generator=g)[: min(self.B, N)]
+            va = torch.randint(V, (len(idx),), generator=g)
+            vb = (va + torch.randint(1, V, (len(idx),), generator=g)) % V if V > 1 else va
+            xa = self.aug(self.data[idx, va].float() / 255, generator=g)
+            xb = self.aug(self.data[idx, vb].float() / 255, generator=g)
+            za = self.head(self.trunk((xa - self.mean) / self.std).mean((2, 3)))
+            zb = self.head(self.trunk((xb - self.mean) / self.std).mean((2, 3)))
+            loss = nt_xent(za, zb, float(p["temperature"]))
+            self.opt.zero_grad()
+            loss.backward()
+            self.opt.step()
+            self.sched.step()
+            self.losses.append(float(loss.detach()))
+            if (step + 1) % every == 0 and step + 1 < self.steps:
+                ck = {"key": key, "step": step + 1, "losses": self.losses,
+                      "train_s": train_s0 + time.perf_counter() - t1, "trunk": self.trunk.state_dict(),
+                      "head": self.head.state_dict(), "opt": self.opt.state_dict(),
+                      "sched": self.sched.state_dict(), "generator": g.get_state()}  # fmt: skip
+                atomic_torch_save(ck, ckpt_path)
+
+    def write(self, out: Path, cams, render_s: float, train_s: float, start: int) -> dict[str, Any]:
+        """The trunk's weights (torchvision names) to `out`, its record `.json` and loss curve `.png`;
+        the weights are renamed into place last, so a file at `out` always has its record."""
+        import torch
+
+        names, losses, B, N = self.names, self.losses, self.B, self.N
+        sd = {
+            f"{names[int(k.split('.')[0])]}.{k.split('.', 1)[1]}": v
+            for k, v in self.trunk.state_dict().items()
+        }
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(out.name + ".partial")
+        torch.save(sd, tmp)
+        meta = {
+            "backbone": self.arch,
+            "objective": "cross-view NT-Xent (SimCLR) on pooled layer4 features",
+            "renders": {
+                "states": int(N),
+                "views_per_state": int(self.V),
+                "seconds": render_s,
+                "cameras": cams,
+            },
+            "config": self.c,
+            "loss_first10": float(np.mean(losses[:10])),
+            "loss_last10": float(np.mean(losses[-10:])),
+            "chance_loss": float(math.log(2 * min(B, N) - 1)),
+            "losses": losses,
+            "train_seconds": train_s,
+            "samples_per_s": 2 * min(B, N) * self.steps / max(train_s, 1e-9),
+            "resumed_at_step": start or None,
+        }
+        atomic_write_json(out.with_suffix(".json"), meta, indent=1)
+        _plot(losses, meta["chance_loss"], out.with_suffix(".png"))
+        tmp.replace(out)
+        return meta
 
 
 def _work_files(out: Path) -> tuple[Path, Path]:

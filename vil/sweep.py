@@ -111,6 +111,8 @@ def _training_identity(cfg: DictConfig) -> tuple[str | None, str | None, str | N
 
 
 def run_cell(cfg: DictConfig) -> dict[str, Any]:
+    """Train (resuming), evaluate every condition, record result.json; skip a cell done before with
+    the same evaluation protocol and training configuration; never raise (a failed cell says why)."""
     from vil.config import job_progress, set_verbosity
     from vil.eval import run_eval
     from vil.runs import run_fingerprint, supersede
@@ -157,32 +159,7 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
         ecfg = _eval_config(cfg, cell, eval_protocol)
         with _captured(log_file, quiet):
             evals = run_eval(ecfg)
-        run = OmegaConf.to_container(OmegaConf.load(cell / "config.yaml"))
-        result.update(
-            status="done",
-            train={
-                k: train_metrics.get(k)
-                for k in (
-                    "global_step",
-                    "fit_seconds",
-                    "setup_seconds",
-                    "samples_per_second",
-                    "n_parameters",
-                    "n_trainable",
-                )
-            },
-            weights=train_metrics.get("weights"),
-            precision=train_metrics.get("precision"),
-            device=train_metrics.get("device"),
-            image_hw=[run["data"]["height"], run["data"]["width"]],
-            max_steps=run["trainer"]["max_steps_resolved"],
-            lr=run["policy"]["optimizer"].get("lr"),
-            eval={k: _summary(v) for k, v in evals.items()},
-            config_fingerprint=train_metrics.get("config_fingerprint", fingerprint),
-            recipe=train_metrics.get("recipe", recipe),
-            finished_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            provenance={k: train_metrics.get(k) for k in ("device", "versions", "git")},
-        )
+        result.update(_done_record(cell, train_metrics, evals, fingerprint, recipe))
     except Exception as e:  # the cell fails, the sweep goes on
         result.update(status="failed", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc())
         print(f"{job_progress()}cell {cell.name} FAILED: {result['error']} (log: {log_file})")
@@ -193,6 +170,36 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
         views = ", ".join(f"{k} {v.get('successes')}/{v.get('n')}" for k, v in result["eval"].items())
         print(f"{job_progress()}cell {cell.name}: done in {result['wall_seconds'] / 60:.1f} min: {views}")
     return result
+
+
+TRAIN_KEYS = (
+    "global_step",
+    "fit_seconds",
+    "setup_seconds",
+    "samples_per_second",
+    "n_parameters",
+    "n_trainable",
+)
+
+
+def _done_record(cell: Path, train_metrics: dict[str, Any], evals: dict[str, Any], fingerprint, recipe):
+    """A finished cell's result.json fields: its training summary, budget, weights and evaluations."""
+    run = OmegaConf.to_container(OmegaConf.load(cell / "config.yaml"))
+    return dict(
+        status="done",
+        train={k: train_metrics.get(k) for k in TRAIN_KEYS},
+        weights=train_metrics.get("weights"),
+        precision=train_metrics.get("precision"),
+        device=train_metrics.get("device"),
+        image_hw=[run["data"]["height"], run["data"]["width"]],
+        max_steps=run["trainer"]["max_steps_resolved"],
+        lr=run["policy"]["optimizer"].get("lr"),
+        eval={k: _summary(v) for k, v in evals.items()},
+        config_fingerprint=train_metrics.get("config_fingerprint", fingerprint),
+        recipe=train_metrics.get("recipe", recipe),
+        finished_at=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        provenance={k: train_metrics.get(k) for k in ("device", "versions", "git")},
+    )
 
 
 def _eval_config(cfg: DictConfig, cell: Path, p: EvalProtocol) -> DictConfig:

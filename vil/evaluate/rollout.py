@@ -134,133 +134,52 @@ def evaluate_policy(
     process, interleaved across episodes. `device`: where the policy is queried (default: cuda when
     available); rendering stays in the simulator's processes. `record_actions`: each episode record
     also keeps its executed actions (`actions`, (steps, A) numpy), for comparisons."""
-    from vil.align import build_aligner, is_active
-
     protocol = protocol or EvalProtocol()
-    n_trials, seed, videos, video_stride = (
-        protocol.n_trials,
-        protocol.seed,
-        protocol.videos,
-        protocol.video_stride,
-    )
-    appearance, temporal_ensemble = protocol.appearance, protocol.temporal_ensemble
     workers = int(workers)
     if workers < 0:
         raise ValueError(f"workers={workers}: 0 (serial, in this process) or the number of env processes")
-    data = run_cfg["data"]
-    task = run_cfg["task"]
-    slots = list(policy.encoder.cameras)
-    exo = policy.encoder.exocentric
+    slots, exo = list(policy.encoder.cameras), policy.encoder.exocentric
     slot_to_camera = {s: (viewpoint_name if s == exo else s) for s in slots}
-    env_kwargs = dict(
-        task=task["name"],
-        viewpoints={viewpoint_name: viewpoint},
-        height=data["height"],
-        width=data["width"],
-        shadows=data.get("shadows", False),
-        multisample=data.get("multisample", 4),
-        appearance=appearance,
-    )
+    env_kwargs = _env_kwargs(run_cfg, viewpoint_name, viewpoint, protocol.appearance)
     pre = dict(preprocess if preprocess is not None else (run_cfg.get("preprocess") or {}))
-    aligners = {}
-    if is_active(pre):
-        which = pre.get("cameras", "exocentric")
-        aligners = {s: build_aligner(pre) for s in slots if which == "all" or s == exo}
-    pcfg = run_cfg["policy"]
-    gf = None
-    if pcfg.get("gripper_filter"):
-        lo, hi = pcfg["gripper_filter"]
-        gf = GripperFilter(run_cfg["dataset"]["action_spec"].get("gripper_indices", [6, 13]), lo, hi)
+    aligners = _aligners(pre, slots, exo)
+    videos = _Videos(protocol, video_dir, [exo] if exo else [], slots, on_frame, record_every)
     dev = torch.device(device if device is not None else default_device())
-    home = module_device(policy)
-    before = sorted(policy.encoder.ablated)
-    from tqdm import tqdm
-
-    order = ([exo] if exo else []) + [s for s in slots if s != exo]
-    clips: dict[int, list[np.ndarray]] = {}
-    video_files: dict[int, str] = {}
-
-    def frame_cb(i: int):
-        """on_frame of episode i (None: its frames are not wanted), and its record_every."""
-        if i < videos and video_dir is not None:
-            clip = clips.setdefault(i, [])
-
-            def cb(t, f):
-                clip.append(np.concatenate([f[s] for s in order], axis=1))
-                if on_frame:
-                    on_frame(i, t, f)
-
-            return cb, video_stride
-        return ((lambda t, f: on_frame(i, t, f)) if on_frame else None), record_every
-
-    def finished(i: int) -> None:
-        clip = clips.pop(i, None)
-        if clip:
-            video_files[i] = _write_video(
-                Path(video_dir) / f"trial{i}_seed{seed + i}.mp4", clip, 50 / video_stride
-            )
-
-    episode_kwargs = dict(
-        slot_to_camera=slot_to_camera,
-        max_steps=None,  # set below, from the resolved protocol
-        query_every=None,
-        temporal_ensemble=temporal_ensemble,
-        gripper_filter=gf,
-        record_actions=record_actions,
-    )
+    home, before = module_device(policy), sorted(policy.encoder.ablated)
     batch_info: dict[str, Any] = {}
     t0 = time.perf_counter()
-    bar = tqdm(total=n_trials, desc=f"eval {viewpoint_name}", disable=not progress, leave=False)
+    from tqdm import tqdm
+
+    bar = tqdm(total=protocol.n_trials, desc=f"eval {viewpoint_name}", disable=not progress, leave=False)
     try:
         policy.to(dev)
         ablate = policy.encoder.set_ablation(list(protocol.ablate) if protocol.ablate else before)
         resolved = protocol.resolve(run_cfg, ablate)
         if preprocess is not None:  # an alignment other than the run's own: named in the record
             resolved = replace(resolved, preprocess=str(pre.get("name", "none")) if aligners else "none")
-        episode_kwargs.update(max_steps=resolved.max_steps, query_every=resolved.query_every)
-        runner = PolicyRunner(policy, normalizer, slots, seed, device=dev)
+        episode_kwargs = dict(
+            slot_to_camera=slot_to_camera,
+            max_steps=resolved.max_steps,
+            query_every=resolved.query_every,
+            temporal_ensemble=protocol.temporal_ensemble,
+            gripper_filter=_gripper_filter(run_cfg),
+            record_actions=record_actions,
+        )
+        runner = PolicyRunner(policy, normalizer, slots, protocol.seed, device=dev)
+        done = lambda i: (videos.finished(i), bar.update())  # noqa: E731
         if workers == 0:
-            episodes = []
-            with AlohaEnv(**env_kwargs) as env:
-                for i in range(n_trials):
-                    cb, rec = frame_cb(i)
-                    ep = run_episode(
-                        env,
-                        runner,
-                        seed + i,
-                        on_frame=cb,
-                        record_every=rec,
-                        aligners=aligners,
-                        **episode_kwargs,
-                    )
-                    episodes.append(ep)
-                    finished(i)
-                    bar.update()
+            episodes = _run_serial(runner, protocol.seeds, env_kwargs, episode_kwargs, aligners, videos, done)
         else:
             from vil.evaluate.batched import run_batched
 
-            episodes = run_batched(
-                runner,
-                min(workers, n_trials),
-                [seed + i for i in range(n_trials)],
-                env_kwargs,
-                episode_kwargs,
-                setup={
-                    "preprocess": pre,
-                    "aligned_slots": list(aligners),
-                    "pose_slots": runner.pose_slots,
-                },
-                frame_cb=frame_cb,
-                finished=lambda i: (finished(i), bar.update()),
-                aligners=aligners,
-                rowwise=exact,
-                info=batch_info,
-            )
+            setup = {"preprocess": pre, "aligned_slots": list(aligners), "pose_slots": runner.pose_slots}
+            episodes = run_batched(runner, min(workers, protocol.n_trials), protocol.seeds, env_kwargs,
+                                   episode_kwargs, setup=setup, frame_cb=videos.frame_cb, finished=done,
+                                   aligners=aligners, rowwise=exact, info=batch_info)  # fmt: skip
     finally:
         bar.close()
         policy.encoder.set_ablation(before)
         policy.to(home)
-    wall = time.perf_counter() - t0
     return {
         "viewpoint": viewpoint_name,
         "viewpoint_path": viewpoint.describe(),
@@ -269,13 +188,104 @@ def evaluate_policy(
         **({"alignment": {s: al.summary() for s, al in aligners.items()}} if aligners else {}),
         "episodes": episodes,
         **aggregate(episodes),
-        "wall_seconds": wall,
-        "videos": [video_files[i] for i in sorted(video_files)],
+        "wall_seconds": time.perf_counter() - t0,
+        "videos": videos.files,
         "workers": workers,
         **batch_info,
         "device": str(dev),
         **({"exact": True} if exact and workers else {}),
     }
+
+
+def _env_kwargs(
+    run_cfg: Mapping[str, Any], name: str, viewpoint: CameraPath, appearance: str
+) -> dict[str, Any]:
+    """The simulation a run is evaluated in: its task and image size, the evaluated camera added."""
+    data = run_cfg["data"]
+    return dict(
+        task=run_cfg["task"]["name"],
+        viewpoints={name: viewpoint},
+        height=data["height"],
+        width=data["width"],
+        shadows=data.get("shadows", False),
+        multisample=data.get("multisample", 4),
+        appearance=appearance,
+    )
+
+
+def _aligners(pre: Mapping[str, Any], slots: Sequence[str], exo: str | None) -> dict[str, Any]:
+    """One aligner per aligned slot (the exocentric one, or all with `cameras: all`) when active."""
+    from vil.align import build_aligner, is_active
+
+    if not is_active(pre):
+        return {}
+    which = pre.get("cameras", "exocentric")
+    return {s: build_aligner(pre) for s in slots if which == "all" or s == exo}
+
+
+def _gripper_filter(run_cfg: Mapping[str, Any]) -> GripperFilter | None:
+    """The policy's gripper hysteresis (Diffusion Policy, as the authors ran it), else None."""
+    pcfg = run_cfg["policy"]
+    if not pcfg.get("gripper_filter"):
+        return None
+    lo, hi = pcfg["gripper_filter"]
+    return GripperFilter(run_cfg["dataset"]["action_spec"].get("gripper_indices", [6, 13]), lo, hi)
+
+
+def _run_serial(runner, seeds, env_kwargs, episode_kwargs, aligners, videos, done) -> list[dict[str, Any]]:
+    """The episodes one after another in this process, in one simulation."""
+    episodes = []
+    with AlohaEnv(**env_kwargs) as env:
+        for i, seed in enumerate(seeds):
+            cb, rec = videos.frame_cb(i)
+            episodes.append(
+                run_episode(
+                    env, runner, seed, on_frame=cb, record_every=rec, aligners=aligners, **episode_kwargs
+                )
+            )
+            done(i)
+    return episodes
+
+
+class _Videos:
+    """The first `protocol.videos` episodes' frames (the evaluated exocentric view first, then the
+    wrists), written as mp4 when each episode ends; every episode's frames also go to `on_frame`."""
+
+    def __init__(self, protocol: EvalProtocol, video_dir, first, slots, on_frame, record_every):
+        self.protocol, self.dir, self.on_frame, self.record_every = (
+            protocol,
+            video_dir,
+            on_frame,
+            record_every,
+        )
+        self.order = list(first) + [s for s in slots if s not in first]
+        self.clips: dict[int, list[np.ndarray]] = {}
+        self._files: dict[int, str] = {}
+
+    def frame_cb(self, i: int):
+        """(on_frame of episode i, or None when its frames are not wanted; its record_every)."""
+        on_frame = self.on_frame
+        if i < self.protocol.videos and self.dir is not None:
+            clip = self.clips.setdefault(i, [])
+
+            def cb(t, f):
+                clip.append(np.concatenate([f[s] for s in self.order], axis=1))
+                if on_frame:
+                    on_frame(i, t, f)
+
+            return cb, self.protocol.video_stride
+        return ((lambda t, f: on_frame(i, t, f)) if on_frame else None), self.record_every
+
+    def finished(self, i: int) -> None:
+        clip = self.clips.pop(i, None)
+        if clip:
+            p = self.protocol
+            path = Path(self.dir) / f"trial{i}_seed{p.seed + i}.mp4"
+            self._files[i] = _write_video(path, clip, 50 / p.video_stride)
+
+    @property
+    def files(self) -> list[str]:
+        return [self._files[i] for i in sorted(self._files)]
 
 
 def _write_video(path: Path, frames: list[np.ndarray], fps: float) -> str:
