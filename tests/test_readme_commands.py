@@ -9,11 +9,9 @@ import shlex
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
-from vil.config import CONF_DIR
+from tests.conftest import compose_config
 
 README = Path(__file__).resolve().parent.parent / "README.md"
 # entry point -> its root config (conf/<name>.yaml); a sweep's cells compose the training config
@@ -25,7 +23,10 @@ HYDRA_ENTRIES = {
     "pretrain": "pretrain",
     "calibrate": "calibrate",
 }
-OTHER_ENTRIES = {"table": "argparse (tests/test_table.py runs it)"}
+OTHER_ENTRIES = {
+    "table": "argparse (tests/test_table.py runs it)",
+    "codeshape": "argparse (tests/test_architecture.py checks what it reports)",
+}
 
 
 def readme_commands() -> list[tuple[str, list[str]]]:
@@ -52,9 +53,7 @@ def expand(overrides: list[str]) -> list[list[str]]:
 
 
 def _compose(entry: str, overrides: list[str], tmp: Path):
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose(entry, [f"paths.root_dir={tmp}", *overrides], return_hydra_config=True)
+    return compose_config(entry, [f"paths.root_dir={tmp}", *overrides], return_hydra_config=True)
 
 
 def test_the_readme_has_commands_of_every_entry():
@@ -78,7 +77,6 @@ def test_readme_command_composes(entry, args, tmp_path):
         sweep = cfg.hydra.sweeper.get("params") or {}
         for cell in expand([f"{k}={v}" for k, v in sweep.items()]) if "+sweep=table1" in args else []:
             _resolve(_compose(HYDRA_ENTRIES[entry], [*job, *cell], tmp_path))
-    GlobalHydra.instance().clear()
 
 
 def _resolve(cfg) -> None:
@@ -108,7 +106,6 @@ def test_the_weights_switch_reaches_every_backbone_at_the_paper_preset(switch, w
         enc = encoder_config(_compose("train", ovr, tmp_path))
         sides = [s for s in ("egocentric", "exocentric") if enc.get(s)]
         assert sides and all(enc[s]["weights"] == want for s in sides), (e, enc)
-    GlobalHydra.instance().clear()
 
 
 def test_a_side_can_still_set_its_own_weights(tmp_path):
@@ -122,4 +119,3 @@ def test_a_side_can_still_set_its_own_weights(tmp_path):
     assert enc["egocentric"]["weights"] is None and enc["exocentric"]["weights"] == "imagenet"
     quick = encoder_config(_compose("train", ["experiment=act"], tmp_path))  # quick preset: random init
     assert quick["egocentric"]["weights"] is None and quick["exocentric"]["weights"] is None
-    GlobalHydra.instance().clear()

@@ -28,19 +28,12 @@ def _cli(*args: str, root: Path, timeout: int = 900, sweep: str = "table1") -> s
 @pytest.fixture(scope="session")
 def sweep_root(smoke_data_root, tmp_path_factory) -> Path:
     """Smoke data of both tasks (the cube episodes are the session's; insertion recorded here)."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
+    from tests.conftest import compose_config
     from vil.collect import run_collect
-    from vil.config import CONF_DIR
 
     root = tmp_path_factory.mktemp("sweeproot")
     shutil.copytree(smoke_data_root / "data", root / "data")
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose("collect", [f"paths.root_dir={root}", "preset=smoke", "task=insertion"])
-    GlobalHydra.instance().clear()
-    run_collect(cfg)
+    run_collect(compose_config("collect", [f"paths.root_dir={root}", "preset=smoke", "task=insertion"]))
     yield root
     shutil.rmtree(root, ignore_errors=True)  # sweeps write every cell's run folder: free the disk
 

@@ -3,6 +3,8 @@ mechanism=<m>` makes exactly the file the mechanism's policy reads, with the rec
 
 from __future__ import annotations
 
+import functools
+
 import pytest
 
 from vil.pretrain import _check_recipe, stated_trunk, trunk_file, trunk_mechanisms
@@ -10,20 +12,10 @@ from vil.runs import fingerprint
 
 
 @pytest.fixture
-def compose_cfg(tmp_path):
-    """compose_cfg(config_name, *overrides) with paths under tmp_path (no preset: pretrain has none)."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    from vil.config import CONF_DIR
-
-    def _compose(name: str, *overrides: str):
-        GlobalHydra.instance().clear()
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            return compose(name, [f"paths.root_dir={tmp_path}", *overrides])
-
-    yield _compose
-    GlobalHydra.instance().clear()
+def compose_cfg(compose_cfg):
+    """tests/conftest.py's compose_cfg(config_name, *overrides), paths under tmp_path, without a preset
+    (pretrain has none; train composes with its own default preset)."""
+    return functools.partial(compose_cfg, preset=None)
 
 
 TRUNKS = {"pretrain": (40, "state"), "pretrain_wide": (400, "state"), "pretrain_appearance": (40, "view"),

@@ -5,10 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
 
-from vil.config import CONF_DIR, group_options
+from tests.conftest import compose_config
+from vil.config import group_options
 from vil.validate import ConfigError, validate
 
 ENTRY_GROUPS = {
@@ -22,11 +21,7 @@ def _compose_all(tmp: Path) -> list[tuple[str, list[str], object]]:
     jobs += [(e, [f"{g}={o}"]) for e, gs in ENTRY_GROUPS.items() for g in gs for o in group_options(g)]
     jobs += [("train", ["+sweep=table1"]), ("train", ["+sweep=robustness", "experiment=vil"])]
     jobs += [("pretrain", [f"mechanism={m}"]) for m in group_options("mechanism") if m.startswith("pretrain")]
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        out = [(e, ov, compose(e, [f"paths.root_dir={tmp}", *ov])) for e, ov in jobs]
-    GlobalHydra.instance().clear()
-    return out
+    return [(e, ov, compose_config(e, [f"paths.root_dir={tmp}", *ov])) for e, ov in jobs]
 
 
 def test_every_config_group_option_validates(tmp_path):
@@ -50,13 +45,13 @@ def test_readme_commands_validate_as_hydra_jobs(tmp_path):
         for entry, args in readme_commands():
             if entry not in HYDRA_ENTRIES:
                 continue
+            root = HYDRA_ENTRIES[entry]  # a sweep's cells compose (and validate as) the training config
             for job in expand(args):
-                cfg = _compose(entry, job, tmp_path)
+                cfg = _compose(root, job, tmp_path)
                 HydraConfig.instance().set_config(cfg)
-                validate(cfg, entry)
+                validate(cfg, root)
     finally:
         HydraConfig.instance().cfg = None
-        GlobalHydra.instance().clear()
 
 
 @pytest.mark.parametrize(
@@ -97,15 +92,12 @@ def test_readme_commands_validate_as_hydra_jobs(tmp_path):
         ("pretrain", "render.views=1", "render.views=1 is out of range: valid values are an integer >= 2"),
     ],
 )
-def test_out_of_range_values_name_key_value_and_range(compose_cfg, tmp_path, entry, override, expected):
+def test_out_of_range_values_name_key_value_and_range(compose_cfg, entry, override, expected):
     if entry in ("train", "collect"):
         cfg = compose_cfg(entry, override)
     else:  # no preset group
-        GlobalHydra.instance().clear()
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            extra = ["run_dir=x"] if entry == "eval" else []
-            cfg = compose(entry, [f"paths.root_dir={tmp_path}", *extra, override])
-        GlobalHydra.instance().clear()
+        extra = ["run_dir=x"] if entry == "eval" else []
+        cfg = compose_cfg(entry, *extra, override, preset=None)
     with pytest.raises(ConfigError) as e:
         validate(cfg, entry)
     assert expected in str(e.value)

@@ -484,8 +484,8 @@ def _verdicts_md(
 
 
 def report(sweeps: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
+    from vil.io import atomic_write_text as _atomic
     from vil.plots import plot_grid
-    from vil.table import _atomic
 
     dirs = [Path(d) for d in sweeps if Path(d).is_dir() or (Path(d).suffix == ".json" and Path(d).is_file())]
     if not dirs:
@@ -522,7 +522,7 @@ def update_archive(out: Path, archive: Path) -> None:
     """Copy the report's merged table JSON (every cell's record) and ablation rows from `out` to the
     archive, atomically; refuses to shrink it (a cell in the archive but not in the report means the
     archive was not among the report's sources)."""
-    from vil.table import _atomic
+    from vil.io import atomic_write_text as _atomic
 
     merged = out / "robustness.json"
     if archive.is_file():

@@ -180,7 +180,7 @@ def test_offline_alignment_is_stored_beside_the_data_reused_and_refuses_a_diverg
         preprocess_dataset(root, BASE, ["left"], progress=False)
 
 
-def test_train_and_eval_with_alignment_through_the_configs(train_cfg, tmp_path):
+def test_train_and_eval_with_alignment_through_the_configs(train_cfg, compose_cfg, tmp_path):
     from vil.eval import run_eval
     from vil.train import train
 
@@ -189,13 +189,8 @@ def test_train_and_eval_with_alignment_through_the_configs(train_cfg, tmp_path):
     run_dir = tmp_path / "out" / "train" / "aligned" / "transfer_cube" / "seed0"
     cfg = OmegaConf.load(run_dir / "config.yaml")
     assert "/aligned/inpaint_sim-" in cfg.dataset.aligned_dir
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        ecfg = compose("eval", [f"run_dir={run_dir}", "viewpoints=[same]", "n_trials=2", "max_steps=80",
-                                "videos=0", "progress=false"])  # fmt: skip
+    ecfg = compose_cfg("eval", f"run_dir={run_dir}", "viewpoints=[same]", "n_trials=2", "max_steps=80",
+                       "videos=0", "progress=false", preset=None, root=None)  # fmt: skip
     res = run_eval(ecfg)["same"]
     al = res["alignment"]["left"]
     assert res["protocol"]["preprocess"] == "inpaint_sim"
@@ -253,10 +248,7 @@ def test_sam2_plumbing_reinitialises_every_2_5_s_and_tracks_between(streams):
 
 
 @pytest.mark.slow  # ~45 s alone, ~90 s on a busy machine (`make test-all`); align's CLI path stays in make test
-def test_view_stable_mechanism_feeds_masks_offline_and_online(train_cfg, tmp_path):
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
+def test_view_stable_mechanism_feeds_masks_offline_and_online(train_cfg, compose_cfg, tmp_path):
     from vil.data.episode import EpisodeReader
     from vil.eval import run_eval
     from vil.train import train
@@ -268,10 +260,8 @@ def test_view_stable_mechanism_feeds_masks_offline_and_online(train_cfg, tmp_pat
         ims = r.images("left").all()
     assert set(np.unique(ims).tolist()) <= {0, 255}
     assert (ims[..., 0] == 255).any() and (ims[..., 1] == 255).any()  # gripper and cube are visible
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        ecfg = compose("eval", [f"run_dir={run}", "viewpoints=[novel]", "n_trials=1", "max_steps=40",
-                                "videos=0", "progress=false"])  # fmt: skip
+    ecfg = compose_cfg("eval", f"run_dir={run}", "viewpoints=[novel]", "n_trials=1", "max_steps=40",
+                       "videos=0", "progress=false", preset=None, root=None)  # fmt: skip
     res = run_eval(ecfg)["novel"]
     assert res["protocol"]["preprocess"] == "view_stable" and res["alignment"]["left"]["frames"] == 2
 

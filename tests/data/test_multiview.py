@@ -32,23 +32,14 @@ def test_views_near_a_test_view_are_refused(compose_cfg):
         extra_views(LEFT, ["left45"])
 
 
-def test_multiview_data_trains_on_every_view(compose_cfg, tmp_path):
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    from vil.config import CONF_DIR
+def test_multiview_data_trains_on_every_view(compose_cfg):
     from vil.data.datamodule import EpisodeDataModule, load_dataset_info
     from vil.models.policy_io import load_policy
     from vil.train import train
 
     run_collect(compose_cfg("collect", "data=multiview", "data.train_views=[az-30]", "data.num_episodes=1"))
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose(
-            "train",
-            [f"paths.root_dir={tmp_path}", "preset=smoke", "experiment=vil", "data=multiview",
-             "data.train_views=[az-30]", "data.num_episodes=1", "data.train_split=1.0", "trainer.max_steps=3"],
-        )  # fmt: skip
+    cfg = compose_cfg("train", "experiment=vil", "data=multiview", "data.train_views=[az-30]",
+                      "data.num_episodes=1", "data.train_split=1.0", "trainer.max_steps=3")  # fmt: skip
     info = load_dataset_info(cfg.data.dir)
     assert "mv_azm30" in info.cameras and "left" in info.cameras
     m = train(cfg)

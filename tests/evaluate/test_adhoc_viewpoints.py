@@ -12,10 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
 
-from vil.config import CONF_DIR
+from tests.conftest import compose_config
 from vil.evaluate.conditions import expand_conditions, parse_grid_point
 from vil.sim.gym_env import load_viewpoint
 from vil.sim.viewpoints import path_from_config, viewpoint_from_config
@@ -30,11 +28,7 @@ ADHOC = (
 
 
 def _eval_cfg(*overrides: str):
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose(config_name="eval", overrides=["run_dir=unused", *overrides])
-    GlobalHydra.instance().clear()
-    return cfg
+    return compose_config("eval", ["run_dir=unused", *overrides])
 
 
 def _adhoc(*overrides: str):

@@ -21,16 +21,11 @@ pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py
 
 def _untrained(experiment: str):
     """An untrained smoke-size policy (experiments/bench/eval_bench.py's recipe)."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    from vil.config import CONF_DIR, to_dict
+    from tests.conftest import compose_config
+    from vil.config import to_dict
     from vil.models.policy_io import build_policy, encoder_config
 
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose(config_name="train", overrides=[f"experiment={experiment}", "preset=smoke"])
-    GlobalHydra.instance().clear()
+    cfg = compose_config("train", [f"experiment={experiment}", "preset=smoke"])
     r = to_dict(cfg)
     r["encoder_resolved"] = encoder_config(cfg)
     r["dataset"] = {"action_spec": {}, "state_dim": 14, "action_dim": 14}

@@ -60,11 +60,7 @@ def test_grid_summary_area_and_first_offset_below_half():
     assert s["elevation"] == [(15, 0.7)]
 
 
-def test_eval_of_grid_points_moving_cameras_and_videos_resumes(train_cfg):
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    from vil.config import CONF_DIR
+def test_eval_of_grid_points_moving_cameras_and_videos_resumes(train_cfg, compose_cfg):
     from vil.eval import run_eval
     from vil.train import train
 
@@ -72,13 +68,9 @@ def test_eval_of_grid_points_moving_cameras_and_videos_resumes(train_cfg):
     train(cfg)
 
     def ev(*extra):
-        GlobalHydra.instance().clear()
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            ecfg = compose(
-                config_name="eval",
-                overrides=[f"run_dir={cfg.run_dir}", "n_trials=2", "max_steps=40", "progress=false",
-                           "viewpoints=[grid/az-15,grid/az0,grid/az+15,wobble]", "videos=1", *extra],
-            )  # fmt: skip
+        ecfg = compose_cfg("eval", f"run_dir={cfg.run_dir}", "n_trials=2", "max_steps=40", "progress=false",
+                           "viewpoints=[grid/az-15,grid/az0,grid/az+15,wobble]", "videos=1", *extra,
+                           preset=None, root=None)  # fmt: skip
         return run_eval(ecfg)
 
     res = ev()

@@ -10,9 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
 
+from tests.conftest import compose_config
 from vil.calibrate import STANDARD_BAUDS, check_inputs, run_calibrate
 from vil.config import CONF_DIR
 from vil.hardware.calibration import load_calibration
@@ -31,9 +30,7 @@ def _conf_digest() -> dict[str, str]:
 
 
 def _cfg(*overrides: str):
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose("calibrate", list(overrides))
+    return compose_config("calibrate", overrides)
 
 
 def _log(path: Path) -> Path:

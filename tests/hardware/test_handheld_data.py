@@ -26,10 +26,6 @@ def _demo(rng, n=120, hw=(48, 64)):
 
 
 def test_handheld_episodes_train_with_relative_actions(compose_cfg, tmp_path):
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    from vil.config import CONF_DIR
     from vil.data.datamodule import EpisodeStore, load_dataset_info
     from vil.data.normalizer import Normalizer
     from vil.models.policy_io import load_policy
@@ -56,13 +52,8 @@ def test_handheld_episodes_train_with_relative_actions(compose_cfg, tmp_path):
     assert np.abs(b[:, :9] - want).max() < 1e-5  # float32 data, numpy reference in float64
     assert np.allclose(b[:, 9], d.gripper[31:51])
 
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose(
-            "train",
-            [f"paths.root_dir={tmp_path}", "preset=smoke", "experiment=vil", "task=handheld",
-             "viewpoint=handheld_exo", "data=handheld", "calibration=d435i_rig", "data.train_split=1.0", "trainer.max_steps=3"],
-        )  # fmt: skip
+    cfg = compose_cfg("train", "experiment=vil", "task=handheld", "viewpoint=handheld_exo", "data=handheld",
+                      "calibration=d435i_rig", "data.train_split=1.0", "trainer.max_steps=3")  # fmt: skip
     metrics = train(cfg)
     assert metrics["global_step"] == 3
     policy, norm, run = load_policy(cfg.run_dir)

@@ -48,19 +48,13 @@ def test_augment_mechanism_trains_live_trainable_backbones(train_cfg, tmp_path):
 
 def test_pretrain_writes_weights_the_backbone_loads_and_the_mechanism_uses(tmp_path, compose_cfg):
     """Plumbing of `python -m vil.pretrain` at a tiny size (the quality is an experiment's question)."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    from vil.config import CONF_DIR
     from vil.models.backbones import build_backbone
     from vil.models.policy_io import encoder_config
     from vil.pretrain import pretrain, random_views
 
     out = tmp_path / "xview.pt"
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose("pretrain", [f"out={out}", "render.episodes=1", "render.every=100", "pretrain.steps=2",
-                                   "pretrain.batch=4", "progress=false"])  # fmt: skip
+    cfg = compose_cfg("pretrain", f"out={out}", "render.episodes=1", "render.every=100", "pretrain.steps=2",
+                      "pretrain.batch=4", "progress=false", preset=None, root=None)  # fmt: skip
     meta = pretrain(cfg)
     assert out.is_file() and meta["renders"]["states"] == 4 and len(meta["losses"]) == 2
     bb = build_backbone("resnet18", str(out))
@@ -87,21 +81,15 @@ def test_pretrain_writes_weights_the_backbone_loads_and_the_mechanism_uses(tmp_p
     )
 
 
-def test_interrupted_pretraining_resumes_to_the_uninterrupted_weights(tmp_path, monkeypatch):
+def test_interrupted_pretraining_resumes_to_the_uninterrupted_weights(tmp_path, monkeypatch, compose_cfg):
     """A crash mid-run loses at most `checkpoint_every` steps: the rerun reuses the renders, continues
     from the checkpoint and ends with the weights of a run that was never interrupted."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
     import vil.pretrain as vp
-    from vil.config import CONF_DIR
 
     def cfg(out, *extra):
-        GlobalHydra.instance().clear()
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            return compose("pretrain", [f"out={out}", "render.episodes=1", "render.every=100", "pretrain.steps=4",
-                                        "pretrain.batch=4", "pretrain.checkpoint_every=2", "progress=false",
-                                        "threads=1", *extra])  # fmt: skip
+        return compose_cfg("pretrain", f"out={out}", "render.episodes=1", "render.every=100", "pretrain.steps=4",
+                           "pretrain.batch=4", "pretrain.checkpoint_every=2", "progress=false", "threads=1",
+                           *extra, preset=None, root=None)  # fmt: skip
 
     whole = vp.pretrain(cfg(tmp_path / "whole.pt"))
     out = tmp_path / "cut.pt"

@@ -33,12 +33,9 @@ def test_rays_pass_through_the_points_that_project_to_their_pixels():
     np.testing.assert_allclose(g[0, :3, 0, 0].numpy(), -vp.rotation[:, 2], atol=1e-6)
 
 
-def test_plucker_mechanism_trains_and_evaluates_with_the_camera_pose(train_cfg, tmp_path):
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
+def test_plucker_mechanism_trains_and_evaluates_with_the_camera_pose(train_cfg, compose_cfg, tmp_path):
     from omegaconf import OmegaConf
 
-    from vil.config import CONF_DIR
     from vil.eval import run_eval
     from vil.models.policy_io import load_policy
     from vil.train import train
@@ -55,8 +52,6 @@ def test_plucker_mechanism_trains_and_evaluates_with_the_camera_pose(train_cfg, 
     a = [policy.control_chunk({**x, "left@pose": torch.from_numpy(pose_vector(v.position, v.rotation, v.fovy))[None]},
                               q, "image") for v in (NAMED_VIEWPOINTS["left"], NAMED_VIEWPOINTS["right"])]  # fmt: skip
     assert not torch.allclose(a[0], a[1])
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        ecfg = compose("eval", [f"run_dir={run}", "viewpoints=[symmetric]", "n_trials=1", "max_steps=40",
-                                "videos=0", "progress=false"])  # fmt: skip
+    ecfg = compose_cfg("eval", f"run_dir={run}", "viewpoints=[symmetric]", "n_trials=1", "max_steps=40",
+                       "videos=0", "progress=false", preset=None, root=None)  # fmt: skip
     assert run_eval(ecfg)["symmetric"]["n"] == 1

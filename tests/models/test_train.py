@@ -129,26 +129,19 @@ def test_reload_from_the_run_folder_reproduces_the_chunk(train_cfg):
     assert "random-init" in saved and "shared_resnet18" in saved
 
 
-def test_eval_writes_metrics(train_cfg, tmp_path):
+def test_eval_writes_metrics(train_cfg, compose_cfg):
     cfg = train_cfg("experiment=vil", "trainer.max_steps=4")
     train(cfg)
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    from vil.config import CONF_DIR
-
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        ecfg = compose(
-            config_name="eval",
-            overrides=[
-                f"run_dir={cfg.run_dir}",
-                "n_trials=2",
-                "max_steps=40",
-                "viewpoints=[same,symmetric]",
-                "progress=false",
-            ],
-        )
+    ecfg = compose_cfg(
+        "eval",
+        f"run_dir={cfg.run_dir}",
+        "n_trials=2",
+        "max_steps=40",
+        "viewpoints=[same,symmetric]",
+        "progress=false",
+        preset=None,
+        root=None,
+    )
     res = run_eval(ecfg)
     m = json.loads((Path(cfg.run_dir) / "eval" / "symmetric" / "metrics.json").read_text())
     assert m["slot_to_camera"]["left"] == "right" and m["slot_to_camera"]["wrist"] == "wrist"
@@ -157,10 +150,8 @@ def test_eval_writes_metrics(train_cfg, tmp_path):
     assert 0 <= m["wilson95"][0] <= m["success_rate"] <= m["wilson95"][1] <= 1
     assert res["same"]["episodes"][0]["steps"] == 40
     # the feature-ablation probe: its own folder and protocol, not mistaken for the finished plain run
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        ecfg = compose("eval", [f"run_dir={cfg.run_dir}", "n_trials=1", "max_steps=40", "viewpoints=[same]",
-                                "ablate=[exocentric]", "videos=0", "progress=false"])  # fmt: skip
+    ecfg = compose_cfg("eval", f"run_dir={cfg.run_dir}", "n_trials=1", "max_steps=40", "viewpoints=[same]",
+                       "ablate=[exocentric]", "videos=0", "progress=false", preset=None, root=None)  # fmt: skip
     ab = run_eval(ecfg)["same"]
     assert ab["protocol"]["ablate"] == ["left"] and ab["n"] == 1
     assert (Path(cfg.run_dir) / "eval" / "ablate-left" / "same" / "metrics.json").is_file()
@@ -180,38 +171,19 @@ def test_wandb_logger_runs_offline_without_a_key(train_cfg, monkeypatch):
 
 
 @pytest.mark.slow  # records a two-camera dataset: ~55 s alone (`make test-all`)
-def test_leaky_validation_is_opt_in_and_reads_the_other_view(tmp_path):
+def test_leaky_validation_is_opt_in_and_reads_the_other_view(compose_cfg):
     """`data.val_exocentric=right` validates on the right camera; training still reads `left`."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
     from vil.collect import run_collect
-    from vil.config import CONF_DIR
 
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        ccfg = compose(
-            config_name="collect",
-            overrides=[
-                f"paths.root_dir={tmp_path}",
-                "preset=smoke",
-                "data.extra_cameras=[right]",
-                "data.num_episodes=2",
-            ],
-        )
-        tcfg = compose(
-            config_name="train",
-            overrides=[
-                f"paths.root_dir={tmp_path}",
-                "preset=smoke",
-                "experiment=vil",
-                "data.extra_cameras=[right]",
-                "data.name=scripted_left_48x64",
-                "data.val_exocentric=right",
-                "trainer.max_steps=2",
-            ],
-        )
-    GlobalHydra.instance().clear()
+    ccfg = compose_cfg("collect", "data.extra_cameras=[right]", "data.num_episodes=2")
+    tcfg = compose_cfg(
+        "train",
+        "experiment=vil",
+        "data.extra_cameras=[right]",
+        "data.name=scripted_left_48x64",
+        "data.val_exocentric=right",
+        "trainer.max_steps=2",
+    )
     run_collect(ccfg)
     train(tcfg)
     saved = (Path(tcfg.run_dir) / "config.yaml").read_text()

@@ -81,11 +81,12 @@ class Sam2Segmenter:
         track_margin: float = 0.1,
         device: str = "cpu",
     ):
-        from sam2.sam2_image_predictor import SAM2ImagePredictor
-
         from vil.align.detector import ArmDetector, SimBoxDetector
 
-        self.predictor = SAM2ImagePredictor(build_sam2_model(config, checkpoint, device))
+        model = build_sam2_model(config, checkpoint, device)  # first: it names the missing extra or file
+        from sam2.sam2_image_predictor import SAM2ImagePredictor
+
+        self.predictor = SAM2ImagePredictor(model)
         if detector is None or isinstance(detector, Mapping):
             d = dict(detector or {})
             kind = d.pop("kind", "torchvision")
