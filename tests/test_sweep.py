@@ -64,7 +64,7 @@ def test_full_smoke_sweep_on_joblib_fills_table_one(sweep_root):
     md = (sweep / "table1.md").read_text()
     assert "VIL res&swin" in md and "93.3" in md and "random-init" in md
     # the whole-sweep wall time (make bench) sums what every cell timed of itself
-    from experiments.bench.sweep_bench import summarise
+    from vil.table import cost_summary as summarise
 
     summary = summarise(sweep)
     assert summary["complete"] and summary["cells_done"] == summary["cells_expected"] == 14

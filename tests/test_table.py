@@ -147,7 +147,7 @@ def test_a_table_json_is_an_archive_that_merges_with_new_cells(tmp_path):
         and "Cells: 1 done" in alone["caption"]
     )
     # the sweep bench lists restored cells as untimed and takes their table's recorded totals instead
-    from experiments.bench.sweep_bench import summarise
+    from vil.table import cost_summary as summarise
 
     bench = summarise([tmp_path / "legacy.json", new])
     assert bench["cells_untimed"] == ["vil/transfer_cube/seed0"] and bench["cells_done"] == 2

@@ -20,59 +20,9 @@ import os
 import time
 from pathlib import Path
 
+from vil.table import cost_summary as summarise
+
 OUT = Path(__file__).resolve().parent / "sweep.json"
-
-
-def summarise(sweep: Path | list[Path]) -> dict:
-    from vil.table import METHODS, TASKS, archived_hours, load_cells
-
-    sources = sweep if isinstance(sweep, list) else [sweep]
-    cells = load_cells(sources[0] if len(sources) == 1 else sources)
-    rows, total = [], {"train": 0.0, "setup": 0.0, "eval": 0.0}
-    for c in cells:
-        if c["status"] != "done" or c.get("untimed"):
-            rows.append({k: c.get(k) for k in ("experiment", "task", "seed", "status")})
-            rows[-1]["timing"] = "not recorded" if c.get("untimed") else None
-            continue
-        tr = c.get("train") or {}
-        ev = sum(e.get("wall_seconds") or 0 for e in c.get("eval", {}).values())
-        row = {
-            "experiment": c["experiment"],
-            "task": c["task"],
-            "seed": c["seed"],
-            "status": "done",
-            "train_s": tr.get("fit_seconds") or 0.0,
-            "setup_s": tr.get("setup_seconds") or 0.0,
-            "eval_s": ev,
-            "samples_per_s": tr.get("samples_per_second"),
-        }
-        row["total_s"] = row["train_s"] + row["setup_s"] + row["eval_s"]
-        for k in total:
-            total[k] += row[f"{k}_s"]
-        rows.append(row)
-    seeds = sorted({c["seed"] for c in cells}) or [0]
-    expected = {(m, t, s) for m in METHODS for t in TASKS for s in seeds}
-    have = {(r["experiment"], r["task"], r["seed"]) for r in rows if r["status"] == "done"}
-    missing = sorted(expected - have)
-    untimed = [
-        f"{r['experiment']}/{r['task']}/seed{r['seed']}" for r in rows if r.get("timing") == "not recorded"
-    ]
-    archived = {str(f): archived_hours(f) for f in sources if f.is_file()} if untimed else {}
-    serial = sum(total.values()) / 3600
-    return {
-        "sweep": [str(s) for s in sources] if len(sources) > 1 else str(sources[0]),
-        "cells_done": len(have),
-        "cells_untimed": untimed,
-        "cells_expected": len(expected),
-        "missing": [f"{m}/{t}/seed{s}" for m, t, s in missing],
-        "cells": rows,
-        "hours": {k: v / 3600 for k, v in total.items()},
-        "serial_wall_hours_of_done_cells": serial,
-        # untimed cells: the totals their own table's caption recorded (not split per cell)
-        "archived_caption_hours": archived,
-        "serial_wall_hours_with_archived": serial + sum(sum(h.values()) for h in archived.values() if h),
-        "complete": not missing,
-    }
 
 
 def main() -> None:
