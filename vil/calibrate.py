@@ -68,6 +68,34 @@ def _port_errors(src: str) -> list[str] | None:
     return None  # not a port: a file path
 
 
+def _check_source(source: Any, errors: list[str]) -> bool:
+    """Is `source` a recorded log file (True) or a serial port / URL (False)? Problems go to `errors`:
+    a path that is neither (a mistyped log name, with close matches) is refused, never opened as a port."""
+    if source == "???" or source is None or isinstance(source, bool) or not str(source).strip():
+        errors.append(f"source={source!r} is required: valid values are {_SOURCES}")
+        return False
+    src = str(source)
+    port = _port_errors(src)
+    if port is not None:
+        errors.extend(port)
+        return False
+    p = Path(src)
+    if p.is_file():
+        return True
+    if p.exists():
+        errors.append(f"source={src!r} is a directory, not a log file: valid values are {_SOURCES}")
+        return False
+    near = []
+    if p.parent.is_dir():
+        names = [c.name for c in p.parent.iterdir() if c.is_file()]
+        near = difflib.get_close_matches(p.name, names, n=3, cutoff=0.6)
+    hint = f"; close matches in {p.parent}/: {near}" if near else ""
+    errors.append(
+        f"source={src!r}: no such log file, and not a serial port either; valid values are {_SOURCES}{hint}"
+    )
+    return False
+
+
 def check_inputs(cfg: DictConfig) -> CalibrateInputs:
     """The entry point's inputs, checked together before anything is opened or written; raises
     vil.validate.ConfigError naming each bad key, its value and the valid values."""
@@ -100,30 +128,7 @@ def check_inputs(cfg: DictConfig) -> CalibrateInputs:
         )
 
     source = _get(cfg, "source")
-    is_log = False
-    if source == "???" or source is None or isinstance(source, bool) or not str(source).strip():
-        errors.append(f"source={source!r} is required: valid values are {_SOURCES}")
-    else:
-        src = str(source)
-        port = _port_errors(src)
-        if port is None:  # a file path
-            p = Path(src)
-            if p.is_file():
-                is_log = True
-            elif p.exists():
-                errors.append(f"source={src!r} is a directory, not a log file: valid values are {_SOURCES}")
-            else:
-                near = []
-                if p.parent.is_dir():
-                    names = [c.name for c in p.parent.iterdir() if c.is_file()]
-                    near = difflib.get_close_matches(p.name, names, n=3, cutoff=0.6)
-                hint = f"; close matches in {p.parent}/: {near}" if near else ""
-                errors.append(
-                    f"source={src!r}: no such log file, and not a serial port either; valid values are "
-                    f"{_SOURCES}{hint}"
-                )
-        else:
-            errors.extend(port)
+    is_log = _check_source(source, errors)
 
     def path(key: str) -> Path | None:
         v = _get(cfg, key)
