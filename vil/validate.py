@@ -22,7 +22,7 @@ from typing import Any
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from vil.config import known_keys, set_verbosity
+from vil.config import _join, known_keys, set_verbosity
 
 __all__ = ["ConfigError", "validate", "known_keys", "ENTRIES"]
 
@@ -232,10 +232,6 @@ def _camera_errors(cfg: DictConfig, entry: str) -> list[str]:
 
 
 # --------------------------------------------------------------------------------------- unknown keys
-def _join(*parts: str) -> str:
-    return ".".join(p for p in parts if p)
-
-
 def _cfg_keys(node: DictConfig, prefix: str = "") -> Iterator[str]:
     for k in node.keys():
         p = _join(prefix, str(k))

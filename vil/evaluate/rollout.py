@@ -292,12 +292,14 @@ def _write_video(path: Path, frames: list[np.ndarray], fps: float) -> str:
     """mp4 (H.264 through imageio-ffmpeg), written to a temporary name and renamed when complete."""
     import imageio.v2 as imageio
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".partial.mp4")
+    from vil.io import atomic_path
+
     h, w = frames[0].shape[:2]
     pad_h, pad_w = (-h) % 16, (-w) % 16  # codec-friendly size without imageio's resize warning
-    with imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=1) as wr:
+    with (
+        atomic_path(path) as tmp,
+        imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=1) as wr,
+    ):
         for f in frames:
             wr.append_data(np.pad(f, ((0, pad_h), (0, pad_w), (0, 0))) if pad_h or pad_w else f)
-    tmp.replace(path)
     return str(path)
