@@ -174,15 +174,29 @@ def yaml_readers(root: Path = PACKAGE, allowed: tuple[str, ...] = ("vil.config",
         if not names_conf:
             continue
         lines = []
-        for node in ast.walk(ast.parse(text)):
+        tree = ast.parse(text)
+        for node in ast.walk(tree):
             if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
                 owner = node.func.value
                 owner_name = owner.id if isinstance(owner, ast.Name) else ""
                 if node.func.attr in loaders and owner_name in {"OmegaConf", "yaml"}:
                     lines.append(node.lineno)
-        if lines and "CONF_DIR" in text:
+        if lines and _names_conf_dir(tree):
             found[module] = lines
     return found
+
+
+def _names_conf_dir(tree: ast.AST) -> bool:
+    """`CONF_DIR` used anywhere but as an entry point's `@hydra.main(config_path=str(CONF_DIR))`
+    (which hands the folder to Hydra, the one composer, rather than reading a file)."""
+    in_decorators = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef):
+            for dec in node.decorator_list:
+                in_decorators.update(id(n) for n in ast.walk(dec))
+    return any(
+        isinstance(n, ast.Name) and n.id == "CONF_DIR" and id(n) not in in_decorators for n in ast.walk(tree)
+    )
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -16,7 +16,20 @@ from typing import Any
 import yaml
 from omegaconf import DictConfig, OmegaConf
 
-CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
+
+def _conf_dir() -> Path:
+    """The project's configs: `conf/` at the top of the repository (a source checkout or an editable
+    install), or the copy a wheel ships inside the package (`vil/conf`, pyproject's `vil.conf`)."""
+    here = Path(__file__).resolve().parent
+    for d in (here / "conf", here.parent / "conf"):
+        if (d / "train.yaml").is_file():
+            return d
+    raise FileNotFoundError(
+        f"vil's configs are missing: neither {here / 'conf'} nor {here.parent / 'conf'} exists"
+    )
+
+
+CONF_DIR = _conf_dir()
 
 
 def to_dict(cfg: DictConfig | dict) -> dict[str, Any]:

@@ -23,7 +23,7 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig
 
-from vil.config import ensure_render_backend, to_dict
+from vil.config import CONF_DIR, ensure_render_backend, to_dict
 from vil.validate import startup
 
 __all__ = ["run_eval", "eval_dir"]
@@ -191,7 +191,7 @@ def _grid_report(results: dict[str, Any], run_cfg: dict[str, Any], gdir: Path, n
     )
 
 
-@hydra.main(config_path="../conf", config_name="eval", version_base="1.3")
+@hydra.main(config_path=str(CONF_DIR), config_name="eval", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     run_eval(cfg)
 

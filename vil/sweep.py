@@ -23,7 +23,7 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from vil.config import to_dict
+from vil.config import CONF_DIR, to_dict
 from vil.evaluate.protocol import EvalProtocol
 from vil.io import atomic_write_json
 
@@ -234,7 +234,7 @@ def _captured(log_file: Path, quiet: bool):
         yield
 
 
-@hydra.main(config_path="../conf", config_name="train", version_base="1.3")
+@hydra.main(config_path=str(CONF_DIR), config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     if not cfg.get("sweep"):
         from vil.config import group_options

@@ -27,7 +27,7 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from vil.config import to_dict
+from vil.config import CONF_DIR, to_dict
 from vil.io import atomic_torch_save, atomic_write_json, atomic_write_text
 from vil.models.policy_io import build_policy
 from vil.runs import finished, resolve_run, supersede
@@ -385,7 +385,7 @@ def _wandb_key_configured() -> bool:
         return False
 
 
-@hydra.main(config_path="../conf", config_name="train", version_base="1.3")
+@hydra.main(config_path=str(CONF_DIR), config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     if cfg.get("sweep"):
         raise ValueError(
