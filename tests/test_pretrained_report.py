@@ -6,17 +6,11 @@ import json
 import shutil
 from pathlib import Path
 
-from experiments.pretrained.report import (
-    ablation_markdown,
-    ablation_rows,
-    live_ablation,
-    main,
-    merge,
-    verdicts,
-)
+from experiments.pretrained.report import PLAN, main, verdicts
 from vil.evaluate.conditions import grid_summary
 from vil.evaluate.metrics import wilson
 from vil.evaluate.stats import compare_cells, mcnemar
+from vil.report.paired import ablation_markdown, ablation_rows, live_ablation, merge
 
 
 def _cell(method, seed, novel, symmetric, task="transfer_cube"):
@@ -141,7 +135,7 @@ def _row(rows, method="vil_effnet_imagenet", task="transfer_cube", view="same"):
 def test_ablation_counts_and_mcnemar_are_the_paired_ones(tmp_path):
     sweep = tmp_path / "pretrained_quick"
     _ablation_sweep(sweep)
-    rows = ablation_rows(merge(live_ablation([sweep]), []))
+    rows = ablation_rows(merge(live_ablation([sweep], PLAN), []), PLAN)
     r = _row(rows)
     assert r["status"] == "ok" and r["slots"] == "left" and r["seeds"] == [0, 1]
     assert (r["normal_successes"], r["normal_n"]) == (13, 16) and (
@@ -176,7 +170,7 @@ def test_ablation_counts_and_mcnemar_are_the_paired_ones(tmp_path):
 def test_ablation_on_other_evaluation_seeds_is_not_paired(tmp_path):
     sweep = tmp_path / "pretrained_quick"
     _fake_cell(sweep, "vil_effnet_imagenet", 0, {"same": N0}, {"same": A0}, first=2000)
-    r = _row(ablation_rows(merge(live_ablation([sweep]), [])))
+    r = _row(ablation_rows(merge(live_ablation([sweep], PLAN), []), PLAN))
     assert r["status"] == "unpaired" and (r["normal_successes"], r["ablated_successes"]) == (6, 3)
     assert "p" not in r
 

@@ -1,4 +1,5 @@
-"""The robustness report's pre-registered verdicts and pooled grid curves (experiments/robustness/)."""
+"""The robustness report's pre-registered verdicts (experiments/robustness/) and the pooling, grid
+curves, costs, ablation counts and archive they read (vil.report.pooled)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,17 @@ import json
 
 import pytest
 
-from experiments.robustness.report import ZERO_SHOT, best_two, grid_curves, pooled, verdicts
+from experiments.robustness.report import ZERO_SHOT, verdicts
+from vil.report.pooled import (
+    ablation_counts,
+    ablation_counts_markdown,
+    best_mechanisms,
+    cell_costs,
+    costs_markdown,
+    grid_curves,
+    pooled,
+    update_archive,
+)
 from vil.table import MECHANISMS
 
 
@@ -123,7 +134,7 @@ def test_one_seed_reading_is_provisional_and_scales_the_thresholds():
             for v, k in zip(("same", "symmetric", "novel"), ks, strict=True)]  # fmt: skip
     v = _v(pooled(rows))["R4"]
     assert v["verdict"] == "supported" and v["provisional"]  # +2/20 = +6/60 scaled
-    assert best_two(pooled(rows)) == ["act+plucker"]
+    assert best_mechanisms(pooled(rows), 2) == ["act+plucker"]
 
 
 def test_grid_curves_pool_trials_over_seeds():
@@ -148,8 +159,6 @@ def test_arm_removal_overlay_selects_the_sim_inpainting_and_labels_the_run(compo
 
 
 def test_ablation_rows_pair_each_cells_plain_and_ablated_figures(tmp_path):
-    from experiments.robustness.report import _ablation_md, ablations
-
     def put(path, k):
         path.mkdir(parents=True)
         (path / "metrics.json").write_text(json.dumps({"successes": k, "n": 20}))
@@ -163,16 +172,15 @@ def test_ablation_rows_pair_each_cells_plain_and_ablated_figures(tmp_path):
         (cell / "result.json").write_text(json.dumps(
             {"status": "done", "experiment": "act", "mechanism": "view_stable", "method": "act+view_stable",
              "task": "transfer_cube", "seed": seed}))  # fmt: skip
-    (row,) = ablations([tmp_path / "sweep", tmp_path / "table.json"])  # seed 1 has no ablation: no row
+    (row,) = ablation_counts([tmp_path / "sweep", tmp_path / "table.json"])  # seed 1 has no ablation: no row
     assert row["method"] == "act+view_stable" and row["seed"] == 0 and row["ablate"] == "left"
     assert row["plain"]["symmetric"] == [18, 20] and row["ablated"]["novel"] == [1, 20]
-    assert "| `act+view_stable` | 0 | left | 20/20 → 1/20 | 18/20 → 1/20 | 20/20 → 1/20 |" in _ablation_md(
-        [row]
-    )
+    md = ablation_counts_markdown([row])
+    assert "| `act+view_stable` | 0 | left | 20/20 → 1/20 | 18/20 → 1/20 | 20/20 → 1/20 |" in md
     # an archived table JSON brings its ablation rows from the file beside it; the folder's own row wins
     archived = [{**row, "ablated": {"same": [7, 20]}}, {**row, "seed": 5, "ablated": {"same": [3, 20]}}]
     (tmp_path / "old.ablation.json").write_text(json.dumps(archived))
-    rows = ablations([tmp_path / "sweep", tmp_path / "old.json"])
+    rows = ablation_counts([tmp_path / "sweep", tmp_path / "old.json"])
     assert [(r["seed"], r["ablated"]["same"]) for r in rows] == [(0, [1, 20]), (5, [3, 20])]
     # an insertion cell of the same method and seed is its own row (its task named), after the cube's
     cell = tmp_path / "sweep" / "experiment=act,mechanism=view_stable,seed=0,task=insertion"
@@ -182,10 +190,10 @@ def test_ablation_rows_pair_each_cells_plain_and_ablated_figures(tmp_path):
     (cell / "result.json").write_text(json.dumps(
         {"status": "done", "experiment": "act", "mechanism": "view_stable", "method": "act+view_stable",
          "task": "insertion", "seed": 0}))  # fmt: skip
-    rows = ablations([tmp_path / "sweep", tmp_path / "old.json"])
+    rows = ablation_counts([tmp_path / "sweep", tmp_path / "old.json"])
     assert [(r["task"], r["seed"], r["ablated"]["same"]) for r in rows] == [
         ("transfer_cube", 0, [1, 20]), ("transfer_cube", 5, [3, 20]), ("insertion", 0, [0, 20])]  # fmt: skip
-    md = "\n".join(_ablation_md(rows))
+    md = "\n".join(ablation_counts_markdown(rows))
     assert md.index("### cube") < md.index("| 0 | left | 20/20 → 1/20") < md.index("### insertion")
     assert md.index("### insertion") < md.index("| 0 | left | 6/20 → 0/20 | 6/20 → 0/20 | 6/20 → 0/20 |")
 
@@ -230,8 +238,6 @@ def test_the_committed_archive_alone_reproduces_the_measured_cells_a_fresh_clone
 
 
 def test_cell_costs_take_medians_per_method_and_ratios_to_act_of_the_same_task():
-    from experiments.robustness.report import _costs_md, cell_costs
-
     def cell(method: str, seed: int, sps: float, setup: float, task: str = "transfer_cube", **kw) -> dict:
         exp, _, mech = method.partition("+")
         return {"experiment": exp, "mechanism": mech or "none", "method": method, "task": task, "seed": seed,
@@ -250,7 +256,7 @@ def test_cell_costs_take_medians_per_method_and_ratios_to_act_of_the_same_task()
     assert act["samples_per_s"] == {"median": 80, "min": 40, "max": 90}  # the median ignores the slow cell
     assert c["transfer_cube/act+augment"]["samples_per_s_over_act"] == pytest.approx(33 / 80)
     assert "samples_per_s_over_act" not in c["insertion/act+view_stable"]  # no act cell on insertion
-    md = _costs_md(c)
+    md = costs_markdown(c)
     assert "| transfer_cube | `act` | 3 | 80 (40-90) | 1.00 | 0.0 (0.0-2.0) |" in md
     assert "| transfer_cube | `act+augment` | 2 | 33 (32-34) | 0.41 |" in md
 
@@ -327,7 +333,7 @@ def test_the_mechanism_bench_reports_the_archived_cells_when_this_machine_has_no
 def test_update_archive_writes_the_merged_cells_and_refuses_to_drop_archived_ones(tmp_path):
     import shutil
 
-    from experiments.robustness.report import ARCHIVE, report, update_archive
+    from experiments.robustness.report import ARCHIVE, report
     from vil.table import load_cells
 
     arch = tmp_path / "archive" / "cells.json"
@@ -335,20 +341,22 @@ def test_update_archive_writes_the_merged_cells_and_refuses_to_drop_archived_one
     shutil.copy(ARCHIVE, arch)
     shutil.copy(ARCHIVE.with_name(f"{ARCHIVE.stem}.ablation.json"), arch.with_name("cells.ablation.json"))
     n = len(load_cells(arch))
-    report([arch], tmp_path / "out")
-    update_archive(tmp_path / "out", arch)  # the same cells: rewritten, nothing lost
+    out = tmp_path / "out"
+    report([arch], out)  # the same cells: rewritten, nothing lost
+    update_archive(out / "robustness.json", out / "ablation.json", arch)
     assert len(load_cells(arch)) == n and json.loads(arch.with_name("cells.ablation.json").read_text())
     # and again: a fixed point (each round used to prefix every cell_dir with the archive's name)
     first = arch.read_text()
-    report([arch], tmp_path / "out")
-    update_archive(tmp_path / "out", arch)
+    report([arch], out)
+    update_archive(out / "robustness.json", out / "ablation.json", arch)
     assert arch.read_text() == first
     # a report that did not read the archive would drop its cells: refused, archive unchanged
     sweep = tmp_path / "sweep" / "experiment=act,mechanism=plucker,seed=7,task=transfer_cube"
     sweep.mkdir(parents=True)
     (sweep / "result.json").write_text(json.dumps({"status": "failed", "experiment": "act", "mechanism": "plucker",
                                                    "task": "transfer_cube", "seed": 7, "error": "x"}))  # fmt: skip
-    report([tmp_path / "sweep"], tmp_path / "out2")
+    out2 = tmp_path / "out2"
+    report([tmp_path / "sweep"], out2)
     with pytest.raises(ValueError, match="would drop archived cells"):
-        update_archive(tmp_path / "out2", arch)
+        update_archive(out2 / "robustness.json", out2 / "ablation.json", arch)
     assert len(load_cells(arch)) == n

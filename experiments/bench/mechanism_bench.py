@@ -207,10 +207,10 @@ def _name_of(method: str) -> str:
 
 
 def measured_in_cells(sweeps: Sequence[Path], bench: dict) -> dict:
-    """The cells' own training figures (experiments.robustness.report.cell_costs) for the cube, each
+    """The cells' own training figures (vil.report.pooled.cell_costs) for the cube, each
     with the ratio of this run's synthetic samples/s to the cells' median. `sweeps`: sweep folders or
     table JSONs (the robustness archive), merged as the report merges them; missing ones are skipped."""
-    from experiments.robustness.report import cell_costs
+    from vil.report.pooled import cell_costs
     from vil.table import load_cells
 
     found = [Path(d) for d in sweeps if Path(d).exists()]

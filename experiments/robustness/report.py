@@ -23,7 +23,9 @@ cells back there). Writes into `--out`
   `not measured`, and `provisional` while a cell has fewer than the protocol's 60 trials.
 
 The thresholds are the README's, written for 60 trials (3 seeds x 20) and applied here as fractions
-of the trials present, so a one-seed reading uses the same rule on 20 trials.
+of the trials present, so a one-seed reading uses the same rule on 20 trials. Pooling, grid curves,
+costs, ablation counts and the archive are library code (`vil.report.pooled`); this file holds the
+study's hypotheses.
 """
 
 from __future__ import annotations
@@ -35,6 +37,18 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from vil.report.pooled import (
+    SHIFTED,
+    ablation_counts,
+    ablation_counts_markdown,
+    best_mechanisms,
+    cell_costs,
+    costs_markdown,
+    grid_curves,
+    pooled,
+    shifted_mean,
+    update_archive,
+)
 from vil.table import MECHANISMS, build_table, load_cells, method_of
 
 DEFAULT_SWEEPS = ("outputs/sweeps/robustness_quick", "outputs/sweeps/table1_quick")
@@ -53,31 +67,12 @@ DIVERSITY = (
     "act+pretrain_wide_appearance",
 )  # R2: view diversity in training
 NO_DIVERSITY = ("act+augment", "act+plucker", "act+view_stable")
-SHIFTED = ("symmetric", "novel")
 
 
 def _k(n: float) -> float:
     """A threshold written as k of 60 trials, as a fraction (rounded like the rates, so that 2 of 20
     meets a threshold of 6 of 60 exactly)."""
     return round(n / PROTOCOL_TRIALS, 9)
-
-
-def pooled(rows: Sequence[Mapping[str, Any]], task: str = "transfer_cube") -> dict[str, dict[str, Any]]:
-    """method -> view -> {successes, trials, rate} of the rows that were measured."""
-    out: dict[str, dict[str, Any]] = {}
-    for r in rows:
-        if r["task"] == task and r["status"] == "ok":
-            out.setdefault(r["method"], {})[r["view"]] = {
-                "successes": r["successes"],
-                "trials": r["trials"],
-                "rate": r["successes"] / r["trials"],
-            }
-    return out
-
-
-def _shifted_mean(p: Mapping[str, Any], m: str) -> float | None:
-    v = p.get(m, {})
-    return sum(v[s]["rate"] for s in SHIFTED) / 2 if all(s in v for s in SHIFTED) else None
 
 
 # pretraining variants added after the pre-registration: hypothesis, mechanism (its trunk's name in
@@ -142,17 +137,17 @@ def verdicts(
     if not div or not nodiv:
         add("R2", "not measured", f"needs one of {DIVERSITY} and one of {NO_DIVERSITY}", div + nodiv)
     else:
-        best = max(div + nodiv, key=lambda m: _shifted_mean(p, m))
+        best = max(div + nodiv, key=lambda m: shifted_mean(p, m))
         # the rule refutes only when a no-diversity mechanism is best; "supported" also needs every
         # diversity mechanism measured to beat every no-diversity one, else only some of them carry it
-        below = [m for m in div if _shifted_mean(p, m) <= max(_shifted_mean(p, n) for n in nodiv)]
+        below = [m for m in div if shifted_mean(p, m) <= max(shifted_mean(p, n) for n in nodiv)]
         verdict = (
             "refuted"
             if best not in div
             else ("supported" if not below else f"partly: not {', '.join(below)}")
         )
         add("R2", verdict,
-            "mean of symmetric + novel: " + ", ".join(f"{m} {100 * _shifted_mean(p, m):.0f} %" for m in div + nodiv),
+            "mean of symmetric + novel: " + ", ".join(f"{m} {100 * shifted_mean(p, m):.0f} %" for m in div + nodiv),
             div + nodiv)  # fmt: skip
     # R3: augment gains >= +6/60 on symmetric, stays <= 10/60 on novel; refuted by novel >= 20/60
     if not has("act", "act+augment"):
@@ -264,171 +259,6 @@ def verdicts(
     return out
 
 
-def cell_costs(cells: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, Any]]:
-    """`task/method` -> training cost measured in its finished cells: n, and median / min / max of
-    samples/s, set-up s (frozen-feature caching), fit s and wall s; `samples_per_s_over_act` is the
-    ratio of medians to `act`'s cells of the same task (absent without them). Cells from a table JSON
-    (no training record) are skipped."""
-    import statistics
-
-    groups: dict[str, list[Mapping[str, Any]]] = {}
-    for c in cells:
-        t = c.get("train") or {}
-        if c.get("status") == "done" and t.get("samples_per_second"):
-            groups.setdefault(f"{c['task']}/{method_of(c)}", []).append(c)
-    out: dict[str, dict[str, Any]] = {}
-    for key in sorted(groups):
-        cs = groups[key]
-        figs = {
-            "samples_per_s": [c["train"]["samples_per_second"] for c in cs],
-            "setup_s": [c["train"].get("setup_seconds") for c in cs],
-            "fit_s": [c["train"].get("fit_seconds") for c in cs],
-            "wall_s": [c.get("wall_seconds") for c in cs],
-        }
-        row: dict[str, Any] = {"cells": len(cs), "seeds": sorted(int(c["seed"]) for c in cs)}
-        for name, xs in figs.items():
-            xs = [float(x) for x in xs if x is not None]
-            if xs:
-                row[name] = {"median": statistics.median(xs), "min": min(xs), "max": max(xs)}
-        out[key] = row
-    for key, row in out.items():
-        base = out.get(f"{key.split('/')[0]}/act")
-        if base is not None:
-            row["samples_per_s_over_act"] = row["samples_per_s"]["median"] / base["samples_per_s"]["median"]
-    return out
-
-
-def _costs_md(costs: Mapping[str, Mapping[str, Any]]) -> str:
-    lines = [
-        "# Cost of each method's cells, as trained (medians over cells; min-max in brackets)",
-        "",
-        "| task | method | cells | training samples/s | × act | set-up (min) | wall per cell (min) |",
-        "|---|---|---|---|---|---|---|",
-    ]
-
-    def rng(f: Mapping[str, float] | None, scale: float = 1.0, fmt: str = ".0f") -> str:
-        if f is None:
-            return "-"
-        if f["min"] == f["max"]:
-            return f"{f['median'] / scale:{fmt}}"
-        return f"{f['median'] / scale:{fmt}} ({f['min'] / scale:{fmt}}-{f['max'] / scale:{fmt}})"
-
-    for key, r in costs.items():
-        task, method = key.split("/", 1)
-        ratio = r.get("samples_per_s_over_act")
-        lines.append(
-            f"| {task} | `{method}` | {r['cells']} | {rng(r.get('samples_per_s'))} | "
-            f"{'-' if ratio is None else f'{ratio:.2f}'} | {rng(r.get('setup_s'), 60, '.1f')} | "
-            f"{rng(r.get('wall_s'), 60, '.1f')} |"
-        )
-    lines += [
-        "",
-        "Measured by each cell on its own run (`result.json`'s `train` and `wall_seconds`); a cell that",
-        "shared the CPU with another job reads slow, so the ranges show the machine's noise, the medians",
-        "what to plan with. Set-up is building the frozen trunks' feature cache: the first cell of a",
-        "dataset and trunk pays it, later seeds reuse it (near 0).",
-    ]
-    return "\n".join(lines) + "\n"
-
-
-def best_two(p: Mapping[str, Any]) -> list[str]:
-    """The two mechanisms with the highest mean success over symmetric + novel (the grid's subjects)."""
-    cands = [m for m in p if "+" in m and _shifted_mean(p, m) is not None]
-    return sorted(cands, key=lambda m: -_shifted_mean(p, m))[:2]
-
-
-def grid_curves(cells: Sequence[Mapping[str, Any]], task: str = "transfer_cube") -> dict[str, Any]:
-    """method -> (grid summary, pooled grid points) over the done cells evaluated on the grid."""
-    from vil.evaluate.conditions import grid_summary
-    from vil.evaluate.metrics import wilson
-
-    out: dict[str, Any] = {}
-    for m in dict.fromkeys(method_of(c) for c in cells):
-        pts: dict[str, dict[str, Any]] = {}
-        for c in cells:
-            if method_of(c) != m or c["task"] != task or c["status"] != "done":
-                continue
-            for label, e in c["eval"].items():
-                if not label.startswith("grid/") or not e.get("grid") or e.get("n") is None:
-                    continue
-                q = pts.setdefault(label, {"grid": e["grid"], "successes": 0, "n": 0})
-                q["successes"] += e["successes"]
-                q["n"] += e["n"]
-        for q in pts.values():
-            q["success_rate"] = q["successes"] / q["n"]
-            q["wilson95"] = list(wilson(q["successes"], q["n"]))
-        if pts:
-            out[m] = (grid_summary(pts), pts)
-    return out
-
-
-def ablations(dirs: Sequence[Path]) -> list[dict[str, Any]]:
-    """One row per (task, method, training seed, ablated cameras) of the cells of sweep folders `dirs`
-    that were also evaluated under feature ablation: {view: [successes, n]} plain and ablated. A table
-    JSON in `dirs` (an archive of cells whose folders are gone) contributes the rows of the
-    `<stem>.ablation.json` beside it, if any (rows archived without a task are the cube's)."""
-    rows: list[dict[str, Any]] = []
-    seen: set[tuple] = set()  # (task, method, seed, ablate): earlier sources win, as in load_cells
-
-    def take(row: dict[str, Any]) -> None:
-        row = {"task": "transfer_cube", **row}
-        key = (row["task"], row["method"], row["seed"], row["ablate"])
-        if key not in seen:
-            seen.add(key)
-            rows.append(row)
-
-    for d in dirs:
-        if not d.is_dir():  # a table JSON keeps no evaluation folders; its archived rows lie beside it
-            side = d.with_name(f"{d.stem}.ablation.json")
-            for row in json.loads(side.read_text()) if side.is_file() else []:
-                take(row)
-            continue
-        for c in load_cells(d):
-            if c.get("status") != "done":
-                continue
-            ev = d / c["cell_dir"] / "eval"
-            for ab in sorted(ev.glob("ablate-*")):
-                row = {"task": c["task"], "method": method_of(c), "seed": c.get("seed"),
-                       "ablate": ab.name[len("ablate-"):], "plain": {}, "ablated": {}}  # fmt: skip
-                for view in ("same", *SHIFTED):
-                    for key, base in (("plain", ev), ("ablated", ab)):
-                        m = base / view / "metrics.json"
-                        if m.is_file():
-                            r = json.loads(m.read_text())
-                            row[key][view] = [r["successes"], r["n"]]
-                if row["ablated"]:
-                    take(row)
-    # the cube first (the study's task), then the others
-    return sorted(
-        rows, key=lambda r: (r["task"] != "transfer_cube", r["task"], r["method"], r["seed"], r["ablate"])
-    )
-
-
-def _ablation_md(rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    if not rows:
-        return []
-    out = ["", "## Feature ablation: does the policy use its exocentric camera?", "",
-           "The cell's exocentric trunk features replaced by their training mean at every query "
-           "(`python -m vil.eval run_dir=<cell> viewpoints=[same,symmetric,novel] ablate=[exocentric]`), "
-           "successes of the same evaluation seeds, plain → ablated. A policy that ignores the camera "
-           "keeps its figures; one that relies on it drops."]  # fmt: skip
-
-    def cell(r, v):
-        a, b = r["plain"].get(v), r["ablated"].get(v)
-        fmt = lambda x: f"{x[0]}/{x[1]}" if x else "—"  # noqa: E731
-        return f"{fmt(a)} → {fmt(b)}"
-
-    task = None
-    for r in rows:
-        if r["task"] != task:
-            task = r["task"]
-            out += ["", f"### {'cube' if task == 'transfer_cube' else task}", "",
-                    "| method | training seed | ablated | same | symmetric | novel |", "|---|---|---|---|---|---|"]  # fmt: skip
-        out.append(f"| `{r['method']}` | {r['seed']} | {r['ablate']} | "
-                   + " | ".join(cell(r, v) for v in ("same", *SHIFTED)) + " |")  # fmt: skip
-    return out
-
-
 def _verdicts_md(
     vs: Sequence[Mapping[str, Any]],
     p: Mapping[str, Any],
@@ -479,7 +309,7 @@ def _verdicts_md(
             )
     if p_insertion:
         lines += table("insertion", p_insertion)
-    lines += _ablation_md(ablation)
+    lines += ablation_counts_markdown(ablation)
     return "\n".join(lines) + "\n"
 
 
@@ -500,40 +330,22 @@ def report(sweeps: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
     inv_file = out / "invariance.json"  # python -m experiments.robustness.invariance writes it there
     p_ins = pooled(table["rows"], "insertion")
     vs = verdicts(p, json.loads(inv_file.read_text()) if inv_file.exists() else None, p_ins)
-    two = best_two(p)
+    two = best_mechanisms(p, 2)  # the grid's subjects
     grid = grid_curves(cells)
     if grid:
         plot_grid({m: grid[m] for m in grid}, out / "grid.png")
         _atomic(out / "grid.json", json.dumps({m: {"summary": s, "points": pts} for m, (s, pts) in grid.items()},
                                               indent=1))  # fmt: skip
-    abl = ablations(dirs)
+    abl = ablation_counts(dirs)
     _atomic(out / "ablation.json", json.dumps(abl, indent=1))
     costs = cell_costs(cells)
     _atomic(out / "costs.json", json.dumps(costs, indent=1))
-    _atomic(out / "costs.md", _costs_md(costs))
+    _atomic(out / "costs.md", costs_markdown(costs))
     _atomic(out / "verdicts.md", _verdicts_md(vs, p, two, grid, abl, p_ins))
     _atomic(out / "verdicts.json", json.dumps({"verdicts": vs, "pooled": p, "pooled_insertion": p_ins,
                                                "best_two": two}, indent=1))  # fmt: skip
     return {"table": table, "verdicts": vs, "pooled": p, "pooled_insertion": p_ins, "best_two": two,
             "grid": grid, "ablation": abl, "costs": costs, "out": str(out)}  # fmt: skip
-
-
-def update_archive(out: Path, archive: Path) -> None:
-    """Copy the report's merged table JSON (every cell's record) and ablation rows from `out` to the
-    archive, atomically; refuses to shrink it (a cell in the archive but not in the report means the
-    archive was not among the report's sources)."""
-    from vil.io import atomic_write_text as _atomic
-
-    merged = out / "robustness.json"
-    if archive.is_file():
-        key = lambda c: (method_of(c), c["task"], c["seed"])  # noqa: E731
-        lost = {key(c) for c in load_cells(archive)} - {key(c) for c in load_cells(merged)}
-        if lost:
-            raise ValueError(f"--update-archive would drop archived cells {sorted(lost)}: include {archive} "
-                             "among the report's sources")  # fmt: skip
-    archive.parent.mkdir(parents=True, exist_ok=True)
-    _atomic(archive, merged.read_text())
-    _atomic(archive.with_name(f"{archive.stem}.ablation.json"), (out / "ablation.json").read_text())
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -550,7 +362,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     a = ap.parse_args(argv)
     res = report(a.sweeps, a.out)
     if a.update_archive:
-        update_archive(Path(res["out"]), ARCHIVE)
+        update_archive(Path(res["out"], "robustness.json"), Path(res["out"], "ablation.json"), ARCHIVE)
     print(Path(res["out"], "verdicts.md").read_text())
 
 
