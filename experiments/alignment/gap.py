@@ -3,7 +3,7 @@
     python -m experiments.alignment.gap          # after the runs in README.md ("Runs")
 
 Reads `<run>/eval[/<look>-look]/<view>/metrics.json` of each run below and writes gap.md, gap.json
-and gap.png here. Missing evaluations print as missing.
+and gap.png into `--out` (default: results/ here). Missing evaluations print as missing.
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ def _cell(m: dict | None) -> str:
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--train-root", type=Path, default=Path("outputs/train"))
+    ap.add_argument("--out", type=Path, default=HERE / "results")
     a = ap.parse_args(argv)
     rows, data = [], {}
     for label, (run, train_look, align) in RUNS.items():
@@ -59,9 +60,10 @@ def main(argv=None) -> dict:
         "|---|---|---|---|---|---|",
         *rows,
     ]
-    (HERE / "gap.md").write_text("\n".join(md) + "\n")
-    (HERE / "gap.json").write_text(json.dumps(data, indent=1))
-    _plot(data, HERE / "gap.png")
+    a.out.mkdir(parents=True, exist_ok=True)
+    (a.out / "gap.md").write_text("\n".join(md) + "\n")
+    (a.out / "gap.json").write_text(json.dumps(data, indent=1))
+    _plot(data, a.out / "gap.png")
     print("\n".join(md))
     return data
 

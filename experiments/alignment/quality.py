@@ -8,7 +8,8 @@ used for training), the `left` camera at 240x320 (the paper's working size), eve
 For each frame: the rendered frame, the same state rendered without the arms (the ground truth behind
 the arm) and the segmentation. Every inpainter runs through the episodes in order through the same
 `Aligner` as training and evaluation (sim segmenter, 1 px dilation); PSNR and SSIM are computed on
-the pasted pixels only. Writes quality.json, quality.md, quality.png, examples.png here.
+the pasted pixels only. Writes quality.json, quality.md, quality.png, examples.png into `--out`
+(default: results/ here).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--looks", nargs="+", default=["robot", "handheld"])
     ap.add_argument("--height", type=int, default=240)
     ap.add_argument("--width", type=int, default=320)
-    ap.add_argument("--out", type=Path, default=HERE)
+    ap.add_argument("--out", type=Path, default=HERE / "results")
     a = ap.parse_args(argv)
 
     from omegaconf import OmegaConf
@@ -78,6 +79,7 @@ def main(argv=None) -> dict:
             for look, d in results.items()
         },
     }
+    a.out.mkdir(parents=True, exist_ok=True)
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "quality.json").write_text(json.dumps(summary, indent=1))
     _markdown(summary, a.out / "quality.md")

@@ -4,7 +4,7 @@
 
 Reads <run>/eval/<checkpoint>/<view>/metrics.json for every checkpoint (and <run>/eval/<view> for the
 final policy), takes each checkpoint's global step from the checkpoint file, and writes
-experiments/quick_steps/curve.{png,md} with Wilson 95 % intervals.
+experiments/quick_steps/results/curve.{png,md} with Wilson 95 % intervals.
 """
 
 from __future__ import annotations
@@ -42,7 +42,9 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("runs", nargs="+", type=Path)
     ap.add_argument("--view", default="same")
-    ap.add_argument("--out", type=Path, default=HERE / "curve")
+    ap.add_argument(
+        "--out", type=Path, default=HERE / "results" / "curve", help="path stem of the .png and .md"
+    )
     args = ap.parse_args()
     import matplotlib
 
@@ -74,6 +76,7 @@ def main() -> None:
     ax.legend(fontsize=7)
     ax.set_title("quick preset, random-init frozen backbones")
     fig.tight_layout()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out.with_suffix(".png"), dpi=120)
     args.out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
