@@ -1,7 +1,7 @@
 """Handheld pipeline study: ArUco figures and SLAM + ArUco fusion on 64 simulated demonstrations.
 
     python -m experiments.handheld.study [--demos 64] [--slam-to-tcp both|calibrated|identity]
-        → experiments/handheld/results.json, fusion.png
+        → experiments/handheld/results/results.json, fusion.png
 
 The rules are fixed in README.md (written before running). Physically real trajectories: the right
 gripper's measured pose while ACT's scripted policy runs in MuJoCo. SLAM is simulated on the wrist
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-OUT = Path(__file__).resolve().parent
+OUT = Path(__file__).resolve().parent / "results"
 
 LOST_BELOW_M, REINIT_S, SLAM_NOISE_M, FRAME_EVERY = 0.06, 1.0, 0.002, 5
 
@@ -265,6 +265,7 @@ def main() -> None:
     }  # fmt: skip
     res["variant"] = {"focal_px": rig.camera.fx, "marker_size_m": rig.marker.size,
                       "pre_registered": not (a.focal or a.marker_size)}  # fmt: skip
+    OUT.mkdir(parents=True, exist_ok=True)
     tmp = OUT / f"results{a.tag}.json.partial"
     tmp.write_text(json.dumps(res, indent=1))
     os.replace(tmp, OUT / f"results{a.tag}.json")
