@@ -3,7 +3,7 @@
     python -m experiments.pretrained.report [SWEEP_DIR ...] [--out DIR]
 
 Default sources: `outputs/sweeps/pretrained_quick` (the study's cells), `outputs/sweeps/table1_quick` and
-the archived Table I (`experiments/table1/quick/table1.json`) for the `act` and `vil` baselines. Writes pretrained.{md,csv,tex,json,png} (vil.table's `pretrained`
+the archived Table I (`experiments/table1/results/quick/table1.json`) for the `act` and `vil` baselines. Writes pretrained.{md,csv,tex,json,png} (vil.table's `pretrained`
 layout) and verdicts.{md,json}: for each hypothesis of README.md the paired difference, the exact
 McNemar p on the shared evaluation seeds, the smallest difference the design detects at 80 % power,
 and supported / refuted / undecided by the bounds written before the first cell.
@@ -47,7 +47,7 @@ SOURCES = (
     "outputs/sweeps/pretrained_quick",
     "outputs/sweeps/table1_quick",
     "experiments/pretrained/results/pretrained.json",
-    "experiments/table1/quick/table1.json",
+    "experiments/table1/results/quick/table1.json",
     # the report's own ablation and grid records (with per-trial outcomes), read back the same way
     "experiments/pretrained/results/ablation.json",
     "experiments/pretrained/results/grid.json",
