@@ -25,6 +25,7 @@ an exocentric backbone (robustness mechanism `pretrain`, experiments/robustness/
 from __future__ import annotations
 
 import json
+import logging
 import math
 import time
 from pathlib import Path
@@ -50,6 +51,8 @@ __all__ = [
     "trunk_mechanisms",
     "trunk_file",
 ]
+
+log = logging.getLogger(__name__)
 
 APPEARANCE = ("state", "view")  # what shares one draw of lighting + table colour (render.appearance)
 
@@ -273,7 +276,7 @@ def _done_before(c: dict[str, Any], out: Path) -> dict[str, Any] | None:
     if "config" in meta and (diff := _recipe_diff(recipe_of(c), recipe_of(meta["config"]), _WHERE.get)):
         raise ValueError(f"{out} exists with another recipe: {diff}; give out=<another file> "
                          "(with mechanism=: pretrain_weights=<it>) or overwrite=true")  # fmt: skip
-    print(f"{out} exists (pretrained before); overwrite=true redoes it")
+    log.info("%s exists (pretrained before); overwrite=true redoes it", out)
     return meta
 
 
@@ -338,7 +341,7 @@ class _Run:
         self.sched.load_state_dict(ck["sched"])
         self.g.set_state(ck["generator"])
         self.losses = list(ck["losses"])
-        print(f"resuming pretraining at step {int(ck['step'])}/{self.steps} from {ckpt_path}")
+        log.info("resuming pretraining at step %d/%d from %s", int(ck["step"]), self.steps, ckpt_path)
         return int(ck["step"]), float(ck["train_s"])
 
     def train(self, start: int, ckpt_path: Path, key: dict[str, Any], train_s0: float, t1: float) -> None:

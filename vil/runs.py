@@ -6,6 +6,7 @@ resumed or mixed). Used by the trainer, the sweep's skip-if-done check and the t
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,8 @@ from vil.runtime import precision_for, provenance
 
 __all__ = ["resolve_run", "resolved_config", "fingerprint", "run_fingerprint", "supersede", "finished",
            "SUPERSEDED"]  # fmt: skip
+
+log = logging.getLogger(__name__)
 
 
 def resolve_run(cfg: DictConfig) -> tuple[dict[str, Any], Any, Any]:
@@ -89,7 +92,8 @@ def supersede(run_dir: Path, new_fingerprint: str) -> Path | None:
     dest.mkdir(parents=True)
     for item in list(run_dir.iterdir()):
         item.rename(dest / item.name)
-    print(f"{run_dir}: held a run of another configuration ({old}, now {new_fingerprint}); moved to {dest}")
+    log.warning("%s: held a run of another configuration (%s, now %s); moved to %s", run_dir, old,
+                new_fingerprint, dest)  # fmt: skip
     return dest
 
 

@@ -18,6 +18,7 @@ A sweep cell (train, then evaluate) is `python -m vil.sweep`, not this entry poi
 from __future__ import annotations
 
 import json
+import logging
 import os
 import time
 import warnings
@@ -35,6 +36,8 @@ from vil.runtime import provenance
 from vil.validate import startup
 
 __all__ = ["train"]
+
+log = logging.getLogger(__name__)
 
 
 def train(cfg: DictConfig) -> dict[str, Any]:
@@ -88,9 +91,8 @@ def _done_before(cfg: DictConfig, run_dir: Path, resolved: dict[str, Any]) -> di
         return None
     fingerprint = resolved["config_fingerprint"]
     if (previous := finished(run_dir, fingerprint)) is not None:
-        print(
-            f"{run_dir}: finished before with this configuration (step {previous['global_step']}), not retrained"
-        )
+        log.info("%s: finished before with this configuration (step %s), not retrained", run_dir,
+                 previous["global_step"])  # fmt: skip
         return previous
     supersede(run_dir, fingerprint)
     return None
@@ -290,7 +292,7 @@ def _write_failed(run_dir: Path, fingerprint: str, err: Exception, ckpt_dir: Pat
         "last_checkpoint": str(last) if last.exists() else None,
         "last_checkpoint_step": _start_step(str(last)) if last.exists() else None,
     }
-    print(f"{run_dir}: training FAILED: {out['error']}")
+    log.error("%s: training FAILED: %s", run_dir, out["error"])
     atomic_write_json(run_dir / "metrics.json", out)
 
 

@@ -1,6 +1,7 @@
 """Training on the smoke dataset: overfitting, cache equivalence, resume, reload, evaluation."""
 
 import json
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -93,10 +94,11 @@ def test_cached_features_give_the_same_loss_as_live(train_cfg):
     )
 
 
-def test_a_changed_config_is_trained_afresh_and_the_old_run_kept_aside(train_cfg):
+def test_a_changed_config_is_trained_afresh_and_the_old_run_kept_aside(train_cfg, caplog):
     """A longer budget is another run (its cosine schedule differs from step 0): the 10-step run moves
-    to _superseded/ instead of being resumed into a schedule no uninterrupted run would follow.
-    (Resuming an interrupted run of the same config: tests/models/test_resume.py.)"""
+    to _superseded/ instead of being resumed into a schedule no uninterrupted run would follow, and
+    the move is logged as a warning. (Resuming an interrupted run of the same config:
+    tests/models/test_resume.py.)"""
     cheap = ("experiment=act", "freeze_backbones=true", "trainer.ckpt_every=5")
     first = train(train_cfg(*cheap, "trainer.max_steps=10"))
     assert first["global_step"] == 10 and first["resumed_from"] is None
@@ -106,12 +108,16 @@ def test_a_changed_config_is_trained_afresh_and_the_old_run_kept_aside(train_cfg
     assert second["config_fingerprint"] != first["config_fingerprint"]
     run = Path(cfg.run_dir)
     (old,) = (run.parent / "_superseded").glob(f"{run.name}@{first['config_fingerprint']}")
+    (moved,) = [r for r in caplog.records if r.name == "vil.runs"]
+    assert moved.levelno == logging.WARNING and moved.getMessage().endswith(f"moved to {old}")
     assert json.loads((old / "metrics.json").read_text())["global_step"] == 10
     assert torch.load(old / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 10
     ck = run / "checkpoints"
     assert (ck / "last.ckpt").exists() and (ck / "best.ckpt").exists()
     assert torch.load(ck / "last.ckpt", weights_only=False)["global_step"] == 20
+    caplog.set_level(logging.INFO, logger="vil.train")  # progress: INFO, shown with verbose=true
     again = train(cfg)  # the same config again: finished, not retrained
+    assert f"{run}: finished before with this configuration (step 20), not retrained" in caplog.text
     assert again["global_step"] == 20 and again["config_fingerprint"] == second["config_fingerprint"]
 
 
