@@ -1,5 +1,6 @@
 # ACT as the VIL authors' code configures it (chunk 100, hidden 512, feed-forward 3200, 8 heads,
 # 4 encoder layers, dropout 0.1, kl_weight 10; the ACT and VIL repositories); presets scale it down.
+_target_: vil.models.act.ACT
 name: act
 chunk_size: 100
 crop: null              # [h, w]: centre crop before the backbones (Diffusion Policy uses [224, 224])

@@ -1,5 +1,6 @@
 # Diffusion Policy as the VIL authors ran it (UMI's diffusion_policy: 224x224 centre crop, action
 # horizon 16, 16 DDIM steps, re-query every 48 steps, gripper filter open > 0.7 / close < 0.5).
+_target_: vil.models.diffusion.DiffusionPolicy
 name: diffusion
 crop: [224, 224]        # centre crop to 1:1, resized down to 224x224 (never up: 96x128 → 96x96)
 hidden: 256             # the encoder's projection width: FiLM condition = cameras x hidden + qpos

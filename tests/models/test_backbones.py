@@ -3,7 +3,7 @@ import torch
 from omegaconf import OmegaConf
 
 from vil.config import CONF_DIR, group_options
-from vil.models.backbones import BACKBONES, build_backbone
+from vil.models.backbones import Backbone, build_backbone, instantiate_backbone
 
 
 def _cfg(name):
@@ -12,14 +12,36 @@ def _cfg(name):
     return OmegaConf.to_container(root.bb, resolve=True)
 
 
-def test_every_backbone_has_a_config_and_vice_versa():
-    assert set(group_options("backbone")) == set(BACKBONES)
+@pytest.mark.parametrize("name", group_options("backbone"))
+def test_every_option_names_its_class_with_target(name):
+    """`_target_` is the class Hydra instantiates; the option's `name` is that class's name."""
+    from hydra.utils import get_class
+
+    cls = get_class(_cfg(name)["_target_"])
+    assert issubclass(cls, Backbone) and cls.name == name
+
+
+def test_a_target_that_builds_another_backbone_is_refused():
+    c = {**_cfg("resnet18"), "_target_": "vil.models.backbones.ResNet50"}
+    with pytest.raises(ValueError, match="_target_='vil.models.backbones.ResNet50' builds 'resnet50'"):
+        instantiate_backbone(c)
+    with pytest.raises(ValueError, match="is not a vil.models.backbones.Backbone"):
+        instantiate_backbone({**_cfg("resnet18"), "_target_": "torch.nn.Linear"})
+
+
+def test_a_config_saved_before_target_existed_builds_the_same_backbone():
+    """Run folders written before conf/backbone/ named classes: the option of their `name` does."""
+    c = _cfg("resnet18")
+    old = {k: v for k, v in c.items() if k != "_target_"}
+    a, b = instantiate_backbone(c), instantiate_backbone(old)
+    assert type(a) is type(b) and all(
+        torch.equal(x, y) for x, y in zip(a.state_dict().values(), b.state_dict().values(), strict=True)
+    )
 
 
 @pytest.mark.parametrize("name", group_options("backbone"))
 def test_backbone_contract(name):
-    c = _cfg(name)
-    bb = build_backbone(c["name"], c["weights"], c["freeze"], c["init_seed"])
+    bb = instantiate_backbone(_cfg(name))  # the option as composed, built by Hydra's instantiate
     x = torch.rand(2, 3, 48, 64)
     y = bb(x)
     assert y.shape[:2] == (2, 512) and y.ndim == 4
@@ -89,7 +111,9 @@ def test_weights_from_a_folder_pick_each_backbones_file(tmp_path):
 
 def test_unknown_backbone_names_valid_ones():
     valid = "'effnet_lite0', 'effnet_lite1', 'effnet_lite2', 'resnet18', 'resnet50', 'swin_t', 'vit_s'"
-    with pytest.raises(ValueError, match=f"valid backbones: \\[{valid}\\]"):
+    with pytest.raises(
+        ValueError, match=f"unknown backbone 'efficientnet'; valid backbone options: \\[{valid}\\]"
+    ):
         build_backbone("efficientnet")
 
 

@@ -66,6 +66,9 @@ class DecoderLayer(nn.Module):
 
 
 class ACT(nn.Module):
+    name = "act"  # conf/policy/act.yaml's name; its _target_ is this class
+    normalizer_mode = "zscore"  # qpos and actions z-scored per dimension over the training set (ACT)
+
     def __init__(
         self,
         encoder: ImageEncoder,

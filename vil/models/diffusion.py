@@ -125,6 +125,8 @@ class ConditionalUnet1D(nn.Module):
 
 
 class DiffusionPolicy(nn.Module):
+    name = "diffusion"  # conf/policy/diffusion.yaml's name; its _target_ is this class
+    normalizer_mode = "minmax"  # qpos and actions scaled to [-1, 1] (Diffusion Policy's normaliser)
     ddim_eta = 0.0  # DDIM's stochasticity (0: deterministic given the initial noise, the authors' setting)
 
     def __init__(

@@ -16,7 +16,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from .backbones import ADAPTER_CHANNELS, Backbone, WeightsFileError, build_backbone
+from .backbones import ADAPTER_CHANNELS, Backbone, WeightsFileError, instantiate_backbone
 
 __all__ = ["ImageEncoder", "sine_position_embedding", "build_encoder"]
 
@@ -151,15 +151,7 @@ class ImageEncoder(nn.Module):
 
 def _bb(cfg: Mapping[str, Any], crop: Sequence[int] | None = None, side: str = "egocentric") -> Backbone:
     try:
-        bb = build_backbone(
-            cfg["name"],
-            cfg.get("weights"),
-            bool(cfg.get("freeze", True)),
-            int(cfg.get("init_seed", 0)),
-            tuple(crop) if crop else None,
-        )
-        bb.lr = cfg.get("lr")  # a trained trunk's own learning rate (None: the policy's lr_backbone)
-        return bb
+        return instantiate_backbone(cfg, tuple(crop) if crop else None)
     except (WeightsFileError, FileNotFoundError) as e:  # name the config key that chose the file
         raise type(e)(
             f"encoder.{side}.weights={cfg.get('weights')!r} (or the top-level weights= it follows): {e}"

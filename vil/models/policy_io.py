@@ -12,7 +12,7 @@ from omegaconf import DictConfig
 from vil.config import to_dict
 from vil.io import load_blob
 
-__all__ = ["encoder_config", "describe_weights", "build_policy", "load_policy"]
+__all__ = ["encoder_config", "describe_weights", "policy_class", "build_policy", "load_policy"]
 
 
 def encoder_config(cfg: DictConfig) -> dict[str, Any]:
@@ -33,15 +33,34 @@ def encoder_config(cfg: DictConfig) -> dict[str, Any]:
     return enc
 
 
+def policy_class(p: dict[str, Any]) -> type:
+    """The class a policy config names: its `_target_` (conf/policy/<name>.yaml), or for a run saved
+    before `_target_` was in the YAML, the class the option of its `name` names."""
+    from hydra.utils import get_class
+
+    from vil.config import group_option
+
+    target = p.get("_target_") or group_option("policy", p["name"])["_target_"]  # unknown: names the valid
+    cls = get_class(target)
+    if getattr(cls, "name", None) != p["name"]:
+        raise ValueError(
+            f"policy {p['name']!r}: _target_={target!r} is {getattr(cls, 'name', cls.__name__)!r}; "
+            "the option's name must be the class's `name`"
+        )
+    return cls
+
+
 def build_policy(cfg: dict[str, Any], state_dim: int, action_dim: int):
-    """Policy + normaliser from a resolved run config (what `load_policy` also uses)."""
+    """Policy + normaliser from a resolved run config (what `load_policy` also uses). The policy's
+    class comes from `policy._target_`; its architecture is the config keys its constructor takes
+    (the rest of `policy` is the training recipe: optimiser, schedule, evaluation cadence)."""
+    import inspect
+
     from vil.data.normalizer import Normalizer
-    from vil.models.act import ACT
     from vil.models.encoder import build_encoder
 
     p = cfg["policy"]
-    if p["name"] not in ("act", "diffusion"):
-        raise ValueError(f"unknown policy {p['name']!r}; valid policies: ['act', 'diffusion']")
+    cls = policy_class(p)
     encoder = build_encoder(
         cfg["encoder_resolved"],
         cfg["task"]["egocentric"],
@@ -50,36 +69,9 @@ def build_policy(cfg: dict[str, Any], state_dim: int, action_dim: int):
         p.get("crop"),
         image_hw=(cfg["data"].get("height"), cfg["data"].get("width")) if cfg["data"].get("height") else None,
     )
-    if p["name"] == "diffusion":
-        from vil.models.diffusion import DiffusionPolicy
-
-        policy = DiffusionPolicy(
-            encoder,
-            state_dim,
-            action_dim,
-            horizon=p["horizon"],
-            action_stride=p["action_stride"],
-            down_dims=tuple(p["down_dims"]),
-            train_steps=p["train_steps"],
-            inference_steps=p["inference_steps"],
-        )
-        return policy, Normalizer(state_dim, action_dim, mode="minmax")
-    policy = ACT(
-        encoder,
-        state_dim,
-        action_dim,
-        chunk_size=p["chunk_size"],
-        hidden=p["hidden"],
-        ff=p["ff"],
-        heads=p["heads"],
-        n_encoder_layers=p["n_encoder_layers"],
-        n_decoder_layers=p["n_decoder_layers"],
-        n_vae_layers=p["n_vae_layers"],
-        latent_dim=p["latent_dim"],
-        dropout=p["dropout"],
-        kl_weight=p["kl_weight"],
-    )
-    return policy, Normalizer(state_dim, action_dim)
+    params = list(inspect.signature(cls).parameters)[3:]  # after (encoder, state_dim, action_dim)
+    policy = cls(encoder, state_dim, action_dim, **{k: p[k] for k in params if k in p})
+    return policy, Normalizer(state_dim, action_dim, mode=cls.normalizer_mode)
 
 
 def describe_weights(enc: dict) -> str:
