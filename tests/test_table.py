@@ -253,3 +253,24 @@ def test_the_caption_states_a_methods_own_budget_where_it_differs():
     assert _budget_text(act) == "2000 training steps"
     assert _budget_text(act + dp) == "2000 training steps (dp: 10000 steps at lr 0.001)"
     assert _budget_text([]) == "? training steps"
+
+
+def test_table_columns_are_the_experiments_the_sweep_sweeps():
+    """Table I's columns come from conf/sweep/table1.yaml (its swept experiments, its labels): an
+    experiment overlay that exists but is not swept (the pretrained study's) is not a column."""
+    from vil.config import compose, group_options, sweep_columns
+    from vil.table import METHODS, PAPER
+
+    swept = compose("train", ["+sweep=table1"]).sweep.labels
+    assert (
+        list(METHODS)
+        == list(swept)
+        == ["act", "dp", "act_res18_res50", "act_res_vit", "act_all_swin", "vil", "act_ego_only"]
+    )
+    assert METHODS["vil"] == "VIL res&swin" and METHODS["act_res18_res50"] == "ACT res18&50"
+    assert "vil_effnet_imagenet" in group_options("experiment") and "vil_effnet_imagenet" not in METHODS
+    assert set(PAPER[("transfer_cube", "same")]) == set(METHODS)  # every column has the paper's number
+    assert paper_value("insertion", "act_ego_only", "novel") is None  # n/a in the paper
+    assert paper_value("transfer_cube", "vil", "novel") == 93.3
+    with pytest.raises(ValueError, match=r"unknown sweep 'tabel1'; valid sweep options: \['dp_budget'"):
+        sweep_columns("tabel1")

@@ -129,17 +129,19 @@ def ensure_render_backend() -> None:
     os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
 
-def compose(config_name: str, overrides: Sequence[str] = ()) -> DictConfig:
+def compose(config_name: str, overrides: Sequence[str] = (), with_hydra: bool = False) -> DictConfig:
     """A root config of `conf/` composed by Hydra with `overrides`, as its entry point would see it
-    (inside a running Hydra app through that app's Hydra, else through a temporary one)."""
+    (inside a running Hydra app through that app's Hydra, else through a temporary one).
+    `with_hydra`: with its `hydra:` node (the sweeper's parameters, the launcher)."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
+    kw = dict(config_name=config_name, overrides=list(overrides), return_hydra_config=with_hydra)
     if GlobalHydra.instance().is_initialized():
-        return hydra_compose(config_name=config_name, overrides=list(overrides))
+        return hydra_compose(**kw)
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return hydra_compose(config_name=config_name, overrides=list(overrides))
+        return hydra_compose(**kw)
 
 
 def group_option(group: str, name: str) -> dict[str, Any]:
@@ -155,6 +157,23 @@ def group_option(group: str, name: str) -> dict[str, Any]:
 def _group_option(group: str, name: str) -> dict[str, Any]:
     c = OmegaConf.to_container(compose(None, [f"+{group}={name}"]), resolve=True)
     return c.get(group, c)  # a `@package _global_` option merges at the root
+
+
+def sweep_columns(sweep: str) -> dict[str, str]:
+    """The experiments a sweep config sweeps (`conf/sweep/<sweep>.yaml`'s `hydra.sweeper.params.
+    experiment`, in its order) -> their labels (`sweep.labels`; an unlabelled one keeps its name)."""
+    valid = group_options("sweep")
+    if sweep not in valid:
+        raise ValueError(f"unknown sweep {sweep!r}; valid sweep options: {valid}")
+    return dict(_sweep_columns(sweep))
+
+
+@functools.cache
+def _sweep_columns(sweep: str) -> tuple[tuple[str, str], ...]:
+    c = compose("train", [f"+sweep={sweep}"], with_hydra=True)
+    swept = str(c.hydra.sweeper.params.get("experiment", ""))
+    labels = OmegaConf.to_container(c.sweep.get("labels") or {})
+    return tuple((e, str(labels.get(e, e))) for e in (x.strip() for x in swept.split(",")) if e)
 
 
 @functools.cache

@@ -35,34 +35,43 @@ from typing import Any
 
 from hydra.experimental.callback import Callback
 
+from vil.config import sweep_columns
 from vil.evaluate.metrics import wilson
 from vil.io import atomic_write_text
 from vil.runs import SUPERSEDED
 from vil.sweep import RESULT
 
-__all__ = ["build_table", "TableCallback", "METHODS", "PAPER"]
+__all__ = ["build_table", "TableCallback", "PAPER"]  # and METHODS, read from the sweep config (__getattr__)
 
-# Table I columns: experiment option -> the paper's label, in the paper's order.
-METHODS: dict[str, str] = {
-    "act": "ACT",
-    "dp": "DP",
-    "act_res18_res50": "ACT res18&50",
-    "act_res_vit": "ACT res&vit",
-    "act_all_swin": "ACT all-swin",
-    "vil": "VIL res&swin",
-    "act_ego_only": "ACT ego-only",
-}
+# Table I's columns are the experiments `conf/sweep/table1.yaml` sweeps, labelled by its `sweep.labels`
+# (`METHODS`, read from that config when first used): a new experiment overlay joins the table when
+# the sweep sweeps it, not by existing.
 TASKS = ("transfer_cube", "insertion")
 VIEWS = ("same", "symmetric", "novel")
-# The paper's Table I (success %, 3 seeds x 20 trials). None: n/a in the paper.
-PAPER: dict[tuple[str, str], list[float | None]] = {
-    ("transfer_cube", "same"): [93.3, 76.7, 91.7, 90.0, 88.3, 91.7, 83.3],
-    ("transfer_cube", "symmetric"): [21.7, 11.7, 33.3, 71.7, 70.0, 83.3, None],
-    ("transfer_cube", "novel"): [3.3, 18.3, 23.3, 1.7, 76.7, 93.3, None],
-    ("insertion", "same"): [50.0, 43.3, 36.7, 33.3, 43.3, 56.7, 46.7],
-    ("insertion", "symmetric"): [13.3, 8.3, 28.3, 6.7, 35.0, 51.7, None],
-    ("insertion", "novel"): [1.7, 13.3, 20.0, 5.0, 33.3, 53.3, None],
+# The paper's Table I (success %, 3 seeds x 20 trials), by method. Missing: n/a in the paper (ego-only
+# has no exocentric camera to move).
+_PAPER_COLUMNS = ("act", "dp", "act_res18_res50", "act_res_vit", "act_all_swin", "vil", "act_ego_only")
+PAPER: dict[tuple[str, str], dict[str, float]] = {
+    key: {m: v for m, v in zip(_PAPER_COLUMNS, row, strict=True) if v is not None}
+    for key, row in {
+        ("transfer_cube", "same"): [93.3, 76.7, 91.7, 90.0, 88.3, 91.7, 83.3],
+        ("transfer_cube", "symmetric"): [21.7, 11.7, 33.3, 71.7, 70.0, 83.3, None],
+        ("transfer_cube", "novel"): [3.3, 18.3, 23.3, 1.7, 76.7, 93.3, None],
+        ("insertion", "same"): [50.0, 43.3, 36.7, 33.3, 43.3, 56.7, 46.7],
+        ("insertion", "symmetric"): [13.3, 8.3, 28.3, 6.7, 35.0, 51.7, None],
+        ("insertion", "novel"): [1.7, 13.3, 20.0, 5.0, 33.3, 53.3, None],
+    }.items()
 }
+
+
+def __getattr__(name: str) -> Any:
+    """`METHODS` (experiment -> label, Table I's columns) and `COMPARISONS`, from the sweep's config."""
+    if name == "METHODS":
+        return sweep_columns("table1")
+    if name == "COMPARISONS":  # the pre-registered ones (experiments/table1/README.md)
+        methods = sweep_columns("table1")
+        return [(m, "act") for m in methods if m != "act"] + [("vil", "act_all_swin")]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # Robustness layout (experiments/robustness/): baselines first, then each mechanism on `act`, in
@@ -82,7 +91,7 @@ PRETRAINED: dict[str, str] = {
     "vil_effnet_imagenet": "VIL res&effnet-lite0 (exo ImageNet, frozen)",
 }
 LAYOUTS: dict[str, dict[str, Any]] = {
-    "table1": {"methods": METHODS, "tasks": TASKS, "stem": "table1", "title": "Table I (reproduction)"},
+    "table1": {"methods": None, "tasks": TASKS, "stem": "table1", "title": "Table I (reproduction)"},
     "pretrained": {
         "methods": PRETRAINED,
         "tasks": None,
@@ -104,8 +113,7 @@ def method_of(cell: dict[str, Any]) -> str:
 
 
 def paper_value(task: str, method: str, view: str) -> float | None:
-    row = PAPER.get((task, view))
-    return None if row is None or method not in METHODS else row[list(METHODS).index(method)]
+    return PAPER.get((task, view), {}).get(method)
 
 
 def _cells_of_table_json(path: Path) -> list[dict[str, Any]]:
@@ -269,7 +277,7 @@ def reduce(
     views: Sequence[str] = VIEWS,
 ) -> list[dict[str, Any]]:
     """One row per (task, method, view) of the expected grid, plus any other method found."""
-    methods = list(methods or METHODS)
+    methods = list(methods or sweep_columns("table1"))
     methods += sorted({method_of(c) for c in cells} - set(methods))
     tasks = list(tasks or TASKS)
     rows = []
@@ -281,7 +289,7 @@ def reduce(
                 row: dict[str, Any] = {
                     "task": task,
                     "method": m,
-                    "label": METHODS.get(m) or ROBUSTNESS.get(m) or PRETRAINED.get(m, m),
+                    "label": sweep_columns("table1").get(m) or ROBUSTNESS.get(m) or PRETRAINED.get(m, m),
                     "view": v,
                     "paper": paper_value(task, m, v),
                     "seeds": sorted(c["seed"] for c in done if v in c["eval"]),
@@ -327,18 +335,17 @@ def reduce(
     return rows
 
 
-# The pre-registered comparisons of Table I (experiments/table1/README.md): each method against `act`,
-# and `vil` against `act_all_swin`; per task and view, paired on the shared evaluation seeds.
-COMPARISONS = [(m, "act") for m in METHODS if m != "act"] + [("vil", "act_all_swin")]
-
-
 def comparisons(
-    cells: Sequence[dict[str, Any]], pairs: Sequence[tuple[str, str]] = COMPARISONS, views=VIEWS
+    cells: Sequence[dict[str, Any]], pairs: Sequence[tuple[str, str]] | None = None, views=VIEWS
 ) -> list[dict[str, Any]]:
     """Exact McNemar of method a against b per task and view over every paired trial (same training
-    seed and evaluation seed), with the smallest difference the design detects at 80 % power."""
+    seed and evaluation seed), with the smallest difference the design detects at 80 % power.
+    `pairs` default: the pre-registered comparisons of Table I (experiments/table1/README.md): each
+    method against `act`, and `vil` against `act_all_swin`."""
     from vil.evaluate.stats import compare_cells
 
+    if pairs is None:
+        pairs = __getattr__("COMPARISONS")
     done = [c for c in cells if c["status"] == "done"]
     out = []
     for task in dict.fromkeys(c["task"] for c in done):
@@ -427,7 +434,7 @@ def cost_summary(sweep: Path | list[Path]) -> dict:
             total[k] += row[f"{k}_s"]
         rows.append(row)
     seeds = sorted({c["seed"] for c in cells}) or [0]
-    expected = {(m, t, s) for m in METHODS for t in TASKS for s in seeds}
+    expected = {(m, t, s) for m in sweep_columns("table1") for t in TASKS for s in seeds}
     have = {(r["experiment"], r["task"], r["seed"]) for r in rows if r["status"] == "done"}
     missing = sorted(expected - have)
     untimed = [
@@ -591,7 +598,9 @@ def to_latex(rows, cap: str) -> str:
         "\\begin{tabular}{ll" + "c" * len(methods) + "}",
         "\\toprule",
         "task & view & "
-        + " & ".join((METHODS.get(m) or ROBUSTNESS.get(m, m)).replace("&", "\\&") for m in methods)
+        + " & ".join(
+            (sweep_columns("table1").get(m) or ROBUSTNESS.get(m, m)).replace("&", "\\&") for m in methods
+        )
         + " \\\\",
         "\\midrule",
     ]
@@ -622,7 +631,9 @@ def build_table(
 
     if layout not in LAYOUTS:
         raise ValueError(f"layout {layout!r} is not one of {sorted(LAYOUTS)}")
-    lay = LAYOUTS[layout]
+    lay = dict(LAYOUTS[layout])
+    if lay["methods"] is None:  # Table I: the experiments its sweep config sweeps
+        lay["methods"] = sweep_columns("table1")
     dirs = [Path(d) for d in ([sweep_dir] if isinstance(sweep_dir, (str, Path)) else sweep_dir)]
     if not dirs:
         raise ValueError("no sweep folder given")

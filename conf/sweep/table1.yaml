@@ -16,6 +16,17 @@ sweep:
   videos: ${oc.select:preset_eval.videos,1}           # mp4 of the first trial per condition
   grid: null            # null: vil.eval's default grid (used only when `grid` is a condition)
   eval_workers: 0       # vil.eval's `workers`: simulations stepped in parallel processes (outcomes unchanged)
+  # the table's columns: the experiments hydra.sweeper.params sweeps below, in its order (vil.table
+  # reads them from this file's composition), labelled as the paper labels them; a swept experiment
+  # without a label keeps its name
+  labels:
+    act: ACT
+    dp: DP
+    act_res18_res50: ACT res18&50
+    act_res_vit: ACT res&vit
+    act_all_swin: ACT all-swin
+    vil: VIL res&swin
+    act_ego_only: ACT ego-only
 
 run_dir: ${hydra:sweep.dir}/${hydra:sweep.subdir}
 
