@@ -13,7 +13,7 @@ ARGS ?=
 PRESET ?= quick
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-all lint collect train eval bench reproduce-table robustness pretrained clean gpu-wheels gpu-check
+.PHONY: help install test test-all coverage lint collect train eval bench reproduce-table robustness pretrained clean gpu-wheels gpu-check lerobot-check
 
 help:  ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  \033[36m%-16s\033[0m %s\n", $$1, $$2}'
@@ -33,6 +33,9 @@ test: $(STAMP)  ## run the test suite CI runs (everything not marked slow/gpu/ha
 
 test-all: $(STAMP)  ## run every test, slow ones included
 	$(BIN)/python -m pytest -m "not gpu and not hardware" -q
+
+coverage: $(STAMP)  ## `make test` with line coverage of vil/ (term summary + coverage.json)
+	$(BIN)/python -m pytest -m "not slow and not gpu and not hardware" -q --cov=vil --cov-report=term:skip-covered --cov-report=json:coverage.json
 
 # The GPU check: `make gpu-wheels` here (network) fills $(WHEELS) with what a bare GPU machine lacks
 # (mujoco, hydra, omegaconf, diffusers, gym-aloha, ...: wheels for CPython $(GPU_PY)); `make gpu-check`
@@ -55,6 +58,42 @@ ifeq ($(DRY_RUN),1)
 else
 	$(PY) -m experiments.bench.gpu_check --wheels $(WHEELS) $(GPU_CHECK_ARGS)
 endif
+
+# LeRobot's own check of vil's LeRobotDataset export/import (README, "LeRobot datasets"): lerobot 0.4.4
+# needs torch < 2.11, so it lives in its own venv, from the package index (no hub: HF_HUB_OFFLINE=1).
+# Its default video decoder, torchcodec, needs FFmpeg's shared libraries (Debian 12: apt-get install
+# libavdevice59 libavfilter8); without them the check uses LeRobot's pyav backend alone and says so.
+LEROBOT_VENV := .venv-lerobot
+LEROBOT_STAMP := $(LEROBOT_VENV)/.installed
+LEROBOT_CHECK_DIR ?= outputs/lerobot_check
+LEROBOT_CHECK_RECORD ?= experiments/lerobot/check.json
+LRPY := HF_HUB_OFFLINE=1 $(LEROBOT_VENV)/bin/python experiments/lerobot/check.py
+LRD := $(LEROBOT_CHECK_DIR)
+LRSRC := $(LRD)/data/transfer_cube/scripted_left_96x128
+LREXP := $(LRD)/data/lerobot/transfer_cube/scripted_left_96x128
+ALOHA_CAMERAS := 'format.cameras={wrist: observation.images.cam_left_wrist, left: observation.images.cam_high}'
+
+$(LEROBOT_STAMP):
+	@test -x $(LEROBOT_VENV)/bin/python || $(PY) -m venv $(LEROBOT_VENV)
+	$(LEROBOT_VENV)/bin/python -m pip install -q lerobot==0.4.4 h5py
+	@touch $(LEROBOT_STAMP)
+
+lerobot-check: $(STAMP) $(LEROBOT_STAMP)  ## lerobot 0.4.4 reads vil's exports frame by frame and writes a dataset vil imports and trains on -> experiments/lerobot/check.json
+	rm -rf $(LRD)/data/lerobot $(LRD)/lerobot_written $(LRD)/data/transfer_cube/lerobot_written $(LRD)/train $(LRD)/*.json
+	$(BIN)/python -m vil.collect paths.root_dir=$(LRD) data.num_episodes=2
+	$(BIN)/python -m vil.export paths.root_dir=$(LRD) format.dtype=float64 progress=false
+	$(BIN)/python -m vil.export paths.root_dir=$(LRD) video=h264 progress=false \
+		format.chunks_size=2 format.data_files_size_in_mb=0.05 format.video_files_size_in_mb=0.5
+	$(LRPY) read --root $(LREXP)-lossless --source $(LRSRC) --json $(LRD)/read_lossless.json > /dev/null
+	$(LRPY) read --root $(LREXP)-h264 --source $(LRSRC) --min-psnr 35 --json $(LRD)/read_h264.json > /dev/null
+	$(LRPY) write --root $(LREXP)-lossless --out $(LRD)/lerobot_written --rename left=cam_high \
+		--rename wrist=cam_left_wrist --json $(LRD)/write.json > /dev/null
+	$(BIN)/python -m vil.export paths.root_dir=$(LRD) format=vil format.source=$(LRD)/lerobot_written \
+		data=lerobot data.name=lerobot_written $(ALOHA_CAMERAS) progress=false
+	$(LRPY) compare --imported $(LRD)/data/transfer_cube/lerobot_written --source $(LRSRC) --json $(LRD)/compare.json > /dev/null
+	$(BIN)/python -m vil.train paths.root_dir=$(LRD) data=lerobot data.name=lerobot_written preset=quick \
+		trainer.max_steps=2 trainer.ckpt_every=2 trainer.progress=false run_dir=$(LRD)/train
+	$(LRPY) summary --dir $(LRD) --json $(LEROBOT_CHECK_RECORD)
 
 lint: $(STAMP)  ## ruff lint + format check
 	$(BIN)/ruff check vil tests experiments
