@@ -81,7 +81,7 @@ $(LEROBOT_STAMP):
 lerobot-check: $(STAMP) $(LEROBOT_STAMP)  ## lerobot 0.4.4 reads vil's exports frame by frame and writes a dataset vil imports and trains on -> experiments/lerobot/check.json
 	rm -rf $(LRD)/data/lerobot $(LRD)/lerobot_written $(LRD)/data/transfer_cube/lerobot_written $(LRD)/train $(LRD)/*.json
 	$(BIN)/python -m vil.collect paths.root_dir=$(LRD) data.num_episodes=2
-	$(BIN)/python -m vil.export paths.root_dir=$(LRD) format.dtype=float64 progress=false
+	$(BIN)/python -m vil.export paths.root_dir=$(LRD) progress=false
 	$(BIN)/python -m vil.export paths.root_dir=$(LRD) video=h264 progress=false \
 		format.chunks_size=2 format.data_files_size_in_mb=0.05 format.video_files_size_in_mb=0.5
 	$(LRPY) read --root $(LREXP)-lossless --source $(LRSRC) --json $(LRD)/read_lossless.json > /dev/null

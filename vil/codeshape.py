@@ -39,7 +39,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("vil.models", "vil.data.datamodule", "vil.runs"),  # backbones, encoders, policies, their training
     # module, data module (it computes the frozen trunks' features) and I/O; a run folder's identity
     ("vil.evaluate", "vil.hardware.deploy", "vil.hardware.calibrate", "vil.plots"),
-    ("vil.collect", "vil.pretrain", "vil.train", "vil.eval", "vil.calibrate"),  # entry points
+    ("vil.collect", "vil.pretrain", "vil.train", "vil.eval", "vil.calibrate", "vil.export"),  # entry points
     ("vil.sweep", "vil.table", "vil.report"),  # sweeps over entry points, their tables and reports
     ("vil",),  # the package itself
 )

@@ -3,7 +3,8 @@
 Every writer goes through `atomic_path`: the content goes to a temporary name beside the target
 (`<name>.partial-<pid><suffix>`, so the writer of a format that looks at the suffix still sees it) and
 is renamed onto the target only once complete. A reader never sees half a file, and an interrupted
-writer leaves at most a `.partial-*` file that the next run removes or overwrites.
+writer leaves at most a `.partial-*` file that the next run removes or overwrites. A folder of files
+(a LeRobotDataset) goes through `atomic_dir` the same way.
 """
 
 from __future__ import annotations
@@ -12,12 +13,14 @@ import contextlib
 import json
 import os
 import re
+import shutil
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 __all__ = [
     "atomic_path",
+    "atomic_dir",
     "atomic_write_text",
     "atomic_write_json",
     "atomic_torch_save",
@@ -46,6 +49,41 @@ def atomic_path(path: str | Path, keep_partial: bool = False) -> Iterator[Path]:
         raise
     if tmp.exists():
         os.replace(tmp, path)
+
+
+@contextlib.contextmanager
+def atomic_dir(path: str | Path) -> Iterator[Path]:
+    """`with atomic_dir(d) as tmp: fill(tmp)`: a folder written whole or not at all. `tmp` is an empty
+    `<name>.partial-<pid>` beside `d`, renamed onto `d` when the block ends without an exception and
+    removed on one; partial folders of writers no longer running are removed first. `d` must not exist
+    (one folder cannot replace another atomically)."""
+    path = Path(path)
+    if path.exists():
+        raise FileExistsError(f"{path} exists: atomic_dir writes a new folder only")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for stale in path.parent.glob(f"{path.name}.partial-*"):
+        pid = stale.name.rsplit("-", 1)[-1]
+        if pid.isdigit() and not _running(int(pid)):
+            shutil.rmtree(stale, ignore_errors=True)
+    tmp = path.with_name(f"{path.name}.partial-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    os.rename(tmp, path)
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:

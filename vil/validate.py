@@ -26,7 +26,8 @@ from vil.config import _join, known_keys, set_verbosity
 
 __all__ = ["ConfigError", "validate", "known_keys", "ENTRIES"]
 
-ENTRIES = ("train", "collect", "eval", "pretrain", "calibrate")  # entry -> its root config conf/<entry>.yaml
+# entry -> its root config conf/<entry>.yaml
+ENTRIES = ("train", "collect", "eval", "pretrain", "calibrate", "export")
 
 
 class ConfigError(ValueError):
@@ -309,8 +310,8 @@ def _unknown_key_errors(cfg: DictConfig, entry: str) -> list[str]:
 
 # --------------------------------------------------------------------------------------------- entry
 def validate(cfg: DictConfig, entry: str) -> None:
-    """Check a composed config of entry point `entry` (train | collect | eval | pretrain | calibrate)
-    before anything runs; raises ConfigError listing every problem found."""
+    """Check a composed config of entry point `entry` (one of ENTRIES) before anything runs; raises
+    ConfigError listing every problem found."""
     if entry not in ENTRIES:
         raise ValueError(f"unknown entry point {entry!r}; valid: {list(ENTRIES)}")
     if not isinstance(cfg, DictConfig):
