@@ -108,7 +108,7 @@ train: $(STAMP)  ## train a policy: make train ARGS="experiment=vil task=transfe
 eval: $(STAMP)  ## evaluate a run: make eval ARGS="run_dir=outputs/train/vil/transfer_cube/seed0 viewpoints=[same,symmetric,novel]"
 	$(BIN)/python -m vil.eval $(ARGS)
 
-bench: $(STAMP)  ## simulation, collection, policy, evaluation, deployment, alignment, mechanism, backbone and sweep figures -> experiments/bench/*.json
+bench: $(STAMP)  ## simulation, collection, policy, evaluation, deployment, alignment, mechanism, backbone, LeRobot export/import and sweep figures -> experiments/bench/*.json
 	$(BIN)/python -m experiments.bench.sim_bench
 	$(BIN)/python -m experiments.bench.train_bench
 	$(BIN)/python -m experiments.bench.eval_bench
@@ -117,6 +117,7 @@ bench: $(STAMP)  ## simulation, collection, policy, evaluation, deployment, alig
 	$(BIN)/python -m experiments.bench.mechanism_bench
 	$(BIN)/python -m experiments.bench.backbone_bench
 	$(BIN)/python -m experiments.bench.parallel_bench
+	$(BIN)/python -m experiments.bench.lerobot_bench
 	$(BIN)/python -m experiments.bench.sweep_bench --sweep outputs/sweeps/table1_$(PRESET)
 
 reproduce-table: $(STAMP)  ## the main job: collect (reused) -> Table I sweep -> experiments/table1/results/$(PRESET)/

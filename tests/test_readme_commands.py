@@ -22,6 +22,7 @@ HYDRA_ENTRIES = {
     "eval": "eval",
     "pretrain": "pretrain",
     "calibrate": "calibrate",
+    "export": "export",
 }
 OTHER_ENTRIES = {
     "table": "argparse (tests/test_table.py runs it)",

@@ -150,7 +150,13 @@ def make_handheld(root: Path) -> Path:
 
 def _export(src: Path, out: Path, video: str | dict = "lossless", **kw) -> dict:
     return export_lerobot(
-        src, out, repo_id="vil/test", video=_video(video) if isinstance(video, str) else video, egocentric=["wrist"], progress=False, **kw
+        src,
+        out,
+        repo_id="vil/test",
+        video=_video(video) if isinstance(video, str) else video,
+        egocentric=["wrist"],
+        progress=False,
+        **kw,
     )
 
 
@@ -286,7 +292,9 @@ def test_layout_matches_lerobot_v30(tmp_path):
     assert info["vil"]["cameras"]["left"]["role"] == "exocentric"
 
     data = pq.read_table(out / "data" / "chunk-000" / "file-000.parquet")
-    assert str(data.schema.field("observation.state").type) == "fixed_size_list<element: float>[14]"  # as LeRobot writes it
+    assert (
+        str(data.schema.field("observation.state").type) == "fixed_size_list<element: float>[14]"
+    )  # as LeRobot writes it
     assert str(data.schema.field("timestamp").type) == "float"
     d = data.to_pandas()
     assert d["index"].tolist() == list(range(total))
@@ -431,7 +439,9 @@ def test_cli_exports_imports_and_trains(tmp_path):
 
 
 def test_data_lerobot_is_where_the_import_writes_and_training_reads(tmp_path):
-    exp = compose_config("export", [f"paths.root_dir={tmp_path}", "format=vil", "format.source=x", "data=lerobot"])
+    exp = compose_config(
+        "export", [f"paths.root_dir={tmp_path}", "format=vil", "format.source=x", "data=lerobot"]
+    )
     tr = compose_config("train", [f"paths.root_dir={tmp_path}", "data=lerobot"])
     assert exp.format.out == exp.data.dir == tr.data.dir == f"{tmp_path}/data/transfer_cube/lerobot"
 
