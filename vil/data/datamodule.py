@@ -463,6 +463,32 @@ class SlotFrames:
 
 
 # ------------------------------------------------------------------------------------ the store
+def _slot_kinds(cams: Mapping[str, list[str]], features: Mapping[str, np.ndarray] | None) -> dict[str, str]:
+    """Per slot: "trunk" (every camera of it has cached features) or "image" (none has)."""
+    kinds = {}
+    for s, cs in cams.items():
+        cached = {features is not None and c in features for c in cs}
+        if len(cached) > 1:
+            raise ValueError(f"slot {s!r}: cameras {cs} mix cached features and raw images")
+        kinds[s] = "trunk" if cached.pop() else "image"
+    return kinds
+
+
+def _camera_readers(
+    info, cams, features, frame_source: str, progress: bool
+) -> dict[str, RowReader | EpisodeRows]:
+    """One reader per source camera: its feature cache, its frame cache, or its episode files."""
+    readers: dict[str, RowReader | EpisodeRows] = {}
+    for c in dict.fromkeys(c for cs in cams.values() for c in cs):
+        if features is not None and c in features:
+            readers[c] = RowReader(features[c])
+        elif frame_source == "episodes":
+            readers[c] = EpisodeRows(info, c)
+        else:
+            readers[c] = RowReader(frame_cache(info, c, progress))
+    return readers
+
+
 class EpisodeStore:
     """qpos / actions of a set of episodes in RAM; per slot, uint8 frames (from the frame cache) or
     cached trunk features (from the feature cache), read from disk per batch (`SlotFrames`)."""
@@ -487,13 +513,7 @@ class EpisodeStore:
         self.serve_state = spec.get("serve_state")
         cams = {s: [c] if isinstance(c, str) else list(c) for s, c in slots.items()}
         self.n_views = {s: len(c) for s, c in cams.items()}
-        kinds = {}
-        for s, cs in cams.items():
-            cached = {features is not None and c in features for c in cs}
-            if len(cached) > 1:
-                raise ValueError(f"slot {s!r}: cameras {cs} mix cached features and raw images")
-            kinds[s] = "trunk" if cached.pop() else "image"
-        self.kinds = kinds
+        self.kinds = kinds = _slot_kinds(cams, features)
         qpos, act, lens, rows = [], [], [], []
         pose_parts: dict[str, list[list[np.ndarray]]] = {s: [[] for _ in cams[s]] for s in poses}
         starts = _episode_starts(info)
@@ -523,16 +543,7 @@ class EpisodeStore:
         if self.serve_state is not None:
             self.qpos = self.qpos[:, list(self.serve_state)].contiguous()
         # per slot, read on demand: (N, ...); a multi-view slot (V, N, ...), view 0 = the training view
-        readers: dict[str, RowReader] = {}
-        for cs in cams.values():
-            for c in cs:
-                if c not in readers:
-                    if features is not None and c in features:
-                        readers[c] = RowReader(features[c])
-                    elif frame_source == "episodes":
-                        readers[c] = EpisodeRows(info, c)
-                    else:
-                        readers[c] = RowReader(frame_cache(info, c, progress))
+        readers = _camera_readers(info, cams, features, frame_source, progress)
         self.frames = {
             s: SlotFrames([readers[c] for c in cs], self.rows, kinds[s] == "image") for s, cs in cams.items()
         }
@@ -720,6 +731,26 @@ class FixedFrames(Sampler):
             yield self.ep[i : i + self.batch], self.t[i : i + self.batch], None
 
 
+def _check_settings(info, slots, val_slots, epoch_mode, num_workers, frame_source) -> None:
+    """The data module's settings, checked before anything is read: each bad one named with the
+    valid choices (a camera slot names a camera the dataset did not record: the recorded ones)."""
+    if epoch_mode not in ("steps", "episodes"):
+        raise ValueError(f"unknown epoch_mode {epoch_mode!r}; valid: ['episodes', 'steps']")
+    if int(num_workers) < 0:
+        raise ValueError(f"num_workers must be >= 0, got {num_workers}")
+    if frame_source not in FRAME_SOURCES:
+        raise ValueError(f"unknown frame_source {frame_source!r}; valid: {list(FRAME_SOURCES)}")
+
+    def flat(m):
+        return [c for v in (m or {}).values() for c in ([v] if isinstance(v, str) else v)]
+
+    missing = sorted({c for c in [*flat(slots), *flat(val_slots)] if c not in info.cameras})
+    if missing:
+        raise ValueError(
+            f"{info.root}: cameras {missing} were not recorded; recorded cameras: {info.cameras}"
+        )
+
+
 class EpisodeDataModule(L.LightningDataModule):
     """Train / validation loaders over an episode dataset.
 
@@ -756,20 +787,8 @@ class EpisodeDataModule(L.LightningDataModule):
         skip_bad_episodes: bool = False,
     ):
         super().__init__()
+        _check_settings(info, slots, val_slots, epoch_mode, num_workers, frame_source)
         self.pose_slots = list(pose_slots)
-        if epoch_mode not in ("steps", "episodes"):
-            raise ValueError(f"unknown epoch_mode {epoch_mode!r}; valid: ['episodes', 'steps']")
-        if int(num_workers) < 0:
-            raise ValueError(f"num_workers must be >= 0, got {num_workers}")
-
-        def flat(m):
-            return [c for v in (m or {}).values() for c in ([v] if isinstance(v, str) else v)]
-
-        missing = sorted({c for c in [*flat(slots), *flat(val_slots)] if c not in info.cameras})
-        if missing:
-            raise ValueError(
-                f"{info.root}: cameras {missing} were not recorded; recorded cameras: {info.cameras}"
-            )
         self.info, self.slots, self.chunk, self.norm = info, dict(slots), chunk, normalizer
         self.backbones, self.batch_size, self.steps_per_epoch = backbones, batch_size, steps_per_epoch
         self.epoch_mode, self.seed, self.progress = epoch_mode, seed, progress
@@ -781,8 +800,6 @@ class EpisodeDataModule(L.LightningDataModule):
         self.num_workers = int(num_workers)
         self.device = torch.device(device) if device is not None else default_device()
         self.feature_batch = int(feature_batch)
-        if frame_source not in FRAME_SOURCES:
-            raise ValueError(f"unknown frame_source {frame_source!r}; valid: {list(FRAME_SOURCES)}")
         self.frame_source = frame_source
         self.train_eps, self.val_eps = split_episodes(len(info.episodes), train_split, split_seed)
         self.skipped_episodes = self._drop_bad_episodes(skip_bad_episodes)
