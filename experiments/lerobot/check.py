@@ -27,11 +27,14 @@ import json
 import os
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")  # local folders only: nothing is fetched from a hub
+# LeRobot's pyav backend is torchvision's VideoReader, which warns on every use that it is deprecated
+warnings.filterwarnings("ignore", message="The video decoding and encoding capabilities of torchvision")
 
 
 # ------------------------------------------------------------------------------- the source (h5py)

@@ -38,6 +38,7 @@ import hashlib
 import json
 import logging
 import os
+import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from fractions import Fraction
@@ -363,14 +364,10 @@ def _source(root: Path) -> _Source:
     fps = round(fps_f)
     if abs(fps - fps_f) > 1e-3 * fps_f:
         log.warning("%s: %.3f fps rounded to %d (LeRobot's fps is an integer)", root, fps_f, fps)
-    optional = []
-    for fld in OPTIONAL:
-        held = True
-        for p in info.episodes:
-            with EpisodeReader(p) as r:
-                held &= fld == "qvel" or getattr(r, fld) is not None
-        if held:
-            optional.append(fld)
+    optional = ["qvel", "env_state", "reward"]  # qvel always (vil episodes hold it); the others if all do
+    for p in info.episodes:
+        with EpisodeReader(p) as r:
+            optional = [f for f in optional if f == "qvel" or getattr(r, f) is not None]
     spec = attrs.get("spec") or {}
     names = {
         STATE: _names((spec.get("qpos") or {}).get("names"), qpos_dim),
@@ -408,8 +405,6 @@ def export_lerobot(
 ) -> dict[str, Any]:
     """Write the vil dataset at `source` as a new LeRobotDataset v3.0 folder `out`; returns a summary
     (episodes, frames, seconds, `done_before` when `out` already held this very export)."""
-    import time
-
     if dtype not in DTYPES:
         raise ValueError(f"unknown dtype {dtype!r} (format.dtype); valid dtypes: {list(DTYPES)}")
     spec = video if isinstance(video, VideoSpec) else VideoSpec.from_config(video)
@@ -758,8 +753,6 @@ def import_lerobot(
     manifest.json, dataset.json); the cameras `egocentric` and `exocentric` must be among those imported.
     Returns a summary (episodes, frames, seconds, the manifest; `done_before` when `out` already held
     this very import)."""
-    import time
-
     if codec not in CODECS:
         raise ValueError(f"unknown image codec {codec!r} (format.codec); valid codecs: {list(CODECS)}")
     lr = LeRobotFolder.open(source)
