@@ -13,7 +13,7 @@ ARGS ?=
 PRESET ?= quick
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-all coverage lint collect train eval bench reproduce-table robustness pretrained clean gpu-wheels gpu-check lerobot-check
+.PHONY: help install test test-all coverage lint collect train eval bench reproduce-table robustness pretrained clean gpu-wheels gpu-check lerobot-venv lerobot-check
 
 help:  ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  \033[36m%-16s\033[0m %s\n", $$1, $$2}'
@@ -77,6 +77,8 @@ $(LEROBOT_STAMP):
 	@test -x $(LEROBOT_VENV)/bin/python || $(PY) -m venv $(LEROBOT_VENV)
 	$(LEROBOT_VENV)/bin/python -m pip install -q lerobot==0.4.4 h5py
 	@touch $(LEROBOT_STAMP)
+
+lerobot-venv: $(LEROBOT_STAMP)  ## build .venv-lerobot (lerobot 0.4.4, its own torch): what make lerobot-check and served LeRobot policies run in
 
 lerobot-check: $(STAMP) $(LEROBOT_STAMP)  ## lerobot 0.4.4 reads vil's exports frame by frame and writes a dataset vil imports and trains on -> experiments/lerobot/check.json
 	rm -rf $(LRD)/data/lerobot $(LRD)/lerobot_written $(LRD)/data/transfer_cube/lerobot_written $(LRD)/train $(LRD)/*.json

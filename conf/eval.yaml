@@ -10,12 +10,17 @@
 # Results: <run_dir>/eval/<condition>/metrics.json (+ videos/), grid: eval/grid/<point>/ plus
 # eval/grid/summary.json and grid.png; checkpoint!=final puts everything under eval/<checkpoint>/.
 # A condition whose metrics.json already holds the same protocol is skipped (overwrite=true redoes it).
+# A policy from another Python environment (a LeRobot checkpoint) is evaluated instead of a run when
+# `policy_server.checkpoint` is set and `run_dir` is not (vil.evaluate.served; README, "LeRobot policies"):
+#   python -m vil.eval policy_server.checkpoint=<.../checkpoints/last/pretrained_model> policy_server.name=lerobot_act \
+#       'viewpoints=[same,symmetric,novel]'
+# results: <paths.output_dir>/served/<policy_server.name>/eval/<condition>/metrics.json, same fields.
 defaults:
   - _self_
   - paths: default
   - viewpoint: parametric   # the ad-hoc view of the condition `parametric`
 
-run_dir: ???
+run_dir: ???             # the vil run; left unset for a served policy (policy_server below)
 checkpoint: final        # final | last | best (best = lowest validation L1 on the training cameras)
 viewpoints: [same]
 n_trials: 20             # the paper: 20 trials per view and seed
@@ -43,6 +48,20 @@ device: null             # where the policy runs: null = cuda when available, el
 exact: false             # workers > 0: query one row at a time, bit-identical to workers=0 (batched kernels
                          # differ from batch-1 ones in the last bits; outcomes agree either way)
 threads: 2
+policy_server:           # a policy served from another environment over a pipe (vil/evaluate/policy_server.py)
+  checkpoint: null       # lerobot: a pretrained_model folder (config.json, model.safetensors, processors);
+                         # replay: a (T, A) .npy of actions
+  name: lerobot          # its folder <paths.output_dir>/served/<name>/ and its label in results and tables
+  policy: lerobot        # what the server runs: lerobot | zero | replay (zero, replay: plumbing without lerobot)
+  python: ${paths.root_dir}/.venv-lerobot/bin/python   # the interpreter of the environment that holds it
+                         # (lerobot 0.4.4: make lerobot-venv)
+  dataset: null          # the LeRobotDataset it was trained on (null: its train_config.json's dataset.root);
+                         # a vil export, whose info.json names the task, training view, image size, cameras
+  cameras: null          # vil camera -> the policy's image key, e.g. {left: observation.images.cam_high};
+                         # null: the export's own mapping (observation.images.<camera>)
+  device: cpu            # where the server runs the policy (cpu | cuda)
+  start_timeout: 300     # seconds for the server to load the policy (importing lerobot takes ~10 s)
+  step_timeout: 60       # seconds for one action (the server is stopped past it)
 verbose: false          # true: libraries' INFO lines (Lightning, torch, ...) and deprecation notes on the console
 progress: true
 
@@ -50,5 +69,5 @@ hydra:
   job:
     chdir: false
   run:
-    dir: ${run_dir}/eval
+    dir: ${oc.select:run_dir,${paths.output_dir}/served/${policy_server.name}}/eval
   output_subdir: null

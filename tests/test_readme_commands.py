@@ -84,7 +84,10 @@ def _resolve(cfg) -> None:
     """Every interpolation of the job's config resolves (Hydra's own logging paths aside)."""
     from omegaconf import OmegaConf
 
+    served = OmegaConf.select(cfg, "policy_server.checkpoint") is not None  # a served policy: no run_dir
     for k in cfg:
+        if k == "run_dir" and served and OmegaConf.is_missing(cfg, k):
+            continue
         if k != "hydra":
             OmegaConf.to_container(cfg[k], resolve=True) if OmegaConf.is_config(cfg[k]) else cfg[k]
 

@@ -21,12 +21,12 @@ from pathlib import Path
 from typing import Any
 
 import hydra
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from vil.config import CONF_DIR, ensure_render_backend, to_dict
 from vil.validate import startup
 
-__all__ = ["run_eval", "eval_dir"]
+__all__ = ["run_eval", "eval_dir", "served_dir"]
 
 
 def eval_dir(
@@ -66,38 +66,141 @@ def _viewpoint_overrides() -> list[str]:
 
 def run_eval(cfg: DictConfig) -> dict[str, Any]:
     """Evaluate a run folder's policy on every condition of `cfg.viewpoints`; {condition: metrics}.
-    A condition whose metrics.json already holds the same trials is skipped (`overwrite=true` redoes it)."""
+    A condition whose metrics.json already holds the same trials is skipped (`overwrite=true` redoes it).
+    Without `run_dir`: the policy `policy_server` serves from another environment (`_run_served`)."""
     startup(cfg, "eval")
     _check_adhoc_view(cfg)
     ensure_render_backend()
+    if OmegaConf.is_missing(cfg, "run_dir"):
+        return _run_served(cfg)
+    if (cfg.get("policy_server") or {}).get("checkpoint"):
+        raise ValueError(
+            f"run_dir={cfg.run_dir} and policy_server.checkpoint={cfg.policy_server.checkpoint}: evaluate "
+            "either a vil run (run_dir) or a served policy (policy_server.*), not both"
+        )
     import torch
 
     from vil.evaluate.conditions import expand_conditions
     from vil.evaluate.protocol import EvalProtocol
     from vil.models.policy_io import load_policy
-    from vil.sim.viewpoints import path_from_config
 
     torch.set_num_threads(int(cfg.threads))
     run_dir, ck, tag = Path(cfg.run_dir), str(cfg.checkpoint), _tag(cfg)
     policy, norm, run_cfg = load_policy(run_dir, ck, trust_pickle=bool(cfg.get("trust_pickle", False)))
-    grid = to_dict(cfg.grid) if cfg.get("grid") else None
-    adhoc = to_dict(cfg.viewpoint) if cfg.get("viewpoint") else None  # what `parametric` stands for
-    conditions = expand_conditions(list(cfg.viewpoints), run_cfg["viewpoint"], grid, adhoc)
+    conditions = expand_conditions(list(cfg.viewpoints), run_cfg["viewpoint"], *_views(cfg))
     ckpt_step = run_cfg.get("checkpoint_step", run_cfg["trainer"].get("max_steps_resolved"))
     ablate = policy.encoder.set_ablation([str(s) for s in cfg.get("ablate") or []])
     protocol = EvalProtocol.from_config(cfg).with_(ablate=tuple(ablate))
     resolved = protocol.resolve(run_cfg, ablate)  # the one place the run's defaults are filled in
     base = eval_dir(run_dir, ck, protocol.appearance, ablate, tag)
+
+    def evaluate(cond, path, video_dir):
+        from vil.evaluate.rollout import evaluate_policy
+
+        return evaluate_policy(
+            policy, norm, run_cfg, cond.viewpoint["name"], path, protocol, video_dir=video_dir,
+            progress=bool(cfg.progress), workers=int(cfg.get("workers", 0)), device=cfg.get("device"),
+            exact=bool(cfg.get("exact", False)),
+        )  # fmt: skip
+
+    results = _run_conditions(
+        cfg, conditions, base, evaluate,
+        record=lambda cond: _condition_record(cond, ck, run_dir, run_cfg, ckpt_step),
+        done_before=lambda old, path: resolved.same_trials(old, ckpt_step, path.describe()),
+    )  # fmt: skip
+    _grid_report(results, run_cfg, base / "grid", protocol.n_trials)
+    return results
+
+
+def served_dir(output_dir: str | Path, name: str) -> Path:
+    """A served policy's folder (what a run folder is to a vil policy): its results under eval/."""
+    return Path(output_dir) / "served" / name
+
+
+def _run_served(cfg: DictConfig) -> dict[str, Any]:
+    """The conditions for a policy served from another environment (conf/eval.yaml `policy_server`,
+    vil.evaluate.served): vil's seeds, simulation and metrics files, the policy's `select_action`.
+    Results: <paths.output_dir>/served/<policy_server.name>/eval/<condition>/metrics.json."""
+    from vil.evaluate.conditions import expand_conditions
+    from vil.evaluate.protocol import EvalProtocol
+    from vil.evaluate.rollout import evaluate_runner
+    from vil.evaluate.served import serve_policy
+
+    ps = cfg.policy_server
+    _check_served(cfg)
+    folder = served_dir(cfg.paths.output_dir, str(ps.name))
+    protocol = EvalProtocol.from_config(cfg)
+    base = eval_dir(folder, "final", protocol.appearance, None, _tag(cfg))
+    with serve_policy(to_dict(ps), name=str(ps.name), threads=int(cfg.threads),
+                      log_path=base / "policy_server.log") as served:  # fmt: skip
+        world, step = served.world, served.identity.get("step")
+        conditions = expand_conditions(list(cfg.viewpoints), world["viewpoint"], *_views(cfg))
+        resolved = protocol.resolve(world)
+        who = {"identity": served.identity, "versions": served.versions, "dataset": served.dataset,
+               "python": str(ps.python), "policy": str(ps.policy)}  # fmt: skip
+
+        def evaluate(cond, path, video_dir):
+            return evaluate_runner(served.runner, world, cond.viewpoint["name"], path, resolved,
+                                   video_dir=video_dir, progress=bool(cfg.progress))  # fmt: skip
+
+        def done_before(old, path) -> bool:
+            return resolved.same_trials(old, step, path.describe()) and _same_policy(old.get("served"), who)
+
+        record = lambda cond: {  # noqa: E731
+            **_condition_record(cond, str(ps.checkpoint), folder, world, step), "served": who,
+        }
+        results = _run_conditions(cfg, conditions, base, evaluate, record, done_before)
+    _grid_report(results, world, base / "grid", protocol.n_trials)
+    return results
+
+
+def _check_served(cfg: DictConfig) -> None:
+    """What a served policy cannot do: vil's feature ablation, batched workers, vil's chunking."""
+    bad = {
+        "ablate": (list(cfg.get("ablate") or []), "the feature ablation needs vil's image encoder"),
+        "workers": (int(cfg.get("workers", 0)), "it serves one episode at a time (workers=0)"),
+        "query_every": (cfg.get("query_every"), "it chunks its own actions and is asked every step (null or 1)"),
+        "temporal_ensemble": (bool(cfg.get("temporal_ensemble")), "its own config ensembles, if at all"),
+        "checkpoint": (cfg.checkpoint, "a served checkpoint is policy_server.checkpoint (final)"),
+    }
+    ok = {"ablate": [], "workers": 0, "query_every": (None, 1), "temporal_ensemble": False, "checkpoint": "final"}
+    for key, (value, why) in bad.items():
+        if value != ok[key] and not (isinstance(ok[key], tuple) and value in ok[key]):
+            raise ValueError(f"{key}={value} with a served policy (policy_server.*): {why}")
+
+
+def _same_policy(old: dict[str, Any] | None, new: dict[str, Any]) -> bool:
+    """Do two records name the same served policy (its type and the digests of what it loads)?"""
+
+    def key(who):
+        ident = (who or {}).get("identity") or {}
+        return {k: v for k, v in ident.items() if k == "type" or k.endswith("digest")}
+
+    return old is not None and key(old) == key(new)
+
+
+def _views(cfg: DictConfig) -> tuple[dict | None, dict | None]:
+    """The grid and the ad-hoc view (what `parametric` stands for) of the eval config."""
+    grid = to_dict(cfg.grid) if cfg.get("grid") else None
+    adhoc = to_dict(cfg.viewpoint) if cfg.get("viewpoint") else None
+    return grid, adhoc
+
+
+def _run_conditions(cfg, conditions, base: Path, evaluate, record, done_before) -> dict[str, Any]:
+    """Each condition evaluated (`evaluate(cond, path, video_dir)`), its record (`record(cond)`) added,
+    written to <base>/<label>/metrics.json; one `done_before(old metrics, path)` is skipped."""
+    from vil.sim.viewpoints import path_from_config
+
     results: dict[str, Any] = {}
     for cond in conditions:
         out, path = base / cond.label, path_from_config(cond.viewpoint)
         old = json.loads((out / "metrics.json").read_text()) if (out / "metrics.json").exists() else None
-        if old is not None and not cfg.overwrite and resolved.same_trials(old, ckpt_step, path.describe()):
+        if old is not None and not cfg.overwrite and done_before(old, path):
             print(f"{cond.label}: done before ({old['successes']}/{old['n']}), skipped")
             results[cond.label] = old
             continue
-        res = _evaluate_condition(cfg, policy, norm, run_cfg, cond, path, protocol, out / "videos")
-        res.update(_condition_record(cond, ck, run_dir, run_cfg, ckpt_step))
+        res = _evaluate_condition(cond, lambda: evaluate(cond, path, out / "videos"))  # noqa: B023
+        res.update(record(cond))
         _write_json(out / "metrics.json", res)
         if res.get("refused"):
             print(f"{cond.label}: refused ({res['refused']})")
@@ -105,7 +208,6 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
             print(f"{res['experiment']} {res['task']} {cond.label}: {res['successes']}/{res['n']} success, "
                   f"stages {res['stage_rates']}")  # fmt: skip
         results[cond.label] = res
-    _grid_report(results, run_cfg, base / "grid", protocol.n_trials)
     return results
 
 
@@ -127,18 +229,13 @@ def _tag(cfg: DictConfig) -> str | None:
     return None if tag is None else str(tag)
 
 
-def _evaluate_condition(cfg, policy, norm, run_cfg, cond, path, protocol, video_dir) -> dict[str, Any]:
-    """One condition's rollouts; a grid point from which the scene cannot be seen is recorded as
-    refused, not evaluated (any other condition's refusal is an error)."""
-    from vil.evaluate.rollout import evaluate_policy
+def _evaluate_condition(cond, evaluate) -> dict[str, Any]:
+    """One condition's rollouts (`evaluate()`); a grid point from which the scene cannot be seen is
+    recorded as refused, not evaluated (any other condition's refusal is an error)."""
     from vil.sim.env import ViewpointError
 
     try:
-        return evaluate_policy(
-            policy, norm, run_cfg, cond.viewpoint["name"], path, protocol, video_dir=video_dir,
-            progress=bool(cfg.progress), workers=int(cfg.get("workers", 0)), device=cfg.get("device"),
-            exact=bool(cfg.get("exact", False)),
-        )  # fmt: skip
+        return evaluate()
     except ViewpointError as e:
         if cond.group != "grid":
             raise

@@ -24,11 +24,11 @@ import torch
 
 from vil.evaluate.episode import GripperFilter, run_episode
 from vil.evaluate.metrics import aggregate
-from vil.evaluate.protocol import NOISE, EvalProtocol
+from vil.evaluate.protocol import NOISE, EvalProtocol, ResolvedProtocol
 from vil.runtime import default_device, module_device
 from vil.sim import AlohaEnv, CameraPath
 
-__all__ = ["GripperFilter", "NOISE", "PolicyRunner", "run_episode", "evaluate_policy"]
+__all__ = ["GripperFilter", "NOISE", "PolicyRunner", "run_episode", "evaluate_policy", "evaluate_runner"]
 
 
 class PolicyRunner:
@@ -41,6 +41,7 @@ class PolicyRunner:
 
     def __init__(self, policy, normalizer, slots: list[str], seed: int = 0, device=None):
         self.policy, self.norm, self.slots = policy, normalizer, slots
+        self.exocentric = policy.encoder.exocentric  # the slot fed the evaluated view (None: ego only)
         self.device = torch.device(device) if device is not None else module_device(policy)
         self.norm_device = module_device(normalizer)
         self.reset(seed)
@@ -133,53 +134,85 @@ def evaluate_policy(
     to `workers=0`'s (`episodes[i]["action_digest"]`). `on_frame(i, t, frames)` is then called in this
     process, interleaved across episodes. `device`: where the policy is queried (default: cuda when
     available); rendering stays in the simulator's processes. `record_actions`: each episode record
-    also keeps its executed actions (`actions`, (steps, A) numpy), for comparisons."""
+    also keeps its executed actions (`actions`, (steps, A) numpy), for comparisons.
+
+    The rollouts themselves are `evaluate_runner`'s, which any runner (a served policy's too) goes through."""
     protocol = protocol or EvalProtocol()
+    dev = torch.device(device if device is not None else default_device())
+    home, before = module_device(policy), sorted(policy.encoder.ablated)
+    try:
+        policy.to(dev)
+        ablate = policy.encoder.set_ablation(list(protocol.ablate) if protocol.ablate else before)
+        runner = PolicyRunner(policy, normalizer, list(policy.encoder.cameras), protocol.seed, device=dev)
+        res = evaluate_runner(
+            runner, run_cfg, viewpoint_name, viewpoint, protocol.resolve(run_cfg, ablate), video_dir=video_dir,
+            on_frame=on_frame, record_every=record_every, preprocess=preprocess, workers=workers, exact=exact,
+            record_actions=record_actions, progress=progress,
+        )  # fmt: skip
+    finally:
+        policy.encoder.set_ablation(before)
+        policy.to(home)
+    return {**res, "device": str(dev), **({"exact": True} if exact and workers else {})}
+
+
+def evaluate_runner(
+    runner,
+    run_cfg: Mapping[str, Any],
+    viewpoint_name: str,
+    viewpoint: CameraPath,
+    resolved: ResolvedProtocol,
+    *,
+    video_dir: Path | None = None,
+    on_frame: Callable[[int, int, dict[str, np.ndarray]], None] | None = None,
+    record_every: int | None = None,
+    preprocess: Mapping[str, Any] | None = None,
+    workers: int = 0,
+    exact: bool = False,
+    record_actions: bool = False,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """`evaluate_policy`'s rollouts for any runner: `runner.slots` (camera slots), `.exocentric` (the
+    slot fed the evaluated viewpoint, or None), `.pose_slots`, `reset(seed)`, `chunk(qpos, frames,
+    poses)` and, with workers > 0, `chunk_batch` (`PolicyRunner`, `vil.evaluate.served.ServedRunner`).
+    `run_cfg`: the run's config, or what of one the evaluator reads (task, data's image size and
+    rendering, preprocess, policy's gripper filter); `resolved`: the protocol made concrete for it."""
     workers = int(workers)
     if workers < 0:
         raise ValueError(f"workers={workers}: 0 (serial, in this process) or the number of env processes")
-    slots, exo = list(policy.encoder.cameras), policy.encoder.exocentric
+    slots, exo = list(runner.slots), runner.exocentric
     slot_to_camera = {s: (viewpoint_name if s == exo else s) for s in slots}
-    env_kwargs = _env_kwargs(run_cfg, viewpoint_name, viewpoint, protocol.appearance)
+    env_kwargs = _env_kwargs(run_cfg, viewpoint_name, viewpoint, resolved.appearance)
     pre = dict(preprocess if preprocess is not None else (run_cfg.get("preprocess") or {}))
     aligners = _aligners(pre, slots, exo)
-    videos = _Videos(protocol, video_dir, [exo] if exo else [], slots, on_frame, record_every)
-    dev = torch.device(device if device is not None else default_device())
-    home, before = module_device(policy), sorted(policy.encoder.ablated)
+    videos = _Videos(resolved.base, video_dir, [exo] if exo else [], slots, on_frame, record_every)
+    if preprocess is not None:  # an alignment other than the run's own: named in the record
+        resolved = replace(resolved, preprocess=str(pre.get("name", "none")) if aligners else "none")
     batch_info: dict[str, Any] = {}
     t0 = time.perf_counter()
     from tqdm import tqdm
 
-    bar = tqdm(total=protocol.n_trials, desc=f"eval {viewpoint_name}", disable=not progress, leave=False)
+    bar = tqdm(total=resolved.n_trials, desc=f"eval {viewpoint_name}", disable=not progress, leave=False)
     try:
-        policy.to(dev)
-        ablate = policy.encoder.set_ablation(list(protocol.ablate) if protocol.ablate else before)
-        resolved = protocol.resolve(run_cfg, ablate)
-        if preprocess is not None:  # an alignment other than the run's own: named in the record
-            resolved = replace(resolved, preprocess=str(pre.get("name", "none")) if aligners else "none")
         episode_kwargs = dict(
             slot_to_camera=slot_to_camera,
             max_steps=resolved.max_steps,
             query_every=resolved.query_every,
-            temporal_ensemble=protocol.temporal_ensemble,
+            temporal_ensemble=resolved.temporal_ensemble,
             gripper_filter=_gripper_filter(run_cfg),
             record_actions=record_actions,
         )
-        runner = PolicyRunner(policy, normalizer, slots, protocol.seed, device=dev)
         done = lambda i: (videos.finished(i), bar.update())  # noqa: E731
         if workers == 0:
-            episodes = _run_serial(runner, protocol.seeds, env_kwargs, episode_kwargs, aligners, videos, done)
+            episodes = _run_serial(runner, resolved.seeds, env_kwargs, episode_kwargs, aligners, videos, done)
         else:
             from vil.evaluate.batched import run_batched
 
             setup = {"preprocess": pre, "aligned_slots": list(aligners), "pose_slots": runner.pose_slots}
-            episodes = run_batched(runner, min(workers, protocol.n_trials), protocol.seeds, env_kwargs,
+            episodes = run_batched(runner, min(workers, resolved.n_trials), resolved.seeds, env_kwargs,
                                    episode_kwargs, setup=setup, frame_cb=videos.frame_cb, finished=done,
                                    aligners=aligners, rowwise=exact, info=batch_info)  # fmt: skip
     finally:
         bar.close()
-        policy.encoder.set_ablation(before)
-        policy.to(home)
     return {
         "viewpoint": viewpoint_name,
         "viewpoint_path": viewpoint.describe(),
@@ -192,8 +225,6 @@ def evaluate_policy(
         "videos": videos.files,
         "workers": workers,
         **batch_info,
-        "device": str(dev),
-        **({"exact": True} if exact and workers else {}),
     }
 
 
