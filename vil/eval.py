@@ -147,7 +147,8 @@ def _run_served(cfg: DictConfig) -> dict[str, Any]:
             return resolved.same_trials(old, step, path.describe()) and _same_policy(old.get("served"), who)
 
         record = lambda cond: {  # noqa: E731
-            **_condition_record(cond, str(ps.checkpoint), folder, world, step), "served": who,
+            **_condition_record(cond, str(ps.checkpoint), folder, world, step),
+            "served": who,
         }
         results = _run_conditions(cfg, conditions, base, evaluate, record, done_before)
     _grid_report(results, world, base / "grid", protocol.n_trials)
@@ -159,11 +160,20 @@ def _check_served(cfg: DictConfig) -> None:
     bad = {
         "ablate": (list(cfg.get("ablate") or []), "the feature ablation needs vil's image encoder"),
         "workers": (int(cfg.get("workers", 0)), "it serves one episode at a time (workers=0)"),
-        "query_every": (cfg.get("query_every"), "it chunks its own actions and is asked every step (null or 1)"),
+        "query_every": (
+            cfg.get("query_every"),
+            "it chunks its own actions and is asked every step (null or 1)",
+        ),
         "temporal_ensemble": (bool(cfg.get("temporal_ensemble")), "its own config ensembles, if at all"),
         "checkpoint": (cfg.checkpoint, "a served checkpoint is policy_server.checkpoint (final)"),
     }
-    ok = {"ablate": [], "workers": 0, "query_every": (None, 1), "temporal_ensemble": False, "checkpoint": "final"}
+    ok = {
+        "ablate": [],
+        "workers": 0,
+        "query_every": (None, 1),
+        "temporal_ensemble": False,
+        "checkpoint": "final",
+    }
     for key, (value, why) in bad.items():
         if value != ok[key] and not (isinstance(ok[key], tuple) and value in ok[key]):
             raise ValueError(f"{key}={value} with a served policy (policy_server.*): {why}")

@@ -86,7 +86,10 @@ def _ps(export: Path, **kw):
 
 # ----------------------------------------------------------------------------------------- protocol
 def test_messages_round_trip_exactly_and_only_plain_dtypes_cross():
-    arrays = {"observation.state": np.linspace(0, 1, 14), "observation.images.left": np.arange(24, dtype=np.uint8).reshape(2, 4, 3)}
+    arrays = {
+        "observation.state": np.linspace(0, 1, 14),
+        "observation.images.left": np.arange(24, dtype=np.uint8).reshape(2, 4, 3),
+    }
     blob = wire.encode({"op": "act", "task": "cube"}, arrays)
     pos = 0
 
@@ -126,7 +129,11 @@ def test_a_replayed_policy_runs_every_condition_and_writes_vils_metrics(tmp_path
         # asked every step, and every executed action is the served one to the last bit
         assert all(e["queries"] == STEPS and e["action_digest"] == want for e in m["episodes"])
         ident = m["served"]["identity"]
-        assert ident["type"] == "replay" and len(ident["actions_digest"]) == 16 and m["checkpoint"] == str(actions)
+        assert (
+            ident["type"] == "replay"
+            and len(ident["actions_digest"]) == 16
+            and m["checkpoint"] == str(actions)
+        )
     assert (folder / "policy_server.log").is_file()
     again = run_eval(cfg)  # the same policy and protocol: found done
     assert again["same"]["wall_seconds"] == res["same"]["wall_seconds"]
@@ -141,8 +148,13 @@ def test_the_served_world_comes_from_the_export(export):
     assert keys == {"wrist": "observation.images.wrist", "left": "observation.images.left"} and exo == "left"
     assert world["task"]["name"] == "transfer_cube" and world["viewpoint"]["name"] == "left"
     assert (world["data"]["height"], world["data"]["width"]) == HW and world["policy"]["query_every"] == 1
-    with pytest.raises(ValueError, match=r"no camera is mapped to 'observation.images.left'.*valid vil cameras: \['wrist', 'left'\]"):
-        served_world(info, inputs, {"left": "observation.images.top", "wrist": "observation.images.wrist"}, "z", {})
+    with pytest.raises(
+        ValueError,
+        match=r"no camera is mapped to 'observation.images.left'.*valid vil cameras: \['wrist', 'left'\]",
+    ):
+        served_world(
+            info, inputs, {"left": "observation.images.top", "wrist": "observation.images.wrist"}, "z", {}
+        )
     with pytest.raises(ValueError, match=r"names \['top'\], not cameras of the dataset"):
         served_world(info, inputs, {"top": "observation.images.left"}, "z", {})
     privileged = {**inputs, "state": {**inputs["state"], "observation.environment_state": [7]}}
@@ -173,7 +185,10 @@ def test_a_key_mismatch_fails_before_any_episode(tmp_path, export):
         (["policy_server.policy=zero", "query_every=35"], r"query_every=35 .*every step"),
         (["policy_server.policy=zero", "ablate=[exocentric]"], "vil's image encoder"),
         ([], r"needs policy_server.checkpoint=<a LeRobot pretrained_model folder>"),
-        (["policy_server.policy=bogus"], r"unknown policy_server.policy 'bogus'; valid: \['lerobot', 'zero', 'replay'\]"),
+        (
+            ["policy_server.policy=bogus"],
+            r"unknown policy_server.policy 'bogus'; valid: \['lerobot', 'zero', 'replay'\]",
+        ),
         (["policy_server.policy=zero", "policy_server.python=/no/such/python"], "no such interpreter"),
     ],
 )
@@ -196,24 +211,41 @@ def test_a_server_that_dies_stalls_or_fails_raises_a_clear_error(tmp_path, expor
         server = served.runner.server
         pid = server.proc.pid
         os.kill(pid, signal.SIGSTOP)
-        with pytest.raises(ServerError, match=rf"\(pid {pid}\) did not answer within 1 s while choosing an action \(policy_server.step_timeout\)"):
+        with pytest.raises(
+            ServerError,
+            match=rf"\(pid {pid}\) did not answer within 1 s while choosing an action \(policy_server.step_timeout\)",
+        ):
             served.runner.chunk(np.zeros(14), {s: np.zeros((*HW, 3), np.uint8) for s in served.runner.slots})
         assert server.proc is None  # stopped, not left behind
-    with serve_policy(_ps(export), name="zero", threads=1, log_path=log) as served:  # a bad request: an error, then on
-        with pytest.raises(ServerError, match=r"failed while choosing an action: KeyError: .*observation keys"):
-            served.runner.server.request({"op": "act"}, {"observation.state": np.zeros(14)}, what="choosing an action")
-        assert served.runner.chunk(np.zeros(14), {s: np.zeros((*HW, 3), np.uint8) for s in served.runner.slots}).shape == (1, 14)
+    with serve_policy(
+        _ps(export), name="zero", threads=1, log_path=log
+    ) as served:  # a bad request: an error, then on
+        with pytest.raises(
+            ServerError, match=r"failed while choosing an action: KeyError: .*observation keys"
+        ):
+            served.runner.server.request(
+                {"op": "act"}, {"observation.state": np.zeros(14)}, what="choosing an action"
+            )
+        assert served.runner.chunk(
+            np.zeros(14), {s: np.zeros((*HW, 3), np.uint8) for s in served.runner.slots}
+        ).shape == (1, 14)
     bad = tmp_path / "bad.npy"
     np.save(bad, np.zeros((3, 5)))
-    with pytest.raises(ServerError, match=r"failed while loading the policy: ValueError: .*shape \(3, 5\); want \(T, 14\)"):
-        with serve_policy(_ps(export, policy="replay", checkpoint=str(bad)), name="r", threads=1, log_path=log):
+    with pytest.raises(
+        ServerError, match=r"failed while loading the policy: ValueError: .*shape \(3, 5\); want \(T, 14\)"
+    ):
+        with serve_policy(
+            _ps(export, policy="replay", checkpoint=str(bad)), name="r", threads=1, log_path=log
+        ):
             pass
     assert "--policy replay" in log.read_text()  # every start is logged with its command
 
 
 def test_the_server_file_imports_nothing_of_vil():
     code = "import runpy, sys; runpy.run_path(sys.argv[1], run_name='probe'); print(sorted(m for m in sys.modules if m.startswith('vil')))"
-    out = subprocess.run([sys.executable, "-c", code, str(Path(wire.__file__))], capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(Path(wire.__file__))], capture_output=True, text=True, check=True
+    )
     assert out.stdout.strip() == "[]"
 
 

@@ -33,5 +33,7 @@ def test_a_target_that_is_another_policy_is_refused():
 
 
 def test_an_unknown_policy_names_the_valid_ones():
-    with pytest.raises(ValueError, match=r"unknown policy 'bc'; valid policy options: \['act', 'diffusion'\]"):
+    with pytest.raises(
+        ValueError, match=r"unknown policy 'bc'; valid policy options: \['act', 'diffusion'\]"
+    ):
         policy_class({"name": "bc"})

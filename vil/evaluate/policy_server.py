@@ -137,8 +137,11 @@ def dataset_features(root: Path) -> dict[str, Any]:
     if not info_path.is_file():
         raise FileNotFoundError(f"{info_path}: not a LeRobotDataset folder (no meta/info.json)")
     feats = json.loads(info_path.read_text())["features"]
-    images = {k: [f["shape"][2], f["shape"][0], f["shape"][1]] for k, f in feats.items()
-              if f["dtype"] in ("video", "image")}  # fmt: skip  (H, W, C) in info.json -> (C, H, W)
+    images = {
+        k: [f["shape"][2], f["shape"][0], f["shape"][1]]
+        for k, f in feats.items()
+        if f["dtype"] in ("video", "image")
+    }  # fmt: skip  (H, W, C) in info.json -> (C, H, W)
     return {"state": {STATE: list(feats[STATE]["shape"])}, "images": images,
             "action": list(feats[ACTION]["shape"])}  # fmt: skip
 
@@ -165,7 +168,9 @@ class ReplayPolicy(ZeroPolicy):
         super().__init__(dataset)
         self.actions = np.load(actions, allow_pickle=False)
         if self.actions.ndim != 2 or self.actions.shape[1] != self.dim:
-            raise ValueError(f"{actions}: shape {self.actions.shape}; want (T, {self.dim}) (the dataset's action)")
+            raise ValueError(
+                f"{actions}: shape {self.actions.shape}; want (T, {self.dim}) (the dataset's action)"
+            )
         self.identity = {"type": "replay", "dataset": str(dataset), "actions": str(actions),
                          "actions_digest": _digest(Path(actions))}  # fmt: skip
         self.t = 0
@@ -202,7 +207,10 @@ class LeRobotPolicy:
         self.policy = get_policy_class(cfg.type).from_pretrained(checkpoint, config=cfg)
         self.policy.to(device)
         self.policy.eval()
-        overrides = {"device_processor": {"device": device}, "rename_observations_processor": {"rename_map": {}}}
+        overrides = {
+            "device_processor": {"device": device},
+            "rename_observations_processor": {"rename_map": {}},
+        }
         self.pre, self.post = make_pre_post_processors(
             cfg, pretrained_path=str(checkpoint), preprocessor_overrides=overrides
         )
@@ -238,7 +246,10 @@ class LeRobotPolicy:
 def _checkpoint_identity(checkpoint: Path) -> dict[str, Any]:
     """Where a checkpoint is, what it is (its config's and weights' digests), its training step and
     the dataset its train_config.json names."""
-    out: dict[str, Any] = {"checkpoint": str(checkpoint), "config_digest": _digest(checkpoint / "config.json")}
+    out: dict[str, Any] = {
+        "checkpoint": str(checkpoint),
+        "config_digest": _digest(checkpoint / "config.json"),
+    }
     weights = checkpoint / "model.safetensors"
     out["weights_digest"] = _digest(weights) if weights.is_file() else None
     step = checkpoint.resolve().parent.name  # checkpoints/last is a link to checkpoints/<step>
@@ -306,7 +317,9 @@ def serve(policy, inp: BinaryIO, out: BinaryIO) -> None:
             else:
                 raise ValueError(f"unknown request {op!r}; valid: ['reset', 'act', 'close']")
         except Exception as e:  # noqa: BLE001 - the client raises it, naming the request
-            write_message(out, {"op": "error", "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()})
+            write_message(
+                out, {"op": "error", "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()}
+            )
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -315,7 +328,9 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--policy", choices=["lerobot", "zero", "replay"], default="lerobot")
     ap.add_argument("--checkpoint", default=None, help="lerobot: the pretrained_model folder")
-    ap.add_argument("--dataset", default=None, help="zero / replay: the LeRobotDataset whose features they take")
+    ap.add_argument(
+        "--dataset", default=None, help="zero / replay: the LeRobotDataset whose features they take"
+    )
     ap.add_argument("--actions", default=None, help="replay: a (T, A) .npy file")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
@@ -331,7 +346,9 @@ def main(argv: list[str] | None = None) -> None:
             torch.set_num_threads(args.threads)
         policy = build_policy(args)
     except Exception as e:  # noqa: BLE001 - reported as the first message, then the server exits
-        write_message(out, {"op": "error", "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()})
+        write_message(
+            out, {"op": "error", "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()}
+        )
         raise SystemExit(1) from None
     serve(policy, inp, out)
 

@@ -144,10 +144,14 @@ class PolicyServer:
             header, arrays = wire.decode(read)
         except wire.ProtocolError as e:
             self.kill()
-            raise ServerError(f"the policy server sent a malformed message while {what}: {e}{self._tail()}") from None
+            raise ServerError(
+                f"the policy server sent a malformed message while {what}: {e}{self._tail()}"
+            ) from None
         if header.get("op") == "error":
             tb = str(header.get("traceback") or "").rstrip().splitlines()[-6:]
-            raise ServerError(f"the policy server failed while {what}: {header.get('error')}\n" + "\n".join(tb))
+            raise ServerError(
+                f"the policy server failed while {what}: {header.get('error')}\n" + "\n".join(tb)
+            )
         return header, arrays
 
     def _died(self, what: str):
@@ -171,7 +175,11 @@ class PolicyServer:
             text = self.log_path.read_text(errors="replace").rstrip().splitlines()[-lines:]
         except OSError:
             return ""
-        return f"; its log {self.log_path} ends:\n" + "\n".join(text) if text else f" (log {self.log_path} empty)"
+        return (
+            f"; its log {self.log_path} ends:\n" + "\n".join(text)
+            if text
+            else f" (log {self.log_path} empty)"
+        )
 
 
 class ServedRunner:
@@ -233,13 +241,17 @@ def server_command(cfg: Mapping[str, Any], threads: int) -> list[str]:
         cmd += ["--checkpoint", str(ckpt), "--device", str(cfg.get("device") or "cpu")]
     else:
         if not ds:
-            raise ValueError(f"policy_server.policy={policy} needs policy_server.dataset=<LeRobotDataset root>")
+            raise ValueError(
+                f"policy_server.policy={policy} needs policy_server.dataset=<LeRobotDataset root>"
+            )
         cmd += ["--dataset", str(ds)] + (["--actions", str(ckpt)] if policy == "replay" else [])
     return cmd
 
 
 @contextlib.contextmanager
-def serve_policy(cfg: Mapping[str, Any], *, name: str, threads: int, log_path: Path) -> Iterator[ServedPolicy]:
+def serve_policy(
+    cfg: Mapping[str, Any], *, name: str, threads: int, log_path: Path
+) -> Iterator[ServedPolicy]:
     """Start the server of `cfg` (the eval config's `policy_server`), check its inputs against the world
     of its training dataset, yield the `ServedPolicy`; the server is closed on the way out."""
     server = PolicyServer(server_command(cfg, threads), log_path, cfg["start_timeout"], cfg["step_timeout"])
@@ -254,7 +266,9 @@ def serve_policy(cfg: Mapping[str, Any], *, name: str, threads: int, log_path: P
         from vil.data.lerobot import LeRobotFolder
 
         folder = LeRobotFolder.open(root)
-        world, keys, exo = served_world(folder.info, ready["inputs"], cfg.get("cameras"), name, ready["identity"])
+        world, keys, exo = served_world(
+            folder.info, ready["inputs"], cfg.get("cameras"), name, ready["identity"]
+        )
         task_text = folder.tasks[0] if folder.tasks else world["task"]["name"]
         yield ServedPolicy(ServedRunner(server, keys, exo, task_text), world, ready["identity"],
                            ready.get("versions") or {}, str(root))  # fmt: skip
@@ -282,7 +296,9 @@ def served_world(
     ident, cams = vil["dataset"], vil["cameras"]
     mapping = {str(c): str(k) for c, k in (cameras or {c: v["key"] for c, v in cams.items()}).items()}
     if unknown := sorted(set(mapping) - set(cams)):
-        raise ValueError(f"policy_server.cameras names {unknown}, not cameras of the dataset; valid: {list(cams)}")
+        raise ValueError(
+            f"policy_server.cameras names {unknown}, not cameras of the dataset; valid: {list(cams)}"
+        )
     extra = sorted(set(inputs["state"]) - {wire.STATE})
     if extra:
         raise ValueError(
@@ -292,7 +308,9 @@ def served_world(
         )
     state = (info["features"].get(wire.STATE) or {}).get("shape")
     if wire.STATE in inputs["state"] and list(inputs["state"][wire.STATE]) != list(state or []):
-        raise ValueError(f"the policy's {wire.STATE} has shape {inputs['state'][wire.STATE]}; the dataset's {state}")
+        raise ValueError(
+            f"the policy's {wire.STATE} has shape {inputs['state'][wire.STATE]}; the dataset's {state}"
+        )
     keys: dict[str, str] = {}
     for key, shape in inputs["images"].items():
         slot = [c for c, k in mapping.items() if k == key]
@@ -303,7 +321,9 @@ def served_world(
             )
         want = [3, int(ident["height"]), int(ident["width"])]
         if list(shape) != want:
-            raise ValueError(f"the policy's {key} is {list(shape)}; the dataset's camera {slot[0]} renders {want}")
+            raise ValueError(
+                f"the policy's {key} is {list(shape)}; the dataset's camera {slot[0]} renders {want}"
+            )
         keys[slot[0]] = key
     exo = [c for c in keys if cams[c].get("role") == "exocentric"]
     if len(exo) > 1:
@@ -311,7 +331,9 @@ def served_world(
     views = ident.get("viewpoints") or {}
     train_view = views.get(exo[0]) if exo else next(iter(views.values()), None)
     if train_view is None:
-        raise ValueError(f"the dataset records no viewpoint for its exocentric camera (vil.dataset.viewpoints: {views})")
+        raise ValueError(
+            f"the dataset records no viewpoint for its exocentric camera (vil.dataset.viewpoints: {views})"
+        )
     world = {
         "task": {"name": ident["task"]},
         "viewpoint": dict(train_view),
