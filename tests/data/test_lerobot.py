@@ -451,7 +451,7 @@ def test_data_lerobot_is_where_the_import_writes_and_training_reads(tmp_path):
 def test_make_lerobot_check(tmp_path):
     """`make lerobot-check`: lerobot 0.4.4 reads an export frame by frame, writes a dataset that vil
     imports and trains on (minutes; needs .venv-lerobot, which `make lerobot-check` builds)."""
-    if not (ROOT / ".venv-lerobot" / "bin" / "python").exists():
+    if not (ROOT / ".venv-lerobot" / ".installed").exists():
         pytest.skip(
             "no .venv-lerobot: run `make lerobot-check` once to build it (pip install lerobot==0.4.4)"
         )

@@ -251,7 +251,10 @@ def test_the_server_file_imports_nothing_of_vil():
 
 # ------------------------------------------------------------------------------------- LeRobot itself
 @pytest.mark.slow
-@pytest.mark.skipif(not LEROBOT_PY.exists(), reason="no .venv-lerobot (lerobot 0.4.4: make lerobot-venv)")
+@pytest.mark.skipif(
+    not (LEROBOT_PY.parents[1] / ".installed").exists(),
+    reason="no .venv-lerobot (lerobot 0.4.4: make lerobot-venv)",
+)
 def test_a_lerobot_act_is_evaluated_through_vil(tmp_path, export):
     """lerobot-train trains an ACT for 2 steps on the export (state + both cameras, no pretrained
     backbone), and vil's evaluator runs it from .venv-lerobot: LeRobot's processors, its action queue."""
