@@ -102,6 +102,20 @@ def test_robustness_layout_merges_folders_and_keeps_mechanisms_apart(tmp_path):
     assert {m for m, _ in rows2} == {m for m, _ in rows} and rows2[("act", "symmetric")]["successes"] == 9
 
 
+def test_pretrained_layout_keeps_every_effnet_experiment_and_only_the_baselines(tmp_path):
+    """The study's overlays are rows whatever their name's prefix (`all_effnet_imagenet` was once dropped
+    by a `vil_effnet` prefix rule, and with it its record from the study's archive)."""
+    for e in ("vil_effnet_imagenet", "vil_effnet_random", "all_effnet_imagenet", "act", "dp", "act_all_swin"):
+        _cell(tmp_path, e, "transfer_cube", 0, [1.0, 0.0, 0.0])
+    _cell(tmp_path, "vil_effnet_imagenet", "transfer_cube", 0, [1.0, 0.1, 0.0], mechanism="plucker")
+    t = build_table(tmp_path, tmp_path / "out", layout="pretrained")
+    methods = {r["method"] for r in t["rows"] if r["status"] == "ok"}
+    assert methods == {"vil_effnet_imagenet", "vil_effnet_random", "all_effnet_imagenet",
+                       "vil_effnet_imagenet+plucker", "act"}  # fmt: skip
+    assert {c["experiment"] for c in json.loads((tmp_path / "out" / "pretrained.json").read_text())["cells"]} == {
+        "vil_effnet_imagenet", "vil_effnet_random", "all_effnet_imagenet", "act"}  # fmt: skip
+
+
 def test_a_table_json_is_an_archive_that_merges_with_new_cells(tmp_path):
     old, new = tmp_path / "old", tmp_path / "new"
     _cell(old, "act", "transfer_cube", 0, [1.0, 0.5, 0.0])

@@ -645,8 +645,9 @@ def build_table(
         cells = [
             c for c in cells if method_of(c) in lay["methods"] or (c.get("mechanism") or "none") != "none"
         ]
-    if layout == "pretrained":  # merged with Table I's folders: the study's rows and the two baselines
-        cells = [c for c in cells if method_of(c) in lay["methods"] or method_of(c).startswith("vil_effnet")]
+    if layout == "pretrained":  # merged with Table I's folders: the study's rows (every EfficientNet
+        # experiment and its overlays, `all_effnet_imagenet` too) and the two baselines
+        cells = [c for c in cells if method_of(c) in lay["methods"] or "effnet" in method_of(c)]
     tasks = lay["tasks"] or [t for t in TASKS if any(c["task"] == t for c in cells)] or list(TASKS[:1])
     rows = reduce(cells, methods=list(lay["methods"]), tasks=tasks)
     cap = caption(cells, rows)
