@@ -108,6 +108,23 @@ def test_failed_cell_keeps_the_sweep_going_and_a_rerun_completes_only_it(sweep_r
     assert cube.read_text() == cube_before  # the finished cell was not redone
     again = json.loads(ins.read_text())
     assert again["status"] == "done" and again["attempts"] == 2
+    # insertion is also evaluated for the authors' 700 steps (sweep.horizons), beside the table's figure
+    long = json.loads((ins.parent / "eval" / "steps700" / "same" / "metrics.json").read_text())
+    assert long["protocol"]["max_steps"] == 700 and again["eval_at"]["700"]["same"]["n"] == long["n"] == 2
+    assert (
+        json.loads((ins.parent / "eval" / "same" / "metrics.json").read_text())["protocol"]["max_steps"]
+        != 700
+    )
+    assert "eval_at" not in json.loads(cube.read_text())  # the cube has no extra horizon
+    # a done cell that lacks a horizon gets it without training again
+    weights = (ins.parent / "policy.pt").stat().st_mtime_ns
+    shutil.rmtree(ins.parent / "eval" / "steps700")
+    ins.write_text(json.dumps({k: v for k, v in again.items() if k != "eval_at"}))
+    p = _cli("experiment=act_ego_only", "task=insertion", root=root)
+    assert "done before, skipped" in p.stdout + p.stderr
+    third = json.loads(ins.read_text())
+    assert third["eval_at"]["700"]["same"]["outcomes"] == again["eval_at"]["700"]["same"]["outcomes"]
+    assert (ins.parent / "policy.pt").stat().st_mtime_ns == weights and third["attempts"] == 2
     table = build_table(sweep)  # the table is a pure function of the folder
     assert {r["status"] for r in table["rows"] if r["method"] == "act_ego_only" and r["view"] == "same"} == {
         "ok"

@@ -116,6 +116,34 @@ def test_pretrained_layout_keeps_every_effnet_experiment_and_only_the_baselines(
         "vil_effnet_imagenet", "vil_effnet_random", "all_effnet_imagenet", "act"}  # fmt: skip
 
 
+def test_extra_horizons_are_their_own_section_and_survive_the_archive(tmp_path):
+    """Cells also evaluated for 700 steps (result.json `eval_at`, sweep.horizons) get a section of
+    their own; the 400-step rows are untouched, and a table JSON keeps the records that rebuild it."""
+    for seed, rates, long in ((0, [0.5, 0.1, 0.0], [0.7, 0.2, 0.05]), (1, [0.4, 0.0, 0.0], [0.6, 0.1, 0.0])):
+        _cell(tmp_path, "act", "insertion", seed, rates)
+        f = tmp_path / f"experiment=act,seed={seed},task=insertion" / "result.json"
+        r = json.loads(f.read_text())
+        r["eval_at"] = {"700": {v: {**r["eval"][v], "successes": round(20 * x), "success_rate": round(20 * x) / 20}
+                                for v, x in zip(("same", "symmetric", "novel"), long, strict=True)}}  # fmt: skip
+        f.write_text(json.dumps(r))
+    _cell(tmp_path, "act", "transfer_cube", 0, [1.0, 0.5, 0.0])
+    t = build_table(tmp_path, tmp_path / "out")
+    rows = {(r["task"], r["method"], r["view"]): r for r in t["rows"]}
+    assert rows[("insertion", "act", "same")]["successes"] == 18  # 10 + 8 of 40 at 400 steps
+    md = (tmp_path / "out" / "table1.md").read_text()
+    assert "## insertion evaluated for 700 steps" in md and "## transfer_cube evaluated for" not in md
+    at = json.loads((tmp_path / "out" / "table1.json").read_text())["rows_at"]["700"]
+    same = next(r for r in at if r["view"] == "same")
+    assert {r["task"] for r in at} == {"insertion"} and same["successes"] == 26 and same["seeds"] == [0, 1]
+    build_table(tmp_path / "out" / "table1.json", tmp_path / "again")  # from the archive alone
+
+    def section(text: str) -> str:
+        return text.split("## insertion evaluated for 700 steps")[1].split("\n\n")[1]
+
+    assert section((tmp_path / "again" / "table1.md").read_text()) == section(md)
+    assert "| ACT (`act`) | 65.0 ± 7.1 [" in section(md)
+
+
 def test_a_table_json_is_an_archive_that_merges_with_new_cells(tmp_path):
     old, new = tmp_path / "old", tmp_path / "new"
     _cell(old, "act", "transfer_cube", 0, [1.0, 0.5, 0.0])

@@ -8,7 +8,9 @@ Rerunning the same sweep command skips cells whose result says done with the sam
 and the same training configuration (`config_fingerprint`: a changed budget or learning rate is a new
 cell: the old one moves to `<sweep>/_superseded/` and the cell is retrained), resumes interrupted
 training from its last checkpoint, and retries failed cells. A failing
-cell writes its error and returns normally, so the launcher goes on with the rest.
+cell writes its error and returns normally, so the launcher goes on with the rest. A task listed in
+`sweep.horizons` is also evaluated at those episode lengths (`<cell>/eval/steps<N>/`, `eval_at`), a
+done cell that lacks one from its final policy.
 """
 
 from __future__ import annotations
@@ -131,12 +133,12 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
     if old.get("status") == "done" and old.get("protocol") == protocol:
         if fingerprint is not None and trained_as == fingerprint:
             print(f"{job_progress()}cell {cell.name}: done before, skipped")
-            return old
+            return _add_horizons(cfg, cell, eval_protocol, old)
         if fingerprint is None:
             print(
                 f"{job_progress()}cell {cell.name}: done before, skipped (training config not checked: {unknown})"
             )
-            return old
+            return _add_horizons(cfg, cell, eval_protocol, old)
     if fingerprint is not None and trained_as not in (None, fingerprint):
         # another training config (a changed budget, lr, ...): retrained, the old cell kept aside
         supersede(cell, fingerprint)
@@ -159,7 +161,11 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
         ecfg = _eval_config(cfg, cell, eval_protocol)
         with _captured(log_file, quiet):
             evals = run_eval(ecfg)
+            at = {str(h): {k: _summary(v) for k, v in run_eval(_horizon(ecfg, h)).items()}
+                  for h in _horizons(cfg)}  # fmt: skip
         result.update(_done_record(cell, train_metrics, evals, fingerprint, recipe))
+        if at:
+            result["eval_at"] = at
     except Exception as e:  # the cell fails, the sweep goes on
         result.update(status="failed", error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc())
         print(f"{job_progress()}cell {cell.name} FAILED: {result['error']} (log: {log_file})")
@@ -170,6 +176,39 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
         views = ", ".join(f"{k} {v.get('successes')}/{v.get('n')}" for k, v in result["eval"].items())
         print(f"{job_progress()}cell {cell.name}: done in {result['wall_seconds'] / 60:.1f} min: {views}")
     return result
+
+
+def _horizons(cfg: DictConfig) -> list[int]:
+    """The extra episode lengths this cell's task is also evaluated at (`sweep.horizons`, per task:
+    the authors evaluate insertion for 700 steps where the table's figure is at the task's eval_len)."""
+    per_task = to_dict(cfg.sweep.get("horizons") or {})
+    hs = per_task.get(str(cfg.task.name)) or []
+    bad = [h for h in hs if not (isinstance(h, int) and h > 0)]
+    if bad:
+        raise ValueError(f"sweep.horizons.{cfg.task.name}={hs}: episode lengths are positive integers")
+    return [int(h) for h in hs]
+
+
+def _horizon(ecfg: DictConfig, steps: int) -> DictConfig:
+    """The evaluation config at another episode length, its results under eval/steps<N>/."""
+    return OmegaConf.merge(ecfg, {"max_steps": int(steps), "tag": f"steps{int(steps)}"})
+
+
+def _add_horizons(cfg: DictConfig, cell: Path, p: EvalProtocol, done: dict[str, Any]) -> dict[str, Any]:
+    """A done cell evaluated at the horizons it lacks (no training: its final policy), recorded in its
+    result.json (`eval_at`); the cell as it was where it lacks none."""
+    from vil.eval import run_eval
+
+    have = done.get("eval_at") or {}
+    todo = [h for h in _horizons(cfg) if str(h) not in have]
+    if not todo:
+        return done
+    ecfg = _eval_config(cfg, cell, p)
+    with _captured(cell / "cell.log", not bool(cfg.get("verbose", False))):
+        at = {str(h): {k: _summary(v) for k, v in run_eval(_horizon(ecfg, h)).items()} for h in todo}
+    done = {**done, "eval_at": {**have, **at}}
+    atomic_write_json(cell / RESULT, done)
+    return done
 
 
 TRAIN_KEYS = (

@@ -29,7 +29,7 @@ import json
 import math
 import re
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -526,7 +526,39 @@ def _budget_text(done: Sequence[dict[str, Any]]) -> str:
     return f"{base} training steps" + (f" ({'; '.join(own)})" if own else "")
 
 
-def to_markdown(rows, cap: str, title: str = "Table I (reproduction)", comps=None) -> str:
+def horizon_rows(cells: Sequence[dict[str, Any]], methods: Sequence[str]) -> dict[str, list[dict[str, Any]]]:
+    """Rows of the cells' evaluations at extra episode lengths (result.json `eval_at`, from
+    `sweep.horizons`): {steps: rows of the tasks and methods measured at that length}."""
+    out: dict[str, list[dict[str, Any]]] = {}
+    for h in sorted({h for c in cells for h in (c.get("eval_at") or {})}, key=int):
+        at = [
+            {**c, "eval": c["eval_at"][h]}
+            for c in cells
+            if c["status"] == "done" and h in (c.get("eval_at") or {})
+        ]
+        tasks = [t for t in TASKS if any(c["task"] == t for c in at)]
+        found = [m for m in methods if any(method_of(c) == m for c in at)]
+        out[h] = [r for r in reduce(at, methods=found, tasks=tasks) if r["method"] in found]
+    return out
+
+
+def horizons_markdown(by_steps: Mapping[str, Sequence[dict[str, Any]]]) -> str:
+    out = io.StringIO()
+    for h, rows in by_steps.items():
+        for task in dict.fromkeys(r["task"] for r in rows):
+            out.write(f"## {task} evaluated for {h} steps (the same policies and evaluation seeds)\n\n")
+            out.write("| method | " + " | ".join(VIEWS) + " |\n|---|" + "---|" * len(VIEWS) + "\n")
+            for m in dict.fromkeys(r["method"] for r in rows if r["task"] == task):
+                rs = {r["view"]: r for r in rows if r["task"] == task and r["method"] == m}
+                label = next(iter(rs.values()))["label"]
+                out.write(
+                    f"| {label} (`{m}`) | " + " | ".join(_cell_text(rs[v]) for v in VIEWS if v in rs) + " |\n"
+                )
+            out.write("\n")
+    return out.getvalue()
+
+
+def to_markdown(rows, cap: str, title: str = "Table I (reproduction)", comps=None, horizons=None) -> str:
     out = io.StringIO()
     out.write(f"# {title}\n\n")
     if cap.startswith("SMOKE PRESET"):  # said before the numbers, not only in the caption below them
@@ -554,6 +586,7 @@ def to_markdown(rows, cap: str, title: str = "Table I (reproduction)", comps=Non
                 f"| {r['label']} | {r['view']} | " + " | ".join(f"{st[s]:.0f}" for s in sorted(st)) + " |\n"
             )
         out.write("\n")
+    out.write(horizons_markdown(horizons or {}))
     out.write(comparisons_markdown(comps or []))
     out.write(f"*{cap}*\n")
     return out.getvalue()
@@ -664,7 +697,8 @@ def build_table(
     out.mkdir(parents=True, exist_ok=True)
     stem = lay["stem"]
     comps = comparisons(cells) if layout == "table1" else []
-    atomic_write_text(out / f"{stem}.md", to_markdown(rows, cap, lay["title"], comps))
+    at = horizon_rows(cells, list(dict.fromkeys(r["method"] for r in rows)))
+    atomic_write_text(out / f"{stem}.md", to_markdown(rows, cap, lay["title"], comps, at))
     atomic_write_text(out / f"{stem}.csv", to_csv(rows))
     atomic_write_text(out / f"{stem}.tex", to_latex(rows, cap))
     records = [{k: v for k, v in c.items() if k != "traceback"} for c in cells]  # the archive (see above)
@@ -677,6 +711,7 @@ def build_table(
                 "caption": cap,
                 "rows": rows,
                 "comparisons": comps,
+                **({"rows_at": at} if at else {}),  # absent without extra horizons (archives unchanged)
                 "cells": records,
                 "other_recipe": other,
             },  # fmt: skip

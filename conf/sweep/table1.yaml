@@ -16,6 +16,8 @@ sweep:
   videos: ${oc.select:preset_eval.videos,1}           # mp4 of the first trial per condition
   grid: null            # null: vil.eval's default grid (used only when `grid` is a condition)
   eval_workers: 0       # vil.eval's `workers`: simulations stepped in parallel processes (outcomes unchanged)
+  horizons:             # also evaluated at these episode lengths, per task (<cell>/eval/steps<N>/, result.json
+    insertion: [700]    # `eval_at`): the authors evaluate insertion for 700 steps; the table's figure stays eval_len's
   # the table's columns: the experiments hydra.sweeper.params sweeps below, in its order (vil.table
   # reads them from this file's composition), labelled as the paper labels them; a swept experiment
   # without a label keeps its name
@@ -39,7 +41,7 @@ hydra:
       override_dirname:
         # what names a cell: its identity overrides; run-time knobs do not move it
         exclude_keys: [sweep, preset, threads, resume, paths.root_dir, paths.output_dir, trainer.progress,
-                       sweep.n_trials, sweep.videos, sweep.conditions, sweep.max_steps, sweep.eval_workers,
+                       sweep.n_trials, sweep.videos, sweep.conditions, sweep.max_steps, sweep.eval_workers, sweep.horizons,
                        hydra.launcher.n_jobs]
   sweeper:
     params:
