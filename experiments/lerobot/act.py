@@ -118,9 +118,10 @@ def _vil_act() -> dict[str, Any]:
     }
 
 
-def collect(name: str) -> dict[str, Any] | None:
-    """The served policy's measured conditions (live), else the last report's archived record."""
-    base = ROOT / "outputs" / "served" / name / "eval"
+def collect(name: str, root: Path = ROOT, out: Path = HERE / "results") -> dict[str, Any] | None:
+    """The served policy's measured conditions (live, under `root`), else the last report's archived
+    record (`out`/viewpoints.json)."""
+    base = root / "outputs" / "served" / name / "eval"
     live = {
         v: json.loads((base / v / "metrics.json").read_text())
         for v in VIEWS
@@ -138,18 +139,20 @@ def collect(name: str) -> dict[str, Any] | None:
             }  # fmt: skip
             for v, m in live.items()
         } | {"served": next(iter(live.values())).get("served")}
-    old = HERE / "results" / "viewpoints.json"
+    old = out / "viewpoints.json"
     return json.loads(old.read_text())["cells"].get(name) if old.is_file() else None
 
 
-def report(name: str, train_log: Path | None = None) -> None:
-    """results/viewpoints.{json,md,csv,png}: the LeRobot ACT per view with Wilson intervals, and vil's ACT."""
-    rec = collect(name)
+def report(
+    name: str, train_log: Path | None = None, root: Path = ROOT, out: Path = HERE / "results"
+) -> dict | None:
+    """`out`/viewpoints.{json,md,csv,png}: the LeRobot ACT per view with Wilson intervals, vil's ACT
+    beside it, and the README's L0/L1 read by their bounds; returns the JSON record."""
+    rec = collect(name, root, out)
     if rec is None:
         print(f"nothing measured for {name}")
-        return
-    out = HERE / "results"
-    out.mkdir(exist_ok=True)
+        return None
+    out.mkdir(parents=True, exist_ok=True)
     vil_act = _vil_act()
     same = rec.get("same")
     learned = same is not None and same["successes"] / same["n"] >= 0.5
@@ -181,11 +184,12 @@ def report(name: str, train_log: Path | None = None) -> None:
     if learned and len(shifted) == 2:
         k, n = sum(m["successes"] for m in shifted), sum(m["n"] for m in shifted)
         rate = k / n
-        verdict = {"shifted_successes": k, "shifted_trials": n, "shifted_rate": rate,
+        verdict = {"L0": "supported", "shifted_successes": k, "shifted_trials": n, "shifted_rate": rate,
                    "L1": "supported" if rate <= 0.30 else "refuted" if rate >= 0.50 else "undecided"}  # fmt: skip
         lines += ["", f"L0 supported ({same['successes']}/{same['n']} on the training view). L1 (shifted views pooled "
                   f"≤ 30 %, refuted at ≥ 50 %): {100 * rate:.0f} % ({k}/{n}): **{verdict['L1']}**."]  # fmt: skip
     elif same is not None and not learned:
+        verdict = {"L0": "not met", "L1": "not read"}
         lines += [
             "",
             f"L0 not met ({same['successes']}/{same['n']} on the training view): plumbing only; L1 not read.",
@@ -195,10 +199,12 @@ def report(name: str, train_log: Path | None = None) -> None:
               f"recipe: {json.dumps(RECIPE)}. Command: `python -m experiments.lerobot.act`."]  # fmt: skip
     atomic_write_text(out / "viewpoints.md", "\n".join(lines) + "\n")
     atomic_write_text(out / "viewpoints.csv", "\n".join(csv) + "\n")
-    atomic_write_json(out / "viewpoints.json", {"recipe": RECIPE, "verdict": verdict, "cells": {name: rec},
-                                                "train_log": str(train_log) if train_log else None})  # fmt: skip
+    record = {"recipe": RECIPE, "verdict": verdict, "cells": {name: rec},
+              "train_log": str(train_log.relative_to(root)) if train_log and train_log.is_relative_to(root) else None}  # fmt: skip
+    atomic_write_json(out / "viewpoints.json", record)
     _plot(rec, vil_act, out / "viewpoints.png")
     print("\n".join(lines))
+    return record
 
 
 def _plot(rec: dict[str, Any], vil_act: dict[str, Any], path: Path) -> None:
