@@ -14,6 +14,7 @@ sweep:
   name: dp_budget
   conditions: [same]
   eval_seed: 5000
+  horizons: null   # the rule reads the task's own episode length only: no 700-step insertion evaluation
 
 policy:
   optimizer:

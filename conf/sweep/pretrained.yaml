@@ -13,6 +13,7 @@ defaults:
 sweep:
   name: pretrained
   n_trials: ${oc.select:preset_eval.n_trials,50}   # the study: 50 trials per view (seeds 1000-1049)
+  horizons: null   # its protocol is the task's own episode length (Table I's 700-step insertion extra is not)
 
 hydra:
   sweeper:

@@ -19,6 +19,7 @@ defaults:
 
 sweep:
   name: robustness
+  horizons: null   # its protocol is the task's own episode length (Table I's 700-step insertion extra is not)
 
 hydra:
   sweeper:
