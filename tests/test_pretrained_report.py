@@ -234,3 +234,23 @@ def test_lost_outputs_fall_back_to_the_archive_and_live_data_wins(tmp_path):
     )
     assert (r["ablated_successes"], r["from_archive"]) == (9, [1, 2])
     assert r["p"] == mcnemar(N0 + N1, [1] * 8 + A1)["p"]
+
+
+def test_the_192x256_check_is_certain_without_its_control_only_when_the_bound_allows():
+    from experiments.pretrained.report import hires_check
+
+    none, few, lots = [0] * 50, [1] * 4 + [0] * 46, [1] * 30 + [0] * 20
+    # ImageNet at 0 % shifted: a - b <= 0 < 5 whatever the control does
+    v = hires_check([_cell("vil_effnet_imagenet", 0, none, none)])
+    assert v["status"] == "one-sided" and v["verdict"].startswith("refuted whatever the control does")
+    # 8 % shifted: above the refutation bound, below the support bound: "supported" is ruled out only
+    v = hires_check([_cell("vil_effnet_imagenet", 0, few, few)])
+    assert v["verdict"].startswith("not supported whatever the control does") and v["rate_a"] == 8.0
+    assert (
+        hires_check([_cell("vil_effnet_imagenet", 0, lots, lots)])["verdict"]
+        == "pending (vil_effnet_random not run)"
+    )
+    # with the control: P1's own paired rule
+    v = hires_check([_cell("vil_effnet_imagenet", 0, lots, lots), _cell("vil_effnet_random", 0, none, none)])
+    assert v["verdict"] == "supported" and v["n_pairs"] == 100
+    assert hires_check([])["verdict"] == "pending (missing)"

@@ -52,6 +52,11 @@ SOURCES = (
     "experiments/pretrained/results/ablation.json",
     "experiments/pretrained/results/grid.json",
 )
+# the 192x256 check of how a negative P1 is read (README): its own sweep folder, then its own archive
+HIRES_SOURCES = (
+    "outputs/sweeps/pretrained_192x256_quick",
+    "experiments/pretrained/results/hires/pretrained.json",
+)
 # (id, task, method a, method b, supported if diff >= this (points) with p < 0.05, refuted if diff < this)
 COMPARISONS = [
     ("P1", "transfer_cube", "vil_effnet_imagenet", "vil_effnet_random", 15.0, 5.0),
@@ -134,6 +139,44 @@ def to_markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def hires_check(cells: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """P1's rule on the 192x256 cells. Without the control a verdict can still be certain: a - b is
+    at most a's own shifted rate, so an ImageNet rate below the refutation bound refutes P1 at 192x256
+    whatever the control does (and one below the support bound rules "supported" out)."""
+    _, task, a, b, support, refute = COMPARISONS[0]
+    c = compare(cells, task, a, b)
+    if c["status"] == "ok":
+        return {"id": "P1@192x256", **c, "verdict": bounded_verdict(c, support, refute)}
+    mine = [x for x in cells if x["status"] == "done" and x["task"] == task and method_of(x) == a]
+    if not mine:
+        return {"id": "P1@192x256", "status": "missing", "verdict": "pending (missing)"}
+    k = sum(x["eval"][v]["successes"] for x in mine for v in SHIFTED if v in x["eval"])
+    n = sum(x["eval"][v]["n"] for x in mine for v in SHIFTED if v in x["eval"])
+    rate = 100 * k / n if n else 0.0
+    if rate < refute:
+        v = f"refuted whatever the control does ({a} {k}/{n} = {rate:.1f} % on the shifted views: a − b ≤ {rate:.1f} < {refute:g})"
+    elif rate < support:
+        v = f"not supported whatever the control does (a − b ≤ {rate:.1f} < {support:g}); undecided until {b} is run"
+    else:
+        v = f"pending ({b} not run)"
+    return {"id": "P1@192x256", "status": "one-sided", "rate_a": rate, "a_successes": k, "a_trials": n,
+            "seeds": sorted(x["seed"] for x in mine), "verdict": v}  # fmt: skip
+
+
+def write_hires(sources: Sequence[str], out: Path) -> dict[str, Any] | None:
+    """results/hires/: the 192x256 cells' table (its JSON is their archive) and the check's verdict."""
+    srcs = [Path(d) for d in sources if Path(d).exists()]
+    if not srcs:
+        return None
+    out.mkdir(parents=True, exist_ok=True)
+    build_table(srcs, out, layout="pretrained")
+    check = hires_check(load_cells(srcs))
+    atomic_write_json(out / "check.json", check, indent=1)
+    atomic_write_text(out / "check.md", f"# The 192x256 check (README: how a null result is read)\n\n"
+                      f"{check['id']}: **{check['verdict']}**\n")  # fmt: skip
+    return check
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(
         prog="python -m experiments.pretrained.report", description=__doc__.splitlines()[0]
@@ -166,6 +209,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     write_grid(merge(live_grids(live, PLAN), archives[PLAN.grid_kind]), out, PLAN)
     print((out / "ablation.md").read_text())
     print((out / "grid.md").read_text())
+    if (check := write_hires(HIRES_SOURCES, out / "hires")) is not None:
+        print(f"192x256: {check['verdict']}")
 
 
 if __name__ == "__main__":
