@@ -222,7 +222,9 @@ def _plot(rec: dict[str, Any], vil_act: dict[str, Any], path: Path) -> None:
         rates = [100 * k / n if n else np.nan for k, n in ks]
         err = np.array([[100 * (r / 100 - wilson(k, n)[0]), 100 * (wilson(k, n)[1] - r / 100)] if n else [0, 0]
                         for r, (k, n) in zip(rates, ks, strict=True)]).T  # fmt: skip
-        ax.bar(x + (i - 0.5) * 0.38, rates, 0.38, yerr=err, capsize=3, label=lab)
+        ax.bar(
+            x + (i - 0.5) * 0.38, rates, 0.38, yerr=np.clip(err, 0, None), capsize=3, label=lab
+        )  # 0 at k = n
     ax.set_xticks(x, VIEWS)
     ax.set_ylabel("success % (Wilson 95 %)")
     ax.set_ylim(0, 105)
