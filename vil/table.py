@@ -538,7 +538,7 @@ def horizon_rows(cells: Sequence[dict[str, Any]], methods: Sequence[str]) -> dic
         ]
         tasks = [t for t in TASKS if any(c["task"] == t for c in at)]
         found = [m for m in methods if any(method_of(c) == m for c in at)]
-        out[h] = [r for r in reduce(at, methods=found, tasks=tasks) if r["method"] in found]
+        out[h] = reduce(at, methods=found, tasks=tasks)  # `at` holds no method outside `found`
     return out
 
 
