@@ -1,4 +1,4 @@
-"""Sweeps through the real CLI: Table I's full smoke grid on joblib, submitit_local, failures and reruns."""
+"""Sweeps through the real CLI: Table I's full smoke grid on joblib, submitit's local executor, failures and reruns."""
 
 from __future__ import annotations
 
@@ -21,7 +21,9 @@ def _cli(*args: str, root: Path, timeout: int = 900, sweep: str = "table1") -> s
     cmd = [sys.executable, "-m", "vil.sweep", "-m", f"+sweep={sweep}", "preset=smoke",
            f"paths.root_dir={root}", "trainer.progress=false", *args]  # fmt: skip
     p = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
-    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    if p.returncode != 0:  # the head of stderr holds what a crashed submitit controller printed
+        err = p.stderr if len(p.stderr) < 8000 else p.stderr[:4000] + "\n[...]\n" + p.stderr[-4000:]
+        pytest.fail(f"exit {p.returncode}\n--- stdout\n{p.stdout[-3000:]}\n--- stderr\n{err}")
     return p
 
 
@@ -73,7 +75,7 @@ def test_full_smoke_sweep_on_joblib_fills_table_one(sweep_root):
 
 def test_two_cells_on_submitit_local(sweep_root, tmp_path):
     out = tmp_path / "out"
-    _cli("hydra/launcher=submitit_local", "experiment=act_ego_only", "task=transfer_cube", "seed=0,1",
+    _cli("hydra/launcher=local", "experiment=act_ego_only", "task=transfer_cube", "seed=0,1",
          f"paths.output_dir={out}", "threads=1", root=sweep_root)  # fmt: skip
     cells = sorted((out / "sweeps" / "table1_smoke").glob("*/result.json"))
     assert [json.loads(c.read_text())["status"] for c in cells] == ["done", "done"]
@@ -81,6 +83,12 @@ def test_two_cells_on_submitit_local(sweep_root, tmp_path):
         "experiment=act_ego_only,seed=0,task=transfer_cube",
         "experiment=act_ego_only,seed=1,task=transfer_cube",
     }
+    # conf/hydra/launcher/local.yaml: every job's files in one folder, named by job id (no per-job
+    # folder for a job's controller to race its launcher to)
+    jobs = out / "sweeps" / "table1_smoke" / ".submitit"
+    logs = sorted(jobs.glob("*_0_log.out"))
+    assert len(logs) == 2 and not [d for d in jobs.iterdir() if d.is_dir()]
+    assert all((jobs / f"{f.name.split('_')[0]}_0_result.pkl").is_file() for f in logs)
 
 
 def test_failed_cell_keeps_the_sweep_going_and_a_rerun_completes_only_it(sweep_root, tmp_path):

@@ -299,3 +299,30 @@ def test_view_stable_objects_colours_peg_and_socket_apart_and_equals_view_stable
         MaskImage(None, palette={"hand": [0, 0, 255]})
     with pytest.raises(ValueError, match="need \\[r, g, b\\] in 0-255"):
         MaskImage(None, palette={"peg": [0, 256, 0]})
+
+
+def test_detector_cli_fine_tunes_on_sim_labels_and_its_weights_reload(smoke_data_root, tmp_path):
+    """`python -m vil.align.detector` end to end at plumbing size: frames labelled by the simulation's
+    segmentation (one box per arm region), two SGD steps, the state dict written atomically; an
+    ArmDetector built from that file holds exactly those weights and returns boxes inside the frame
+    with scores above its threshold (random-init quality: only the contract is checked)."""
+    import torch
+
+    from vil.align.detector import ArmDetector, _sim_labels, main
+
+    data = smoke_data_root / "data" / "transfer_cube" / "scripted_left_48x64"
+    frames, boxes = _sim_labels(data, 4, "left", seed=0)
+    assert len(frames) == 4 and all(f.shape == (48, 64, 3) for f in frames)
+    assert sum(len(b) for b in boxes) >= 4  # the arms are in the left view of every scripted episode
+    for b in boxes:
+        assert np.all(b[:, :2] >= 0) and np.all(b[:, 2] <= 64) and np.all(b[:, 3] <= 48)
+        assert np.all(b[:, 2:] > b[:, :2])
+    out = tmp_path / "arm.pt"
+    main(["--data", str(data), "--frames", "4", "--steps", "2", "--out", str(out)])
+    saved = torch.load(out, weights_only=True)
+    det = ArmDetector(weights=str(out), score_threshold=0.0)
+    for k, v in det.model.state_dict().items():
+        assert torch.equal(v, saved[k]), k
+    b, s = det(frames[0])
+    assert b.shape == (len(s), 4) and np.all(s >= 0.0)
+    assert np.all((b[:, 0] >= 0) & (b[:, 2] <= 64) & (b[:, 1] >= 0) & (b[:, 3] <= 48))

@@ -7,7 +7,9 @@ slow test at the end."""
 
 from __future__ import annotations
 
+import argparse
 import hashlib
+import io
 import json
 import os
 import signal
@@ -106,6 +108,115 @@ def test_messages_round_trip_exactly_and_only_plain_dtypes_cross():
         wire.encode({"op": "act"}, {"x": np.array([None])})
     with pytest.raises(wire.ProtocolError, match="not a policy-server message"):
         wire.decode(lambda n: b"PICKLE\x00\x00"[:n])
+
+
+def _requests(*messages) -> io.BytesIO:
+    return io.BytesIO(b"".join(wire.encode(h, a) for h, a in messages))
+
+
+def _replies(out) -> list:
+    stream, got = io.BytesIO(out.getvalue()), []
+    while (m := wire.read_message(stream)) is not None:
+        got.append(m)
+    return got
+
+
+def test_the_server_loop_answers_each_request_and_survives_a_bad_one(export, actions):
+    """serve() in this process on in-memory streams: ready first, a replayed episode from its first row
+    after every reset, an error reply naming the fault for a wrong observation or an unknown op, and the
+    loop still serving after it; `close` ends it with `bye` although requests follow."""
+    policy = wire.build_policy(argparse_ns(policy="replay", dataset=str(export), actions=str(actions)))
+    feats = policy.features
+    obs = {
+        wire.STATE: np.zeros(14),
+        **{k: np.zeros((h, w, 3), np.uint8) for k, (_, h, w) in feats["images"].items()},
+    }
+    a = np.load(actions)
+    inp = _requests(({"op": "reset", "seed": 3}, None), ({"op": "act", "task": "cube"}, obs),
+                    ({"op": "act"}, obs), ({"op": "act"}, {wire.STATE: np.zeros(14)}), ({"op": "jump"}, None),
+                    ({"op": "reset", "seed": 4}, None), ({"op": "act"}, obs), ({"op": "close"}, None),
+                    ({"op": "reset", "seed": 5}, None))  # fmt: skip
+    out = io.BytesIO()
+    wire.serve(policy, inp, out)
+    got = _replies(out)
+    ops = [h["op"] for h, _ in got]
+    assert ops == ["ready", "ok", "action", "action", "error", "error", "ok", "action", "bye"]
+    ready = got[0][0]
+    assert (
+        ready["protocol"] == wire.PROTOCOL
+        and ready["inputs"] == feats
+        and ready["identity"]["type"] == "replay"
+    )
+    assert ready["identity"]["actions_digest"] == hashlib.sha256(actions.read_bytes()).hexdigest()[:16]
+    acts = [arr[wire.ACTION] for h, arr in got if h["op"] == "action"]
+    assert np.array_equal(acts[0], a[0]) and np.array_equal(acts[1], a[1]) and np.array_equal(acts[2], a[0])
+    assert acts[0].dtype == np.float64  # exactly the recorded targets
+    assert "KeyError" in got[4][0]["error"] and "the policy takes" in got[4][0]["error"]
+    assert "unknown request 'jump'" in got[5][0]["error"] and "Traceback" in got[5][0]["traceback"]
+    # EOF before a message is a clean end; EOF inside one is an error that says where
+    out2 = io.BytesIO()
+    wire.serve(wire.ZeroPolicy(export), _requests(({"op": "act"}, obs)), out2)
+    (h0, _), (h1, arr1) = _replies(out2)
+    assert h0["identity"] == {"type": "zero", "dataset": str(export)} and np.array_equal(
+        arr1[wire.ACTION], np.zeros(14)
+    )
+    cut = io.BytesIO(wire.encode({"op": "act"}, obs)[:-5])
+    with pytest.raises(EOFError, match="inside a message"):
+        wire.read_message(cut)
+
+
+def argparse_ns(**kw):
+    return argparse.Namespace(**{"policy": "zero", "checkpoint": None, "dataset": None, "actions": None,
+                                 "device": "cpu", **kw})  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "kw, error, match",
+    [
+        ({"policy": "lerobot"}, ValueError, "needs --checkpoint"),
+        ({"policy": "zero"}, ValueError, "needs --dataset"),
+        ({"policy": "replay", "dataset": "EXPORT"}, ValueError, "needs --actions"),
+        ({"policy": "zero", "dataset": "/no/such/dataset"}, FileNotFoundError, "not a LeRobotDataset folder"),
+        (
+            {"policy": "replay", "dataset": "EXPORT", "actions": "BAD"},
+            ValueError,
+            r"shape \(3, 5\); want \(T, 14\)",
+        ),
+    ],
+)
+def test_a_server_built_from_bad_arguments_names_what_is_missing(export, tmp_path, kw, error, match):
+    bad = tmp_path / "bad.npy"
+    np.save(bad, np.zeros((3, 5)))
+    kw = {k: {"EXPORT": str(export), "BAD": str(bad)}.get(v, v) for k, v in kw.items()}
+    with pytest.raises(error, match=match):
+        wire.build_policy(argparse_ns(**kw))
+
+
+def test_a_checkpoints_identity_holds_its_digests_step_and_training_dataset(tmp_path):
+    """What a served LeRobot checkpoint is known by (skip-if-done keys on it): the digests of its config
+    and weights, the step from its checkpoints/<step>/pretrained_model path, and train_config.json's
+    dataset and seed; a retrained checkpoint (other weights) gets another identity."""
+    ck = tmp_path / "checkpoints" / "003000" / "pretrained_model"
+    ck.mkdir(parents=True)
+    (ck / "config.json").write_text('{"type": "act"}')
+    (ck / "model.safetensors").write_bytes(b"weights-1")
+    (ck / "train_config.json").write_text(
+        json.dumps({"dataset": {"root": "/d", "repo_id": "vil/x"}, "seed": 7, "steps": 3000})
+    )
+    (tmp_path / "checkpoints" / "last").symlink_to("003000")
+    ident = wire._checkpoint_identity(tmp_path / "checkpoints" / "last" / "pretrained_model")
+    assert ident["step"] == 3000 and ident["dataset"] == "/d" and ident["repo_id"] == "vil/x"
+    assert ident["train_seed"] == 7 and ident["train_steps"] == 3000
+    assert ident["config_digest"] == hashlib.sha256(b'{"type": "act"}').hexdigest()[:16]
+    (ck / "model.safetensors").write_bytes(b"weights-2")
+    assert wire._checkpoint_identity(ck)["weights_digest"] != ident["weights_digest"]
+    other = tmp_path / "elsewhere"
+    other.mkdir()
+    (other / "config.json").write_text("{}")
+    assert (
+        wire._checkpoint_identity(other)["step"] is None
+        and wire._checkpoint_identity(other)["weights_digest"] is None
+    )
 
 
 # ------------------------------------------------------------------------------ through the evaluator
