@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import sys
 import time
 import warnings
 from pathlib import Path
@@ -220,16 +221,29 @@ def _fit(cfg: DictConfig, trainer, lit, dm, run_dir: Path, fingerprint: str) -> 
     ckpt_path = str(last) if cfg.resume and last.exists() else None
     start = _start_step(ckpt_path)  # before fit: training overwrites last.ckpt
     t0 = time.perf_counter()
+    ok = False
     try:
         with warnings.catch_warnings():  # the data module resumes its batch stream mid-epoch itself
             warnings.filterwarnings("ignore", message=".*checkpoint that ended before the epoch ended.*")
             trainer.fit(lit, datamodule=dm, ckpt_path=ckpt_path)
         trainer.save_checkpoint(last)  # final state, also when max_steps is not a multiple of ckpt_every
+        ok = True
     except NonFiniteTrainingError as e:  # no policy.pt; last.ckpt keeps the last finite weights
         if trainer.is_global_zero:
             _write_failed(run_dir, fingerprint, e, ckpt_dir)
         raise
+    finally:
+        _end_wandb_run(ok)
     return time.perf_counter() - t0, ckpt_path, start
+
+
+def _end_wandb_run(ok: bool) -> None:
+    """Finish the wandb run a WandbLogger opened: Lightning leaves it open, so the next cell of a sweep
+    (same process) would log into this run, and its monitor would go on sampling until the process
+    exits. Nothing to do when wandb was never imported."""
+    wandb = sys.modules.get("wandb")
+    if wandb is not None and getattr(wandb, "run", None) is not None:
+        wandb.finish(exit_code=0 if ok else 1)
 
 
 def _write_results(cfg, run_dir, resolved, caps, trainer, lit, policy, normalizer, dm, fit_s, setup_s,

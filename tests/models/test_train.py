@@ -171,9 +171,21 @@ def test_wandb_logger_runs_offline_without_a_key(train_cfg, monkeypatch):
     monkeypatch.delenv("WANDB_API_KEY", raising=False)
     monkeypatch.setenv("WANDB_DIR", str(Path(train_cfg().run_dir)))
     monkeypatch.setenv("WANDB_SILENT", "true")
-    cfg = train_cfg("experiment=vil", "trainer.max_steps=2", "logger=wandb")
-    train(cfg)
-    assert list(Path(cfg.run_dir).rglob("offline-run-*")), "no offline wandb run folder"
+    import wandb
+
+    try:
+        cfg = train_cfg("experiment=vil", "trainer.max_steps=2", "logger=wandb")
+        train(cfg)
+        first = list(Path(cfg.run_dir).rglob("offline-run-*"))
+        assert first, "no offline wandb run folder"
+        assert wandb.run is None  # the run is finished with its training, not left open
+        # a second training in the same process (a sweep's next cell) gets a run of its own
+        cfg2 = train_cfg("experiment=vil", "trainer.max_steps=2", "logger=wandb", "seed=1")
+        train(cfg2)
+        second = list(Path(cfg2.run_dir).rglob("offline-run-*"))
+        assert second and {f.name for f in second}.isdisjoint({f.name for f in first})
+    finally:
+        wandb.teardown()  # its service process would otherwise live (and sample) until pytest exits
 
 
 @pytest.mark.slow  # records a two-camera dataset: ~55 s alone (`make test-all`)
