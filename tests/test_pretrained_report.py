@@ -40,6 +40,33 @@ def test_p1_is_supported_refuted_or_provisional_by_its_bounds():
     assert next(v for v in verdicts(cells) if v["id"] == "P2")["verdict"] == "pending (missing)"
 
 
+def test_a_comparison_with_controls_missing_is_decided_by_the_bound_only_when_a_is_low_on_every_seed():
+    """P2 with the random-init control of seed 0 only: a − b ≤ a's own rate, so ImageNet cells of all
+    three seeds below the refutation bound refute it whatever the missing controls do; the paired
+    trials of seed 0 stay in the row. A higher ImageNet rate, or ImageNet seeds missing, keep it
+    provisional."""
+    none, two, lots = [0] * 50, [1] * 2 + [0] * 48, [1] * 30 + [0] * 20
+    ins = {"task": "insertion"}
+    cells = [_cell("vil_effnet_imagenet", s, none, two, **ins) for s in (0, 1, 2)]
+    cells.append(_cell("vil_effnet_random", 0, none, none, **ins))
+    p2 = next(v for v in verdicts(cells) if v["id"] == "P2")
+    assert p2["verdict"].startswith("refuted whatever the control does (vil_effnet_imagenet 6/300 = 2.0 %")
+    assert "paired trials of seeds [0] only: a − b = +2.0" in p2["verdict"]
+    assert p2["one_sided"]["seeds"] == [0, 1, 2] and p2["n_pairs"] == 100 and p2["seeds"] == [0]
+    # ImageNet at 30 % shifted: the bound decides nothing, the paired reading stays provisional
+    cells = [_cell("vil_effnet_imagenet", s, lots, lots, **ins) for s in (0, 1, 2)]
+    cells.append(_cell("vil_effnet_random", 0, none, none, **ins))
+    p2 = next(v for v in verdicts(cells) if v["id"] == "P2")
+    assert (
+        p2["verdict"] == "supported (provisional: training seeds [0] of [0, 1, 2])" and "one_sided" not in p2
+    )
+    # ImageNet of seeds 0-1 only: not every seed measured, so no one-sided verdict either
+    cells = [_cell("vil_effnet_imagenet", s, none, none, **ins) for s in (0, 1)]
+    cells.append(_cell("vil_effnet_random", 0, none, none, **ins))
+    p2 = next(v for v in verdicts(cells) if v["id"] == "P2")
+    assert p2["verdict"] == "refuted (provisional: training seeds [0] of [0, 1, 2])"
+
+
 def test_p4_is_refuted_only_once_every_zero_shot_combination_is_measured():
     from experiments.pretrained.report import ZERO_SHOT
 

@@ -78,9 +78,16 @@ def verdicts(cells: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     for hid, task, a, b, support, refute in COMPARISONS:
         c = compare(cells, task, a, b)
         v = bounded_verdict(c, support, refute)
+        row = {"id": hid, "task": task, "a": a, "b": b, **c}
         if c["status"] == "ok" and c["seeds"] != list(SEEDS):  # the protocol's seeds are not all in
-            v += f" (provisional: training seeds {c['seeds']} of {list(SEEDS)})"
-        out.append({"id": hid, "task": task, "a": a, "b": b, **c, "verdict": v})
+            bound = one_sided(cells, task, a, b, support, refute)
+            if bound is not None and bound["seeds"] == list(SEEDS) and bound["decided"]:
+                # a's cells of every seed decide it alone (a - b <= a's rate); the pairs stay reported
+                row["one_sided"] = bound
+                v = f"{bound['verdict']}; paired trials of seeds {c['seeds']} only: a − b = {c['diff']:+.1f}"
+            else:
+                v += f" (provisional: training seeds {c['seeds']} of {list(SEEDS)})"
+        out.append({**row, "verdict": v})
     best = None  # P4: a zero-shot combination at >= 80 % on both shifted cube views (seeds pooled)
     for m in ZERO_SHOT:
         mine = [
@@ -139,17 +146,15 @@ def to_markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def hires_check(cells: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """P1's rule on the 192x256 cells. Without the control a verdict can still be certain: a - b is
-    at most a's own shifted rate, so an ImageNet rate below the refutation bound refutes P1 at 192x256
-    whatever the control does (and one below the support bound rules "supported" out)."""
-    _, task, a, b, support, refute = COMPARISONS[0]
-    c = compare(cells, task, a, b)
-    if c["status"] == "ok":
-        return {"id": "P1@192x256", **c, "verdict": bounded_verdict(c, support, refute)}
+def one_sided(cells: Sequence[dict[str, Any]], task: str, a: str, b: str, support: float,
+              refute: float) -> dict[str, Any] | None:  # fmt: skip
+    """A comparison's rule read from method a's cells alone. Since b's rate is at least 0, a - b is at
+    most a's own pooled shifted rate: a rate below the refutation bound refutes the hypothesis
+    whatever b does (`decided`), one below the support bound rules "supported" out. None without
+    any cell of a."""
     mine = [x for x in cells if x["status"] == "done" and x["task"] == task and method_of(x) == a]
     if not mine:
-        return {"id": "P1@192x256", "status": "missing", "verdict": "pending (missing)"}
+        return None
     k = sum(x["eval"][v]["successes"] for x in mine for v in SHIFTED if v in x["eval"])
     n = sum(x["eval"][v]["n"] for x in mine for v in SHIFTED if v in x["eval"])
     rate = 100 * k / n if n else 0.0
@@ -159,8 +164,20 @@ def hires_check(cells: Sequence[dict[str, Any]]) -> dict[str, Any]:
         v = f"not supported whatever the control does (a − b ≤ {rate:.1f} < {support:g}); undecided until {b} is run"
     else:
         v = f"pending ({b} not run)"
-    return {"id": "P1@192x256", "status": "one-sided", "rate_a": rate, "a_successes": k, "a_trials": n,
+    return {"status": "one-sided", "rate_a": rate, "a_successes": k, "a_trials": n, "decided": rate < refute,
             "seeds": sorted(x["seed"] for x in mine), "verdict": v}  # fmt: skip
+
+
+def hires_check(cells: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """P1's rule on the 192x256 cells: paired when the control is there, else `one_sided`."""
+    _, task, a, b, support, refute = COMPARISONS[0]
+    c = compare(cells, task, a, b)
+    if c["status"] == "ok":
+        return {"id": "P1@192x256", **c, "verdict": bounded_verdict(c, support, refute)}
+    bound = one_sided(cells, task, a, b, support, refute)
+    if bound is None:
+        return {"id": "P1@192x256", "status": "missing", "verdict": "pending (missing)"}
+    return {"id": "P1@192x256", **bound}
 
 
 def write_hires(sources: Sequence[str], out: Path) -> dict[str, Any] | None:
