@@ -131,7 +131,7 @@ def finetune_detector(
         opt.zero_grad()
         loss.backward()
         opt.step()
-        losses.append(float(loss))
+        losses.append(float(loss.detach()))
     m.eval()
     return losses
 
