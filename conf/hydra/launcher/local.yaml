@@ -4,8 +4,8 @@
 # The plugin's own `submitit_local` puts each job's files in `.submitit/<job id>/`, a folder the
 # launching process creates only after it has started the job's controller; a controller that opens
 # its log first dies without output ("has not produced any output (state: FINISHED)"). That race
-# failed tests/test_sweep.py's two-cell sweep in 3 of 3 full `make test` runs on a busy 2-core
-# machine. One folder for every job closes it: submitit names each file by its job id
+# failed tests/test_sweep.py's two-cell sweep in 4 of 4 full test-suite runs (CI one of them) on 2-core
+# machines. One folder for every job closes it: submitit names each file by its job id
 # (`<id>_0_log.out`, `<id>_submitted.pkl`, ...), so jobs still do not share a file.
 defaults:
   - submitit_local
