@@ -324,5 +324,10 @@ def test_detector_cli_fine_tunes_on_sim_labels_and_its_weights_reload(smoke_data
     for k, v in det.model.state_dict().items():
         assert torch.equal(v, saved[k]), k
     b, s = det(frames[0])
-    assert b.shape == (len(s), 4) and np.all(s >= 0.0)
+    assert b.shape == (len(s), 4)
+    det.score_threshold = (
+        float(np.median(s)) if len(s) else 0.5
+    )  # the threshold keeps exactly what reaches it
+    b_hi, s_hi = det(frames[0])
+    assert np.array_equal(s_hi, s[s >= det.score_threshold]) and len(b_hi) == len(s_hi)
     assert np.all((b[:, 0] >= 0) & (b[:, 2] <= 64) & (b[:, 1] >= 0) & (b[:, 3] <= 48))
