@@ -9,7 +9,7 @@ import functools
 import json
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -156,7 +156,42 @@ def group_option(group: str, name: str) -> dict[str, Any]:
 @functools.cache
 def _group_option(group: str, name: str) -> dict[str, Any]:
     c = OmegaConf.to_container(compose(None, [f"+{group}={name}"]), resolve=True)
-    return c.get(group, c)  # a `@package _global_` option merges at the root
+    node = c
+    for part in group.split("/"):  # a nested group (`preprocess/inpainter`) lands at its dotted path
+        node = node.get(part, {}) if isinstance(node, dict) else {}
+    return node or c  # a `@package _global_` option merges at the root
+
+
+def option_class(group: str, node: Mapping[str, Any], key: str = "name") -> type:
+    """The class a config option builds: its `_target_`, or for a config saved before `_target_` was
+    in the YAML (a run folder's copy, a hand-written dict), the `_target_` of the group's option that
+    `node[key]` names (an unknown name lists the valid options)."""
+    from hydra.utils import get_class
+
+    target = node.get("_target_")
+    if not target:
+        if node.get(key) is None:
+            raise ValueError(
+                f"a {group} config needs `_target_` or `{key}`; valid {key}s: {group_options(group)}"
+            )
+        target = group_option(group, str(node[key]))["_target_"]
+    return get_class(str(target))
+
+
+def drop_builtin_targets(node: Any) -> Any:
+    """`node` (a resolved config as plain dicts and lists, changed in place and returned) without the
+    `_target_` of a built-in class (`vil.…`) beside the option's `name` or `kind`: building it checks
+    that the class is the one the name names, and configs saved before `_target_` was in the YAML keep
+    their identity (run fingerprints, aligned-data folders). A user's own class stays."""
+    if isinstance(node, dict):
+        if str(node.get("_target_", "")).startswith("vil.") and ("name" in node or "kind" in node):
+            node.pop("_target_")
+        for v in node.values():
+            drop_builtin_targets(v)
+    elif isinstance(node, list):
+        for v in node:
+            drop_builtin_targets(v)
+    return node
 
 
 def sweep_columns(sweep: str) -> dict[str, str]:

@@ -12,7 +12,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from vil.config import stated_trunk, to_dict
+from vil.config import drop_builtin_targets, stated_trunk, to_dict
 from vil.models.policy_io import describe_weights, encoder_config
 from vil.runtime import precision_for, provenance
 
@@ -150,23 +150,8 @@ def fingerprint(resolved: dict[str, Any]) -> str:
     if "trunk" in d:  # a pretrained trunk's recipe: neutral when it is the one its mechanism states
         if d["trunk"] == stated_trunk(d.get("mechanism", {}).get("name", "")):
             d.pop("trunk")
-    _drop_builtin_targets(d)
+    drop_builtin_targets(d)
     return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
-
-
-def _drop_builtin_targets(node: Any) -> None:
-    """A built-in model class named by `_target_` (`vil.models...`) beside the option's `name` adds
-    nothing to the identity: building it checks that the class is the one `name` names (e.g.
-    `instantiate_backbone`), and runs saved before `_target_` was in the YAML keep theirs. A user's own
-    class (any other module) stays in the identity."""
-    if isinstance(node, dict):
-        if str(node.get("_target_", "")).startswith("vil.models.") and "name" in node:
-            node.pop("_target_")
-        for v in node.values():
-            _drop_builtin_targets(v)
-    elif isinstance(node, list):
-        for v in node:
-            _drop_builtin_targets(v)
 
 
 def finished(run_dir: Path, config_fingerprint: str) -> dict[str, Any] | None:

@@ -40,15 +40,13 @@ def main(argv=None) -> dict:
     ap.add_argument("--out", type=Path, default=HERE / "results")
     a = ap.parse_args(argv)
 
-    from omegaconf import OmegaConf
     from tqdm import tqdm
 
     import vil  # noqa: F401  (headless rendering)
     from vil.align.quality import heldout_streams, score_inpainters
+    from vil.config import group_option
 
-    base = OmegaConf.to_container(
-        OmegaConf.load(Path(vil.__file__).parent.parent / "conf/preprocess/inpaint_sim.yaml")
-    )
+    base = group_option("preprocess", "inpaint_sim")
     results, examples = {}, {}
     for look in a.looks:
         t0 = time.perf_counter()

@@ -49,25 +49,20 @@ def main() -> None:
 
     ensure_render_backend()
     import torch
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-    from omegaconf import OmegaConf
 
     from vil.align.pipeline import build_aligner
-    from vil.config import CONF_DIR, to_dict
+    from vil.config import compose, group_option, to_dict
     from vil.models.policy_io import build_policy, encoder_config
 
     torch.set_num_threads(2)
-    base = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "preprocess" / "inpaint_sim.yaml"))
+    base = group_option("preprocess", "inpaint_sim")
     res: dict = {
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
         "what": "ms per frame, median; segment = MuJoCo segmentation render; align = aligner call",
         "work_size": base["work_size"],
         "sizes": {},
     }
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose("train", ["experiment=vil"])
+    cfg = compose("train", ["experiment=vil"])
     r = to_dict(cfg)
     r["encoder_resolved"] = encoder_config(cfg)
     policy, _ = build_policy(r, 14, 14)

@@ -3,17 +3,20 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from vil.align import Aligner, SegmentationFailed, SimSegmenter, build_aligner, make_inpainter
+from tests.conftest import compose_config
+from vil.align import Aligner, SegmentationFailed, SimSegmenter, build_aligner, build_part
+from vil.align.preprocess import aligned_dir
 from vil.align.quality import heldout_streams, masked_psnr, masked_ssim, score_inpainters
-from vil.config import CONF_DIR
+from vil.config import group_option, group_options, option_class, to_dict
 from vil.sim import SEG_CLASSES, AlohaEnv
 
-BASE = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "preprocess" / "inpaint_sim.yaml"))
+BASE = group_option("preprocess", "inpaint_sim")  # composed by Hydra (its segmenter and inpainter parts)
 
 
 @pytest.fixture(scope="module")
@@ -96,15 +99,59 @@ def test_nothing_or_everything_found_passes_through_and_is_counted():
         def reset(self):
             pass
 
-    lost = Aligner(Lost(), make_inpainter("telea"))
+    lost = Aligner(Lost(), build_part("inpainter", {"kind": "telea"}))
     assert lost(f) is f
     assert al.stats == {"frames": 2, "inpainted": 0, "bypass_empty": 1, "bypass_full": 1, "bypass_failed": 0}
     assert lost.summary()["bypass_failed"] == 1 and lost.summary()["bypass_rate"] == 1.0
 
 
+@pytest.mark.parametrize("group", ["segmenter", "inpainter"])
+def test_every_part_option_builds_its_kind_from_its_target_or_from_kind_alone(group):
+    """conf/preprocess/<group>/<kind>.yaml names a class that implements `kind`; a config saved before
+    the parts had `_target_` (kind only) builds the same class."""
+    kinds = group_options(f"preprocess/{group}")
+    assert kinds == (["sam2", "sim"] if group == "segmenter" else ["mean", "ns", "telea", "temporal"])
+    for kind in kinds:
+        opt = group_option(f"preprocess/{group}", kind)
+        cls = option_class(f"preprocess/{group}", opt, key="kind")
+        legacy = {k: v for k, v in opt.items() if k != "_target_"}
+        assert opt["kind"] == kind and kind in cls.kinds
+        assert option_class(f"preprocess/{group}", legacy, key="kind") is cls
+        if kind != "sam2":  # SAM2 needs the optional extra (its own test below)
+            built, old = build_part(group, opt), build_part(group, legacy)
+            assert type(built) is cls and type(old) is cls and built.name == old.name == kind
+
+
+def test_parts_are_chosen_by_group_and_a_mismatched_kind_names_the_option():
+    pre = to_dict(
+        compose_config("train", ["preprocess=inpaint_sim", "preprocess/inpainter=temporal"]).preprocess
+    )
+    al = build_aligner(pre)
+    assert type(al.inpainter).__name__ == "TemporalInpainter" and al.inpainter.history == 9
+    assert type(al.segmenter) is SimSegmenter and al.segmenter.remove == ["arm"]
+    bad = to_dict(
+        compose_config("train", ["preprocess=inpaint_sim", "preprocess.inpainter.kind=temporal"]).preprocess
+    )
+    with pytest.raises(
+        ValueError, match="kind='temporal' .* builds \\['telea', 'ns'\\]: .*preprocess/inpainter="
+    ):
+        build_aligner(bad)
+
+
+def test_the_aligned_copy_keeps_the_name_it_had_before_the_parts_had_targets():
+    # inpaint_sim-eaa2a78c6e: the folder of the left camera's copy made from the inline inpaint_sim.yaml
+    # (segmenter {kind: sim, remove: [arm]}, inpainter {kind: telea, radius: 3}) before this layout
+    assert aligned_dir(Path("/d"), BASE, ["left"]) == Path("/d/aligned/inpaint_sim-eaa2a78c6e")
+    own = {**BASE, "inpainter": {**BASE["inpainter"], "_target_": "mylab.Inpainter"}}
+    assert aligned_dir(Path("/d"), own, ["left"]) != aligned_dir(Path("/d"), BASE, ["left"])  # a user's class
+
+
 def test_bad_configs_name_the_valid_choices():
-    with pytest.raises(ValueError, match="valid: \\['mean', 'telea', 'ns', 'temporal'\\]"):
-        make_inpainter("e2fgvi")
+    with pytest.raises(
+        ValueError,
+        match="'e2fgvi'; valid preprocess/inpainter options: \\['mean', 'ns', 'telea', 'temporal'\\]",
+    ):
+        build_part("inpainter", {"kind": "e2fgvi"})
     with pytest.raises(ValueError, match="keep the gripper"):
         SimSegmenter(remove=["arm", "gripper"])
     with pytest.raises(ValueError, match="remove=\\[.hand.\\]: unknown \\[.hand.\\]"):
@@ -232,7 +279,7 @@ def test_sam2_plumbing_reinitialises_every_2_5_s_and_tracks_between(streams):
     from vil.align.sam2 import Sam2Segmenter
 
     seg = Sam2Segmenter(checkpoint=None, detector=SimBoxDetector())
-    al = Aligner(seg, make_inpainter("telea"), max_fraction=1.0)
+    al = Aligner(seg, build_part("inpainter", {"kind": "telea"}), max_fraction=1.0)
     recs = streams[0][:4]
     for i, rec in enumerate(recs):  # t = 0, 1.2, 2.4, 3.6 s: init, track, track, re-init
         out = al(rec["frame"], {"t": 1.2 * i, "classes": rec["classes"]})
@@ -269,8 +316,7 @@ def test_view_stable_mechanism_feeds_masks_offline_and_online(train_cfg, compose
 def test_view_stable_objects_colours_peg_and_socket_apart_and_equals_view_stable_on_the_cube():
     from vil.sim.env import SEG_GROUPS, seg_values
 
-    pre = {n: OmegaConf.to_container(OmegaConf.load(CONF_DIR / "preprocess" / f"{n}.yaml"))
-           for n in ("view_stable", "view_stable_objects")}  # fmt: skip
+    pre = {n: group_option("preprocess", n) for n in ("view_stable", "view_stable_objects")}
     out = {}
     for task in ("transfer_cube", "insertion"):
         env = AlohaEnv(task, height=96, width=128)

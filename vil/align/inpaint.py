@@ -18,7 +18,7 @@ from typing import Protocol
 
 import numpy as np
 
-__all__ = ["INPAINTERS", "Inpainter", "MeanFill", "OpenCVInpainter", "TemporalInpainter", "make_inpainter"]
+__all__ = ["Inpainter", "MeanFill", "OpenCVInpainter", "TemporalInpainter"]
 
 
 class Inpainter(Protocol):
@@ -31,6 +31,7 @@ class Inpainter(Protocol):
 
 class MeanFill:
     name = "mean"
+    kinds = ("mean",)
 
     def __call__(self, frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
         out = frame.copy()
@@ -43,15 +44,17 @@ class MeanFill:
 
 
 class OpenCVInpainter:
-    """cv2.inpaint with `method` telea | ns; `radius` is the neighbourhood in pixels."""
+    """cv2.inpaint with `kind` telea | ns; `radius` is the neighbourhood in pixels."""
 
-    def __init__(self, method: str = "telea", radius: float = 3.0):
+    kinds = ("telea", "ns")
+
+    def __init__(self, kind: str = "telea", radius: float = 3.0):
         import cv2
 
         flags = {"telea": cv2.INPAINT_TELEA, "ns": cv2.INPAINT_NS}
-        if method not in flags:
-            raise ValueError(f"unknown OpenCV inpainting method {method!r}; valid: {list(flags)}")
-        self.name, self.flag, self.radius = method, flags[method], float(radius)
+        if kind not in flags:
+            raise ValueError(f"unknown OpenCV inpainting method {kind!r}; valid: {list(flags)}")
+        self.name, self.flag, self.radius = kind, flags[kind], float(radius)
 
     def __call__(self, frame: np.ndarray, mask: np.ndarray) -> np.ndarray:
         import cv2
@@ -72,6 +75,7 @@ class TemporalInpainter:
     `max_age`: last-seen values older than this many frames are not used."""
 
     name = "temporal"
+    kinds = ("temporal",)
 
     def __init__(
         self, fallback: str = "telea", radius: float = 3.0, history: int = 9, max_age: int | None = None
@@ -121,17 +125,3 @@ class TemporalInpainter:
             filled = self.fallback(out, rest)
             out[rest] = filled[rest]
         return out
-
-
-INPAINTERS = {
-    "mean": MeanFill,
-    "telea": lambda **kw: OpenCVInpainter("telea", **kw),
-    "ns": lambda **kw: OpenCVInpainter("ns", **kw),
-    "temporal": TemporalInpainter,
-}
-
-
-def make_inpainter(name: str, **kwargs) -> Inpainter:
-    if name not in INPAINTERS:
-        raise ValueError(f"unknown inpainter {name!r}; valid: {list(INPAINTERS)}")
-    return INPAINTERS[name](**kwargs)

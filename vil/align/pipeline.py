@@ -17,27 +17,37 @@ from typing import Any
 
 import numpy as np
 
-from vil.align.inpaint import Inpainter, make_inpainter
-from vil.align.segment import SegmentationFailed, Segmenter, SimSegmenter
+from vil.align.inpaint import Inpainter
+from vil.align.segment import SegmentationFailed, Segmenter
 
-__all__ = ["Aligner", "build_aligner", "is_active"]
+__all__ = ["Aligner", "build_aligner", "build_part", "is_active"]
 
 STAT_KEYS = ("frames", "inpainted", "bypass_empty", "bypass_full", "bypass_failed")
 
 
-def _sam2(**kw):
-    from vil.align.sam2 import Sam2Segmenter
+def build_part(group: str, cfg: Mapping[str, Any]) -> Any:
+    """A segmenter (`group="segmenter"`) or inpainter from its option, `conf/preprocess/<group>/
+    <kind>.yaml` (`_target_` = the class, `kind`, the constructor's arguments; chosen with
+    `preprocess/<group>=<kind>`), or from a saved or hand-written config with `kind` only. A user's
+    own class goes in `_target_`; a built-in class must implement the `kind` it is given."""
+    import inspect
 
-    return Sam2Segmenter(**kw)
+    from vil.config import group_options, option_class
 
-
-SEGMENTERS = {"sim": SimSegmenter, "sam2": _sam2}
-
-
-def make_segmenter(kind: str, **kwargs) -> Segmenter:
-    if kind not in SEGMENTERS:
-        raise ValueError(f"unknown segmenter {kind!r}; valid: {list(SEGMENTERS)}")
-    return SEGMENTERS[kind](**kwargs)
+    if group not in ("segmenter", "inpainter"):
+        raise ValueError(f"unknown preprocessing part {group!r}; valid: ['inpainter', 'segmenter']")
+    d = dict(cfg)
+    cls = option_class(f"preprocess/{group}", d, key="kind")
+    target, kind = d.pop("_target_", None), d.pop("kind", None)
+    kinds = getattr(cls, "kinds", None)
+    if kind is not None and kinds is not None and kind not in kinds:
+        raise ValueError(
+            f"{group} kind={kind!r} with _target_={target!r}, which builds {list(kinds)}: choose the part "
+            f"with preprocess/{group}=<kind> (valid: {group_options(f'preprocess/{group}')})"
+        )
+    if kind is not None and "kind" in inspect.signature(cls).parameters:
+        d["kind"] = kind
+    return cls(**d)
 
 
 class Aligner:
@@ -214,11 +224,9 @@ def build_aligner(cfg: Mapping[str, Any]) -> Aligner | MaskImage:
             str(cfg.get("name", "masks")),
             None if palette is None else {str(k): list(v) for k, v in dict(palette).items()},
         )
-    seg = dict(cfg["segmenter"])
-    inp = dict(cfg["inpainter"])
     return Aligner(
-        make_segmenter(seg.pop("kind"), **seg),
-        make_inpainter(inp.pop("kind"), **inp),
+        build_part("segmenter", cfg["segmenter"]),
+        build_part("inpainter", cfg["inpainter"]),
         work_size=tuple(cfg.get("work_size", (240, 320))),
         dilate=int(cfg.get("dilate", 1)),
         min_fraction=float(cfg.get("min_fraction", 1e-4)),

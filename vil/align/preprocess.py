@@ -19,14 +19,22 @@ from typing import Any
 
 from vil.align.pipeline import Aligner, build_aligner
 from vil.align.replay import ReplayDiverged, replay_segmentation
+from vil.config import drop_builtin_targets
 from vil.data.episode import EpisodeReader, is_complete, write_episode
 from vil.io import atomic_write_json
 
 __all__ = ["aligned_dir", "aligned_dataset", "preprocess_dataset", "replay_segmentation", "ReplayDiverged"]
 
 
+def _identity(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """The preprocessing config as the aligned copy is named and recorded by: a built-in part's
+    `_target_` is implied by its `kind` (folders made before the parts had `_target_` keep their name,
+    and the feature caches of the copy keep their keys)."""
+    return drop_builtin_targets(json.loads(json.dumps(dict(cfg), default=str)))
+
+
 def aligned_dir(root: Path, cfg: Mapping[str, Any], cameras: Sequence[str]) -> Path:
-    key = {"preprocess": dict(cfg), "cameras": sorted(cameras)}
+    key = {"preprocess": _identity(cfg), "cameras": sorted(cameras)}
     digest = hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:10]
     return Path(root) / "aligned" / f"{cfg.get('name', 'aligned')}-{digest}"
 
@@ -76,7 +84,7 @@ def preprocess_dataset(
         stale.unlink()
     ident = json.loads((root / "dataset.json").read_text()) if (root / "dataset.json").exists() else {}
     atomic_write_json(
-        out / "dataset.json", {**ident, "preprocess": dict(cfg), "aligned_cameras": list(cameras)}
+        out / "dataset.json", {**ident, "preprocess": _identity(cfg), "aligned_cameras": list(cameras)}
     )
     aligner = build_aligner(cfg)
     from tqdm import tqdm
@@ -95,7 +103,7 @@ def preprocess_dataset(
         {
             **manifest,
             "source": str(root),
-            "preprocess": dict(cfg),
+            "preprocess": _identity(cfg),
             "aligned_cameras": list(cameras),
             "alignment": totals,
             "alignment_last_run": aligner.summary() if todo else None,

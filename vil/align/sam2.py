@@ -71,6 +71,7 @@ def build_sam2_model(config: str, checkpoint: str | None, device: str = "cpu"):
 
 class Sam2Segmenter:
     name = "sam2"
+    kinds = ("sam2",)
 
     def __init__(
         self,

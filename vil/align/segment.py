@@ -39,6 +39,7 @@ class SimSegmenter:
     """Ground truth in simulation: pixels whose class is in `remove`."""
 
     name = "sim"
+    kinds = ("sim",)
     needs_classes = True
 
     def __init__(self, remove: Sequence[str] = ("arm",)):

@@ -36,12 +36,10 @@ def encoder_config(cfg: DictConfig) -> dict[str, Any]:
 def policy_class(p: dict[str, Any]) -> type:
     """The class a policy config names: its `_target_` (conf/policy/<name>.yaml), or for a run saved
     before `_target_` was in the YAML, the class the option of its `name` names."""
-    from hydra.utils import get_class
+    from vil.config import option_class
 
-    from vil.config import group_option
-
-    target = p.get("_target_") or group_option("policy", p["name"])["_target_"]  # unknown: names the valid
-    cls = get_class(target)
+    cls = option_class("policy", p)  # an unknown name lists the valid ones
+    target = p.get("_target_") or cls.__module__ + "." + cls.__qualname__
     if getattr(cls, "name", None) != p["name"]:
         raise ValueError(
             f"policy {p['name']!r}: _target_={target!r} is {getattr(cls, 'name', cls.__name__)!r}; "
