@@ -287,6 +287,27 @@ def test_table_compares_methods_on_paired_trials(tmp_path):
     assert "Paired comparisons" in md and "| transfer_cube | vil vs act | novel | [0, 1] | 40 | +60.0 |" in md
 
 
+def test_a_seed_that_kept_only_counts_is_left_out_of_the_comparison_and_named(tmp_path):
+    """Table I's seed-0 archive kept counts, seeds 1-2 keep every trial: the comparison pairs seeds 1-2
+    and says seed 0 is out (never a None for the whole row, never seed 0's counts guessed into pairs)."""
+    for exp, novel in (("act", [0] * 20), ("vil", [1] * 12 + [0] * 8)):
+        for seed in (0, 1, 2):
+            _cell(tmp_path, exp, "transfer_cube", seed, [1.0, 0.5, sum(novel) / 20])
+            if seed == 0:
+                continue  # counts only, as an archived cell
+            f = tmp_path / f"experiment={exp},seed={seed},task=transfer_cube" / "result.json"
+            r = json.loads(f.read_text())
+            for v, out in (("same", [1] * 20), ("symmetric", [1] * 10 + [0] * 10), ("novel", novel)):
+                r["eval"][v].update(outcomes=out, seeds=[1000, 1019])
+            f.write_text(json.dumps(r))
+    t = build_table(tmp_path)
+    c = {(x["a"], x["b"], x["view"]): x for x in t["comparisons"]}["vil", "act", "novel"]
+    assert c["status"] == "ok" and c["seeds"] == [1, 2] and (c["n"], c["a_only"], c["b_only"]) == (40, 24, 0)
+    assert {int(k): v for k, v in c["unpaired_seeds"].items()} == {0: "a cell kept only counts"}
+    md = (tmp_path / "table1.md").read_text()
+    assert "| vil vs act | novel | [1, 2] (not 0: a cell kept only counts) | 40 | +60.0 |" in md
+
+
 def test_the_caption_states_a_methods_own_budget_where_it_differs():
     from vil.table import _budget_text
 

@@ -339,7 +339,9 @@ def comparisons(
     cells: Sequence[dict[str, Any]], pairs: Sequence[tuple[str, str]] | None = None, views=VIEWS
 ) -> list[dict[str, Any]]:
     """Exact McNemar of method a against b per task and view over every paired trial (same training
-    seed and evaluation seed), with the smallest difference the design detects at 80 % power.
+    seed and evaluation seed), with the smallest difference the design detects at 80 % power. A
+    training seed whose cells cannot pair (an archived cell kept only counts) is left out and named
+    (`unpaired_seeds`), never estimated.
     `pairs` default: the pre-registered comparisons of Table I (experiments/table1/README.md): each
     method against `act`, and `vil` against `act_all_swin`."""
     from vil.evaluate.stats import compare_cells
@@ -356,7 +358,7 @@ def comparisons(
                 continue
             for v in views:
                 rec: dict[str, Any] = {"task": task, "a": a, "b": b, "view": v}
-                t = compare_cells(ca, cb, [v])
+                t = compare_cells(ca, cb, [v], partial=True)
                 if t is None:
                     have = all(v in c.get("eval", {}) for c in ca + cb)
                     rec["status"] = "unpaired" if have else "n/a"
@@ -380,8 +382,10 @@ def comparisons_markdown(comps: Sequence[dict[str, Any]]) -> str:
             continue
         det = "none at this n" if c["detectable_80"] is None else f"{100 * c['detectable_80']:.1f} points"
         star = " *" if c["p"] < 0.05 else ""
+        left = c.get("unpaired_seeds") or {}
+        seeds = str(c["seeds"]) + "".join(f" (not {s}: {why})" for s, why in left.items())
         lines.append(
-            f"| {c['task']} | {c['a']} vs {c['b']} | {c['view']} | {c['seeds']} | {c['n']} | "
+            f"| {c['task']} | {c['a']} vs {c['b']} | {c['view']} | {seeds} | {c['n']} | "
             f"{100 * c['diff']:+.1f} | {c['a_only']} / {c['b_only']} | {c['p']:.3g}{star} | {det} |"
         )
     lines.append("")

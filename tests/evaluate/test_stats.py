@@ -40,3 +40,30 @@ def test_paired_outcomes_pair_by_training_seed_and_refuse_mismatches():
     assert paired_outcomes(a, b, "novel") == ([1, 1, 0, 0, 1, 0, 0, 0], [0, 1, 0, 0, 0, 0, 0, 1])
     assert paired_outcomes(a, [cell(0, [1, 1, 1, 1], seeds=(2000, 2003))], "novel") is None
     assert paired_outcomes(a, [{"seed": 0, "eval": {"novel": {"n": 4}}}], "novel") is None
+    # with `unpaired`, a seed that cannot pair is left out and named; the others still pair
+    b_counts = [{"seed": 0, "eval": {"novel": {"n": 4}}}, cell(1, [0, 0, 0, 1])]
+    left: dict = {}
+    assert paired_outcomes(a, b_counts, "novel", left) == ([1, 0, 0, 0], [0, 0, 0, 1])
+    assert left == {0: "a cell kept only counts"}
+    left = {}
+    assert paired_outcomes(a, [cell(0, [1, 1, 1, 1], seeds=(2000, 2003))], "novel", left) is None
+    assert left == {0: "different evaluation seeds"}
+
+
+def test_partial_comparison_drops_a_seed_from_every_view_it_cannot_pair_on():
+    """Pooled over views, a seed that cannot pair on one view is out of all (the views stay balanced)."""
+    from vil.evaluate.stats import compare_cells
+
+    def cell(seed, novel, same):
+        ev = {"novel": {"outcomes": novel, "seeds": [1000, 1001]}, "same": {"n": 2}}
+        if same is not None:
+            ev["same"] = {"outcomes": same, "seeds": [1000, 1001]}
+        return {"seed": seed, "eval": ev}
+
+    a = [cell(0, [1, 1], None), cell(1, [1, 0], [1, 1])]
+    b = [cell(0, [0, 0], [1, 1]), cell(1, [0, 0], [0, 1])]
+    assert compare_cells(a, b, ["novel", "same"]) is None  # strict: seed 0 kept only counts of `same`
+    t = compare_cells(a, b, ["novel", "same"], partial=True)
+    assert t["seeds"] == [1] and t["unpaired_seeds"] == {0: "a cell kept only counts"}
+    assert (t["n"], t["a_only"], t["b_only"]) == (4, 2, 0)  # seed 1's novel and same pairs only
+    assert compare_cells(a[:1], b[:1], ["same"], partial=True) is None  # no seed pairs

@@ -86,11 +86,16 @@ def detectable_difference(n: int, psi: float, alpha: float = 0.05, power: float 
 
 
 def paired_outcomes(
-    cells_a: Sequence[dict[str, Any]], cells_b: Sequence[dict[str, Any]], view: str
+    cells_a: Sequence[dict[str, Any]],
+    cells_b: Sequence[dict[str, Any]],
+    view: str,
+    unpaired: dict[int, str] | None = None,
 ) -> tuple[list[int], list[int]] | None:
     """The paired trials of two rows on one view: for every training seed both rows have, the per-trial
-    outcomes (`eval[view]["outcomes"]`, in evaluation-seed order) of both, concatenated. None when a cell
-    did not keep its outcomes (older results kept only counts) or the evaluation seeds differ."""
+    outcomes (`eval[view]["outcomes"]`, in evaluation-seed order) of both, concatenated. A training seed
+    whose cells cannot pair (one kept only counts, as older results did, or the evaluation seeds
+    differ) makes the answer None; with `unpaired` (a dict) it is left out instead and recorded there
+    as seed -> why. None when no trial pairs."""
     by_seed_b = {c["seed"]: c for c in cells_b}
     a_out: list[int] = []
     b_out: list[int] = []
@@ -99,21 +104,37 @@ def paired_outcomes(
         if cb is None:
             continue
         ea, eb = ca.get("eval", {}).get(view), cb.get("eval", {}).get(view)
+        why = None
         if not ea or not eb or ea.get("outcomes") is None or eb.get("outcomes") is None:
-            return None
-        if ea.get("seeds") != eb.get("seeds") or len(ea["outcomes"]) != len(eb["outcomes"]):
-            return None
+            why = "a cell kept only counts"
+        elif ea.get("seeds") != eb.get("seeds") or len(ea["outcomes"]) != len(eb["outcomes"]):
+            why = "different evaluation seeds"
+        if why is not None:
+            if unpaired is None:
+                return None
+            unpaired[int(ca["seed"])] = why
+            continue
         a_out += [int(x) for x in ea["outcomes"]]
         b_out += [int(x) for x in eb["outcomes"]]
     return (a_out, b_out) if a_out else None
 
 
 def compare_cells(
-    cells_a: Sequence[dict[str, Any]], cells_b: Sequence[dict[str, Any]], views: Sequence[str]
+    cells_a: Sequence[dict[str, Any]],
+    cells_b: Sequence[dict[str, Any]],
+    views: Sequence[str],
+    partial: bool = False,
 ) -> dict[str, Any] | None:
     """Method a's cells against b's on `views` pooled: McNemar over every paired trial (same training
-    seed, same evaluation seed), the shared training seeds and the detectable difference at 80 %
-    power. None when some view's trials cannot be paired (see `paired_outcomes`)."""
+    seed, same evaluation seed), the training seeds paired and the detectable difference at 80 %
+    power. None when some view's trials cannot be paired (see `paired_outcomes`); with `partial`, the
+    training seeds that cannot pair on some view are left out of every view and listed in
+    `unpaired_seeds` (seed -> why), and None only when no seed pairs."""
+    unpaired: dict[int, str] = {}
+    if partial:
+        for v in views:  # one set of seeds for all views, so the pooled views stay balanced
+            paired_outcomes(cells_a, cells_b, v, unpaired)
+        cells_a = [c for c in cells_a if int(c["seed"]) not in unpaired]
     xa: list[int] = []
     xb: list[int] = []
     for v in views:
@@ -128,6 +149,7 @@ def compare_cells(
     return {
         **t,
         "seeds": seeds,
+        "unpaired_seeds": dict(sorted(unpaired.items())),
         "rate_a": sum(xa) / len(xa),
         "rate_b": sum(xb) / len(xb),
         "detectable_80": detectable_difference(t["n"], psi) if psi > 0 else None,
