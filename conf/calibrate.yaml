@@ -1,5 +1,6 @@
 # Root config of `python -m vil.calibrate rig=my_rig source=/dev/ttyACM0` (or source=<recorded log>).
 defaults:
+  - hydra: vil           # conf/hydra/vil.yaml: the Hydra settings every entry point shares
   - _self_
   - paths: default
   - override hydra/job_logging: none     # writes only the rig file (and log_out), no Hydra log files
@@ -21,4 +22,3 @@ verbose: false          # true: libraries' INFO lines (Lightning, torch, ...) an
 hydra:
   run:
     dir: .
-  output_subdir: null

@@ -16,6 +16,7 @@
 #       'viewpoints=[same,symmetric,novel]'
 # results: <paths.output_dir>/served/<policy_server.name>/eval/<condition>/metrics.json, same fields.
 defaults:
+  - hydra: vil           # conf/hydra/vil.yaml: the Hydra settings every entry point shares
   - _self_
   - paths: default
   - viewpoint: parametric   # the ad-hoc view of the condition `parametric`
@@ -66,8 +67,5 @@ verbose: false          # true: libraries' INFO lines (Lightning, torch, ...) an
 progress: true
 
 hydra:
-  job:
-    chdir: false
   run:
     dir: ${oc.select:run_dir,${paths.output_dir}/served/${policy_server.name}}/eval
-  output_subdir: null

@@ -4,6 +4,7 @@
 # data folder's name, as for collect and train), then the format and its video encoding, which use
 # all of these; `_self_` first so groups override it.
 defaults:
+  - hydra: vil           # conf/hydra/vil.yaml: the Hydra settings every entry point shares
   - _self_
   - task: transfer_cube
   - viewpoint: same
@@ -18,8 +19,5 @@ verbose: false          # true: libraries' INFO lines on the console
 progress: true          # a progress bar per dataset
 
 hydra:
-  job:
-    chdir: false
   run:
     dir: ${paths.output_dir}/export/${now:%Y-%m-%d_%H-%M-%S}
-  output_subdir: null

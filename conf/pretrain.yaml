@@ -4,6 +4,7 @@
 #   python -m vil.train mechanism=pretrain     # the policy with that file as its exocentric weights
 #   python -m vil.pretrain render.episodes=100 out=<file>   # any other recipe, to any file
 defaults:
+  - hydra: vil           # conf/hydra/vil.yaml: the Hydra settings every entry point shares
   - _self_
   - paths: default
   - mechanism: null         # pretrain, pretrain_wide, pretrain_appearance or pretrain_wide_appearance
@@ -50,8 +51,5 @@ pretrain:
   checkpoint_every: 100     # steps between resume checkpoints (<out>.ckpt, removed when done)
 
 hydra:
-  job:
-    chdir: false
   run:
     dir: ${paths.output_dir}/pretrain
-  output_subdir: null

@@ -4,6 +4,7 @@
 # (a Table I column), the preset (scale), so a preset's size wins over an experiment's, and last a
 # robustness mechanism overlay (none by default).
 defaults:
+  - hydra: vil           # conf/hydra/vil.yaml: the Hydra settings every entry point shares
   - _self_
   - task: transfer_cube
   - viewpoint: same
@@ -31,8 +32,6 @@ freeze_backbones: null  # null: each experiment's own choice; true: a preset fre
 run_dir: ${paths.output_dir}/train/${experiment_name}${mechanism.tag}/${task.name}/seed${seed}
 
 hydra:
-  job:
-    chdir: false
   run:
     dir: ${run_dir}
   sweep:
@@ -40,7 +39,6 @@ hydra:
     # named by the swept keys and the method's identity (experiment, mechanism, task, seed) only:
     # constant overrides such as paths.data_dir=... are in the cell's config.yaml, not in its name
     subdir: ${vil_cell_dirname:}
-  output_subdir: null
   callbacks:
     swept_keys:
       _target_: vil.config.SweptKeys  # tells the jobs which keys the multirun sweeps

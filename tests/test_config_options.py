@@ -180,3 +180,22 @@ def test_policy_builds_with_finite_weights_and_outputs(train_with, option, one_t
         with torch.no_grad():
             chunk = policy.eval().control_chunk(obs, torch.zeros(1, 14), "image")
     assert chunk.shape == (1, policy.chunk_size, 14) and torch.isfinite(chunk).all()
+
+
+ROOTS = sorted(p.stem for p in CONF_DIR.glob("*.yaml"))
+
+
+def test_every_root_config_takes_the_shared_hydra_settings_from_one_file():
+    """conf/hydra/vil.yaml holds what the entry points' Hydra shares; no root config repeats it (one
+    source), and each composes with it: no chdir, no `.hydra/` folder (Hydra's default writes one)."""
+    assert ROOTS == ["calibrate", "collect", "eval", "export", "pretrain", "train"]
+    shared = yaml.safe_load((CONF_DIR / "hydra" / "vil.yaml").read_text())
+    assert shared == {"job": {"chdir": False}, "output_subdir": None}
+    for root in ROOTS:
+        raw = yaml.safe_load((CONF_DIR / f"{root}.yaml").read_text())
+        assert {"hydra": "vil"} in raw["defaults"], root
+        own = raw.get("hydra") or {}
+        assert "output_subdir" not in own and "chdir" not in (own.get("job") or {}), root
+        c = compose_config(root, ["rig=x"] if root == "calibrate" else [], return_hydra_config=True)
+        assert c.hydra.output_subdir is None and c.hydra.job.chdir is False, root
+        assert c.hydra.run.dir, root  # the root's own block still says where its runs go
