@@ -156,10 +156,12 @@ def group_option(group: str, name: str) -> dict[str, Any]:
 @functools.cache
 def _group_option(group: str, name: str) -> dict[str, Any]:
     c = OmegaConf.to_container(compose(None, [f"+{group}={name}"]), resolve=True)
-    node = c
+    node: Any = c
     for part in group.split("/"):  # a nested group (`preprocess/inpainter`) lands at its dotted path
-        node = node.get(part, {}) if isinstance(node, dict) else {}
-    return node or c  # a `@package _global_` option merges at the root
+        if not (isinstance(node, dict) and part in node):
+            return c  # a `@package _global_` option merges at the root
+        node = node[part]
+    return node
 
 
 def option_class(group: str, node: Mapping[str, Any], key: str = "name") -> type:
