@@ -265,16 +265,25 @@ def test_zero_bars_stay_visible_and_smoke_tables_say_plumbing_only(tmp_path):
     assert "plumbing only" in (tmp_path / "s" / "table1.md").read_text().split("## ")[0]
 
 
-def test_table_compares_methods_on_paired_trials(tmp_path):
-    """Each method against act (and vil against act_all_swin) by exact McNemar on the shared seeds."""
-    for exp, novel in (("act", [0] * 20), ("vil", [1] * 12 + [0] * 8), ("act_all_swin", [1] * 11 + [0] * 9)):
-        for seed in (0, 1):
-            _cell(tmp_path, exp, "transfer_cube", seed, [1.0, 0.5, sum(novel) / 20])
-            f = tmp_path / f"experiment={exp},seed={seed},task=transfer_cube" / "result.json"
+def _paired_cells(root, novel: dict, seeds, counts_only=()):
+    """Cube cells of each method and seed with per-trial outcomes (same: all succeed, symmetric: the first
+    half, novel: `novel[method]`), except the seeds in `counts_only` (kept counts only, as the archive)."""
+    for exp, out_novel in novel.items():
+        for seed in seeds:
+            _cell(root, exp, "transfer_cube", seed, [1.0, 0.5, sum(out_novel) / 20])
+            if seed in counts_only:
+                continue
+            f = root / f"experiment={exp},seed={seed},task=transfer_cube" / "result.json"
             r = json.loads(f.read_text())
-            for v, out in (("same", [1] * 20), ("symmetric", [1] * 10 + [0] * 10), ("novel", novel)):
+            for v, out in (("same", [1] * 20), ("symmetric", [1] * 10 + [0] * 10), ("novel", out_novel)):
                 r["eval"][v].update(outcomes=out, seeds=[1000, 1019])
             f.write_text(json.dumps(r))
+
+
+def test_table_compares_methods_on_paired_trials(tmp_path):
+    """Each method against act (and vil against act_all_swin) by exact McNemar on the shared seeds."""
+    novel = {"act": [0] * 20, "vil": [1] * 12 + [0] * 8, "act_all_swin": [1] * 11 + [0] * 9}
+    _paired_cells(tmp_path, novel, seeds=(0, 1))
     t = build_table(tmp_path)
     c = {(x["a"], x["b"], x["view"]): x for x in t["comparisons"]}
     vil_act = c[("vil", "act", "novel")]
@@ -290,16 +299,7 @@ def test_table_compares_methods_on_paired_trials(tmp_path):
 def test_a_seed_that_kept_only_counts_is_left_out_of_the_comparison_and_named(tmp_path):
     """Table I's seed-0 archive kept counts, seeds 1-2 keep every trial: the comparison pairs seeds 1-2
     and says seed 0 is out (never a None for the whole row, never seed 0's counts guessed into pairs)."""
-    for exp, novel in (("act", [0] * 20), ("vil", [1] * 12 + [0] * 8)):
-        for seed in (0, 1, 2):
-            _cell(tmp_path, exp, "transfer_cube", seed, [1.0, 0.5, sum(novel) / 20])
-            if seed == 0:
-                continue  # counts only, as an archived cell
-            f = tmp_path / f"experiment={exp},seed={seed},task=transfer_cube" / "result.json"
-            r = json.loads(f.read_text())
-            for v, out in (("same", [1] * 20), ("symmetric", [1] * 10 + [0] * 10), ("novel", novel)):
-                r["eval"][v].update(outcomes=out, seeds=[1000, 1019])
-            f.write_text(json.dumps(r))
+    _paired_cells(tmp_path, {"act": [0] * 20, "vil": [1] * 12 + [0] * 8}, seeds=(0, 1, 2), counts_only=(0,))
     t = build_table(tmp_path)
     c = {(x["a"], x["b"], x["view"]): x for x in t["comparisons"]}["vil", "act", "novel"]
     assert c["status"] == "ok" and c["seeds"] == [1, 2] and (c["n"], c["a_only"], c["b_only"]) == (40, 24, 0)
