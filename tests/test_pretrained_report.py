@@ -81,6 +81,16 @@ def test_p4_is_refuted_only_once_every_zero_shot_combination_is_measured():
     assert next(v for v in verdicts(cells) if v["id"] == "P4")["verdict"].startswith("supported (provisional")
 
 
+def test_the_multiview_upper_bound_is_reported_against_its_base_without_a_verdict():
+    none, some = [0] * 50, [1] * 20 + [0] * 30
+    cells = [_cell("vil_effnet_imagenet", s, none, none) for s in (0, 1, 2)]
+    assert all(v["id"] != "U1" for v in verdicts(cells))  # not run: no row
+    cells += [_cell("vil_effnet_imagenet+multiview", s, none, some) for s in (0, 1, 2)]
+    u = next(v for v in verdicts(cells) if v["id"] == "U1")
+    assert (u["status"], u["seeds"], u["n_pairs"], u["a_only"], u["b_only"]) == ("ok", [0, 1, 2], 300, 60, 0)
+    assert u["diff"] == 20.0 and u["verdict"].startswith("reported, no hypothesis")
+
+
 # ---- feature ablation and viewpoint grid, from fake cell folders in the real layout --------------------
 
 
