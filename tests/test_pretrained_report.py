@@ -89,6 +89,10 @@ def test_the_multiview_upper_bound_is_reported_against_its_base_without_a_verdic
     u = next(v for v in verdicts(cells) if v["id"] == "U1")
     assert (u["status"], u["seeds"], u["n_pairs"], u["a_only"], u["b_only"]) == ("ok", [0, 1, 2], 300, 60, 0)
     assert u["diff"] == 20.0 and u["verdict"].startswith("reported, no hypothesis")
+    assert all(v["id"] != "U2" for v in verdicts(cells))  # its random-init control not run
+    cells += [_cell("vil_effnet_random+multiview", s, some, some) for s in (0, 1, 2)]
+    u2 = next(v for v in verdicts(cells) if v["id"] == "U2")
+    assert (u2["n_pairs"], u2["a_only"], u2["b_only"], u2["diff"]) == (300, 0, 60, -20.0)
 
 
 # ---- feature ablation and viewpoint grid, from fake cell folders in the real layout --------------------

@@ -65,8 +65,12 @@ COMPARISONS = [
 ]
 ZERO_SHOT = ("vil_effnet_imagenet", "all_effnet_imagenet", "vil_effnet_imagenet+arm_removal",
              "vil_effnet_imagenet+plucker")  # fmt: skip
-# reported beside the verdicts, no hypothesis: the non-zero-shot upper bound against its zero-shot base
-UPPER_BOUND = ("U1", "transfer_cube", "vil_effnet_imagenet+multiview", "vil_effnet_imagenet")
+# reported beside the verdicts, no hypothesis: the non-zero-shot upper bound against its zero-shot base,
+# and (an addition after the protocol) against the random-init trunk trained on the same multi-view data
+UPPER_BOUND = (
+    ("U1", "transfer_cube", "vil_effnet_imagenet+multiview", "vil_effnet_imagenet"),
+    ("U2", "transfer_cube", "vil_effnet_imagenet+multiview", "vil_effnet_random+multiview"),
+)
 CORE = ("vil_effnet_imagenet", "vil_effnet_random")  # the core pair (README: Protocol)
 SEEDS = (0, 1, 2)  # the protocol's training seeds (README: core pair x 3 seeds)
 GRID_SEEDS = (0,)  # the protocol's grid: seed 0
@@ -120,11 +124,11 @@ def verdicts(cells: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         if ok and best[2] != list(SEEDS):
             v += f" (provisional: training seeds {best[2]} of {list(SEEDS)})"
         out.append({"id": "P4", "best": best[0], "rates": best[1], "seeds": best[2], "verdict": v})
-    uid, task, a, b = UPPER_BOUND
-    c = compare(cells, task, a, b)
-    if c["status"] != "missing":
-        out.append({"id": uid, "task": task, "a": a, "b": b, **c,
-                    "verdict": "reported, no hypothesis (multi-view data: not zero-shot)"})  # fmt: skip
+    for uid, task, a, b in UPPER_BOUND:
+        c = compare(cells, task, a, b)
+        if c["status"] != "missing":
+            out.append({"id": uid, "task": task, "a": a, "b": b, **c,
+                        "verdict": "reported, no hypothesis (multi-view data: not zero-shot)"})  # fmt: skip
     return out
 
 
