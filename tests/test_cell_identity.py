@@ -2,7 +2,9 @@
 that changes the composed config of an existing cell would silently retrain every archived cell, or
 worse, a changed training config that kept its fingerprint would be skipped. The golden file holds
 the fingerprints of the Table I / study / mechanism cells as composed before the redesign (with a
-fixed dataset shape and precision, so they do not depend on this machine)."""
+fixed dataset shape and precision, so they do not depend on this machine). The DP cells changed once,
+on purpose: the Table I issue's budget rule gave DP its own quick budget, so `experiment=dp` now
+retrains; the archived ACT-budget DP cells keep their identity as `~policy.quick_budget`."""
 
 from __future__ import annotations
 

@@ -22,5 +22,7 @@ query_every: 48         # re-query once a chunk is executed
 gripper_filter: [0.5, 0.7]  # close below 0.5, open above 0.7 (the authors' fix for noisy grippers)
 # The quick preset's budget for this policy (conf/preset/quick.yaml reads `max_steps` and `lr` here;
 # ACT's 2000 steps at lr 2e-4 are the preset's own). Chosen by conf/sweep/dp_budget.yaml's rule on
-# evaluation seeds 5000+, never Table I's; until that sweep has run, DP gets ACT's budget.
-quick_budget: {}
+# evaluation seeds 5000-5019, never Table I's (experiments/table1/results/dp_budget.md).
+quick_budget:
+  max_steps: 10000
+  lr: 1.0e-3
