@@ -509,24 +509,17 @@ def weights_in_folder(folder: Path, name: str) -> Path:
     )
 
 
-def backbone_target(name: str) -> str:
-    """The class an option of `conf/backbone/` names (what a run saved before `_target_` was in the
-    option's YAML is built with)."""
-    from vil.config import group_option
-
-    return str(group_option("backbone", name)["_target_"])
-
-
 def instantiate_backbone(cfg, crop: tuple[int, int] | None = None) -> Backbone:
     """A backbone from its config: `conf/backbone/<name>.yaml` (`_target_` = the class, `weights`,
     `freeze`, `init_seed`; `lr` = a trained trunk's own learning rate) or a run folder's saved copy of
-    one. `weights`: null / random (random init), imagenet, a file, or a folder holding `<name>.pth`."""
-    from hydra.utils import get_class
+    one (without `_target_`: the class of the option its `name` names). `weights`: null / random
+    (random init), imagenet, a file, or a folder holding `<name>.pth`."""
+    from vil.config import option_class
 
     cfg = dict(cfg)
     name = str(cfg.get("name"))
-    target = cfg.get("_target_") or backbone_target(name)  # ValueError naming the valid options
-    cls = get_class(target)
+    cls = option_class("backbone", cfg)  # an unknown name lists the valid options
+    target = cfg.get("_target_") or f"{cls.__module__}.{cls.__qualname__}"
     if not (isinstance(cls, type) and issubclass(cls, Backbone)):
         raise ValueError(f"backbone {name!r}: _target_={target!r} is not a vil.models.backbones.Backbone")
     if cls.name != name:
