@@ -88,9 +88,8 @@ def run_episode(
     if gripper_filter is not None:
         gripper_filter.reset()
     pose_slots = list(getattr(runner, "pose_slots", None) or [])
-    max_r, chunk, t_q, queries = 0, None, 0, 0
-    K = None
-    history: list[tuple[int, np.ndarray]] = []
+    max_r, queries = 0, 0
+    plan = _ChunkPlan(temporal_ensemble, ensemble_m)
     digest = hashlib.sha256()
     executed: list[np.ndarray] = []
     for t in range(max_steps):
@@ -102,25 +101,10 @@ def run_episode(
             if on_frame is not None and (recording or record_every is None):
                 on_frame(t, frames)
         if query:
-            if aligners:
-                frames = _align(env, aligners, slot_to_camera, frames, t)
-            poses = None
-            if pose_slots:
-                from vil.models.plucker import pose_vector
-
-                poses = {s: pose_vector(*env.camera_pose(slot_to_camera[s])) for s in pose_slots}
-            chunk = runner.chunk(obs["qpos"], frames, poses)
-            K = len(chunk)
-            t_q, queries = t, queries + 1
-            if temporal_ensemble:
-                history.append((t, chunk))
-                history = [(tq, c) for tq, c in history if t - tq < K]
-        if temporal_ensemble:
-            preds = np.stack([c[t - tq] for tq, c in history])  # oldest first
-            w = np.exp(-ensemble_m * np.arange(len(preds)))
-            action = (w[:, None] * preds).sum(0) / w.sum()
-        else:
-            action = chunk[min(t - t_q, K - 1)]
+            frames, poses = _policy_inputs(env, frames, slot_to_camera, aligners, pose_slots, t)
+            plan.add(t, runner.chunk(obs["qpos"], frames, poses))
+            queries += 1
+        action = plan.action(t)
         if gripper_filter is not None:
             action = gripper_filter(action)
         a64 = np.asarray(action, np.float64)
@@ -141,6 +125,42 @@ def run_episode(
         "action_digest": digest.hexdigest()[:16],
         **({"actions": np.stack(executed)} if record_actions else {}),
     }
+
+
+class _ChunkPlan:
+    """The action of step t from the chunks queried so far: the newest chunk's row for that step
+    (chunk execution; its last row once it runs out), or with temporal ensembling the exponentially
+    weighted mean (weights exp(-m * i), i = 0 for the oldest) of every chunk that still covers t."""
+
+    def __init__(self, temporal_ensemble: bool, ensemble_m: float):
+        self.temporal, self.m = temporal_ensemble, ensemble_m
+        self.chunk: np.ndarray | None = None
+        self.t_q = 0
+        self.history: list[tuple[int, np.ndarray]] = []
+
+    def add(self, t: int, chunk: np.ndarray) -> None:
+        self.chunk, self.t_q = chunk, t
+        if self.temporal:
+            self.history = [(tq, c) for tq, c in [*self.history, (t, chunk)] if t - tq < len(chunk)]
+
+    def action(self, t: int) -> np.ndarray:
+        if self.temporal:
+            preds = np.stack([c[t - tq] for tq, c in self.history])  # oldest first
+            w = np.exp(-self.m * np.arange(len(preds)))
+            return (w[:, None] * preds).sum(0) / w.sum()
+        return self.chunk[min(t - self.t_q, len(self.chunk) - 1)]
+
+
+def _policy_inputs(env: AlohaEnv, frames, slot_to_camera, aligners, pose_slots, t: int):
+    """(frames, poses) the policy is queried with at step t: each aligned slot's frame replaced by its
+    aligner's output, and the Plücker pose of each slot the policy conditions on (None: none)."""
+    if aligners:
+        frames = _align(env, aligners, slot_to_camera, frames, t)
+    if not pose_slots:
+        return frames, None
+    from vil.models.plucker import pose_vector
+
+    return frames, {s: pose_vector(*env.camera_pose(slot_to_camera[s])) for s in pose_slots}
 
 
 def _align(env: AlohaEnv, aligners, slot_to_camera, frames, t: int) -> dict[str, np.ndarray]:
