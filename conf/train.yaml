@@ -30,6 +30,20 @@ verbose: false          # true: libraries' INFO lines (Lightning, torch, ...) an
 resume: true            # an existing run folder continues from its last checkpoint
 freeze_backbones: null  # null: each experiment's own choice; true: a preset freezes all (says so in outputs)
 run_dir: ${paths.output_dir}/train/${experiment_name}${mechanism.tag}/${task.name}/seed${seed}
+# How training reads the recorded data (`data` holds what was recorded and where: vil.collect's side).
+loader:
+  train_split: 0.8        # by episode, as the authors
+  split_seed: 0
+  skip_bad_episodes: false  # an episode with NaN/Inf in /action, qpos or qvel stops training (file, field);
+                            # true: it is skipped with a warning (the split is drawn before; metrics count it)
+  val_exocentric: null    # e.g. right: validate on another view (the authors' protocol; leaks the test view)
+  val_frames_per_episode: 10
+  cache_features: true    # frozen backbones: compute trunk features once, store them beside the data
+  feature_stat_frames: 512  # training frames sampled for the per-channel feature statistics
+  feature_batch: 64       # frames per trunk batch when building feature caches (on the training device)
+  workers: 0              # DataLoader processes gathering batches (the batches are the same for any number)
+  frame_source: cache     # live frames from an uncompressed uint8 copy beside the data (built once; as large
+                          # as the raw frames) | episodes: read from the HDF5 files (no copy, slower)
 
 hydra:
   run:

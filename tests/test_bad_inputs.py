@@ -36,7 +36,7 @@ CASES = [
             "episode_1.hdf5",
             "/action holds 1 non-finite",
             "/action[3, 2] = nan",
-            "data.skip_bad_episodes=true",
+            "loader.skip_bad_episodes=true",
         ],
     ),
     (
@@ -83,11 +83,18 @@ CASES = [
         ],
     ),
     (
+        "moved-key",
+        "train",
+        None,
+        ["+data.train_split=0.5"],
+        ["unknown config key 'data.train_split'", "it is 'loader.train_split' now"],
+    ),
+    (
         "train-split-range",
         "train",
         None,
-        ["data.train_split=1.5"],
-        ["data.train_split=1.5 is out of range", "a number in (0, 1]"],
+        ["loader.train_split=1.5"],
+        ["loader.train_split=1.5 is out of range", "a number in (0, 1]"],
     ),
     (
         "garbage-weights-file",

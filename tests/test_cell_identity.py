@@ -39,3 +39,21 @@ def test_the_golden_file_covers_every_experiment_and_mechanism():
     assert {o.split("=")[1] for k in keys for o in k if o.startswith("mechanism=")} == set(
         group_options("mechanism")
     )
+
+
+def test_a_run_saved_before_the_loader_block_keeps_its_identity(compose_cfg):
+    """Training's data keys moved from `data` to `loader` (`data.loader_workers` is `loader.workers`):
+    a config.yaml of the old layout hashes as the same run; the split still counts, workers do not."""
+    from vil.runs import fingerprint
+
+    new = resolved_config(compose_cfg("train", "preset=quick", "paths.root_dir=/r"), DATASET, "bf16-mixed")
+    old = json.loads(json.dumps(new))
+    loader = old.pop("loader")
+    old["data"].update({("loader_workers" if k == "workers" else k): v for k, v in loader.items()})
+    assert "train_split" in old["data"] and "train_split" not in new["data"]
+    assert fingerprint(old) == fingerprint(new) == new["config_fingerprint"]
+    split = resolved_config(compose_cfg("train", "preset=quick", "paths.root_dir=/r", "loader.train_split=0.5"),
+                            DATASET, "bf16-mixed")  # fmt: skip
+    workers = resolved_config(compose_cfg("train", "preset=quick", "paths.root_dir=/r", "loader.workers=4"),
+                              DATASET, "bf16-mixed")  # fmt: skip
+    assert split["config_fingerprint"] != new["config_fingerprint"] == workers["config_fingerprint"]

@@ -111,12 +111,26 @@ _VOLATILE = (
     "hydra",
     "sweep",
     "data.dir",
+    # the `loader` block's keys are folded into `data` first (_fold_loader_into_data)
     "data.loader_workers",  # the batches are the same for any number of loader processes
     "data.frame_source",  # ... and whichever copy of the frames they are read from
     "policy.quick_budget",  # read by the preset into trainer.max_steps and the lr, which stay in the hash
     "data.feature_batch",
     "data.shrink",  # a collection setting
 )
+
+
+# `loader.<key>` (how training reads the data) as `data.<key>`: where those keys were before the
+# training side got its own block, so a run keeps its identity across the move
+_LOADER_AS_DATA = {"workers": "loader_workers"}
+
+
+def _fold_loader_into_data(d: dict[str, Any]) -> None:
+    loader = d.pop("loader", None) or {}
+    if loader:
+        data = d.setdefault("data", {})
+        for k, v in loader.items():
+            data[_LOADER_AS_DATA.get(k, k)] = v
 
 
 def fingerprint(resolved: dict[str, Any]) -> str:
@@ -126,6 +140,7 @@ def fingerprint(resolved: dict[str, Any]) -> str:
     import hashlib
 
     d = json.loads(json.dumps(resolved, default=str))
+    _fold_loader_into_data(d)
     for k in _VOLATILE:
         head, _, tail = k.partition(".")
         if tail:

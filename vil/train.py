@@ -112,8 +112,10 @@ def _data_module(cfg: DictConfig, info, policy, normalizer, caps):
     from vil.data.multiview import training_slots
     from vil.models.augment import is_active as augment_active
 
-    enc, tr = policy.encoder, cfg.trainer
-    slots, val_slots = training_slots(to_dict(cfg.data), to_dict(cfg.viewpoint), enc.cameras, enc.exocentric)
+    enc, tr, ld = policy.encoder, cfg.trainer, cfg.loader
+    slots, val_slots = training_slots(
+        to_dict(cfg.data), to_dict(cfg.viewpoint), enc.cameras, enc.exocentric, ld.get("val_exocentric")
+    )
     return EpisodeDataModule(
         info,
         slots,
@@ -123,21 +125,21 @@ def _data_module(cfg: DictConfig, info, policy, normalizer, caps):
         batch_size=int(tr.batch_size),
         steps_per_epoch=int(tr.steps_per_epoch),
         epoch_mode=str(tr.epoch_mode),
-        train_split=float(cfg.data.train_split),
-        split_seed=int(cfg.data.split_seed),
+        train_split=float(ld.train_split),
+        split_seed=int(ld.split_seed),
         val_slots=val_slots,
-        val_frames_per_episode=int(cfg.data.val_frames_per_episode),
+        val_frames_per_episode=int(ld.val_frames_per_episode),
         # augmented slots need live frames: augmentation turns the frozen-feature cache off
-        cache_features=bool(cfg.data.cache_features) and not augment_active(cfg.policy.get("augment")),
-        feature_stat_frames=int(cfg.data.get("feature_stat_frames", 512)),
+        cache_features=bool(ld.cache_features) and not augment_active(cfg.policy.get("augment")),
+        feature_stat_frames=int(ld.feature_stat_frames),
         pose_slots=enc.pose_slots,
         seed=int(cfg.seed),
         progress=bool(tr.progress),
-        num_workers=int(cfg.data.get("loader_workers", 0)),
+        num_workers=int(ld.workers),
         device=_feature_device(caps),
-        feature_batch=int(cfg.data.get("feature_batch", 64)),
-        frame_source=str(cfg.data.get("frame_source", "cache")),
-        skip_bad_episodes=bool(cfg.data.get("skip_bad_episodes", False)),
+        feature_batch=int(ld.feature_batch),
+        frame_source=str(ld.frame_source),
+        skip_bad_episodes=bool(ld.skip_bad_episodes),
     )
 
 

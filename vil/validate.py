@@ -82,9 +82,9 @@ RULES: list[Rule] = [
     # counts >= 1
     *_counts(
         "data.num_episodes",
-        "data.val_frames_per_episode",
-        "data.feature_stat_frames",
-        "data.feature_batch",
+        "loader.val_frames_per_episode",
+        "loader.feature_stat_frames",
+        "loader.feature_batch",
         "trainer.max_steps",
         "trainer.batch_size",
         "trainer.steps_per_epoch",
@@ -117,15 +117,15 @@ RULES: list[Rule] = [
     # image sizes
     *_counts("data.height", "data.width", "render.height", "render.width"),
     # fractions / probabilities in (0, 1]
-    Rule("data.train_split", float, 0.0, 1.0, lo_open=True),
+    Rule("loader.train_split", float, 0.0, 1.0, lo_open=True),
     # threads >= 1, workers >= 0, other non-negative counts
     *_counts("threads"),
     *_counts(
         "data.workers",
-        "data.loader_workers",
+        "loader.workers",
         "data.multisample",
         "data.seed_offset",
-        "data.split_seed",
+        "loader.split_seed",
         "workers",
         "videos",
         "sweep.videos",
@@ -147,7 +147,7 @@ RULES: list[Rule] = [
 CHOICES: dict[str, tuple[str, ...]] = {
     "trainer.epoch_mode": ("steps", "episodes"),
     "data.codec": ("gzip", "lzf", "jpeg"),
-    "data.frame_source": ("cache", "episodes"),
+    "loader.frame_source": ("cache", "episodes"),
     "checkpoint": ("final", "last", "best"),
 }
 
@@ -274,6 +274,15 @@ def _added_by(key: str, overrides: list[str]) -> str | None:
     return None
 
 
+# keys that moved: the training side of `data` is `train.yaml`'s `loader` block
+MOVED_KEYS = {
+    **{f"data.{k}": f"loader.{k}" for k in ("train_split", "split_seed", "skip_bad_episodes", "val_exocentric",
+                                            "val_frames_per_episode", "cache_features", "feature_stat_frames",
+                                            "feature_batch", "frame_source")},
+    "data.loader_workers": "loader.workers",
+}  # fmt: skip
+
+
 def _unknown_key_errors(cfg: DictConfig, entry: str) -> list[str]:
     keys, free, _ = known_keys()
     overrides = _hydra_overrides(entry)
@@ -301,6 +310,8 @@ def _unknown_key_errors(cfg: DictConfig, entry: str) -> list[str]:
         origin = _added_by(p, overrides)
         src = f" (added by the override '{origin}')" if origin else ""
         hint = f"did you mean {' or '.join(repr(_join(parent, c)) for c in close)}? " if close else ""
+        if p in MOVED_KEYS:
+            hint = f"it is '{MOVED_KEYS[p]}' now; "
         errors.append(
             f"unknown config key '{p}'{src}: no config file under conf/ defines it; {hint}"
             f"valid keys {where}: {valid}"

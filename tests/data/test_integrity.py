@@ -42,7 +42,7 @@ def test_non_finite_arrays_name_file_field_and_index(smoke_data_root, tmp_path, 
     with EpisodeReader(ep) as r, pytest.raises(NonFiniteError) as e:
         r.check_finite()
     msg = str(e.value)
-    assert str(ep) in msg and f"/{field}[5, 1]" in msg and "data.skip_bad_episodes=true" in msg
+    assert str(ep) in msg and f"/{field}[5, 1]" in msg and "loader.skip_bad_episodes=true" in msg
     assert e.value.field == f"/{field}" and e.value.index == (5, 1) and e.value.count == 1
 
 

@@ -39,7 +39,7 @@ def test_multiview_data_trains_on_every_view(compose_cfg):
 
     run_collect(compose_cfg("collect", "data=multiview", "data.train_views=[az-30]", "data.num_episodes=1"))
     cfg = compose_cfg("train", "experiment=vil", "data=multiview", "data.train_views=[az-30]",
-                      "data.num_episodes=1", "data.train_split=1.0", "trainer.max_steps=3")  # fmt: skip
+                      "data.num_episodes=1", "loader.train_split=1.0", "trainer.max_steps=3")  # fmt: skip
     info = load_dataset_info(cfg.data.dir)
     assert "mv_azm30" in info.cameras and "left" in info.cameras
     m = train(cfg)

@@ -53,7 +53,7 @@ def test_handheld_episodes_train_with_relative_actions(compose_cfg, tmp_path):
     assert np.allclose(b[:, 9], d.gripper[31:51])
 
     cfg = compose_cfg("train", "experiment=vil", "task=handheld", "viewpoint=handheld_exo", "data=handheld",
-                      "calibration=d435i_rig", "data.train_split=1.0", "trainer.max_steps=3")  # fmt: skip
+                      "calibration=d435i_rig", "loader.train_split=1.0", "trainer.max_steps=3")  # fmt: skip
     metrics = train(cfg)
     assert metrics["global_step"] == 3
     policy, norm, run = load_policy(cfg.run_dir)

@@ -11,7 +11,11 @@ from vil.evaluate.rollout import GripperFilter
 from vil.models.policy_io import load_policy
 from vil.train import train
 
-FAST = ("experiment=dp", "freeze_backbones=true", "data.cache_features=true")  # cached: seconds, not minutes
+FAST = (
+    "experiment=dp",
+    "freeze_backbones=true",
+    "loader.cache_features=true",
+)  # cached: seconds, not minutes
 
 
 def _l1_vs_mean_chunk(policy, norm, cfg, run):
@@ -47,7 +51,7 @@ def test_dp_overfits_two_episodes(train_cfg):
     # steps; [64, 128] at batch 32 reaches 9.8 % after 3000 cosine steps and 5.5 % after 4000.
     cfg = train_cfg(
         *FAST,
-        "data.train_split=1.0",
+        "loader.train_split=1.0",
         "threads=1",
         "trainer.max_steps=4000",
         "trainer.steps_per_epoch=4000",

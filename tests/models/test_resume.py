@@ -42,7 +42,7 @@ def _cmd(root: Path, out: Path, extra: tuple[str, ...]) -> list[str]:
         f"trainer.max_steps={STEPS}",
         f"trainer.steps_per_epoch={EPOCH}",
         f"trainer.ckpt_every={EVERY}",
-        "data.val_frames_per_episode=400",  # every frame: a validation long enough to kill it in
+        "loader.val_frames_per_episode=400",  # every frame: a validation long enough to kill it in
         *extra,
     ]
 

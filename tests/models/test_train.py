@@ -18,7 +18,7 @@ def test_overfits_two_episodes(train_cfg):
     """Normalised L1 (z = 0) on the two training episodes falls below 10 % of a mean-chunk predictor's."""
     cfg = train_cfg(
         "experiment=vil",
-        "data.train_split=1.0",
+        "loader.train_split=1.0",
         "trainer.max_steps=600",
         "policy.hidden=64",
         "policy.ff=128",
@@ -190,7 +190,7 @@ def test_wandb_logger_runs_offline_without_a_key(train_cfg, monkeypatch):
 
 @pytest.mark.slow  # records a two-camera dataset: ~55 s alone (`make test-all`)
 def test_leaky_validation_is_opt_in_and_reads_the_other_view(compose_cfg):
-    """`data.val_exocentric=right` validates on the right camera; training still reads `left`."""
+    """`loader.val_exocentric=right` validates on the right camera; training still reads `left`."""
     from vil.collect import run_collect
 
     ccfg = compose_cfg("collect", "data.extra_cameras=[right]", "data.num_episodes=2")
@@ -199,7 +199,7 @@ def test_leaky_validation_is_opt_in_and_reads_the_other_view(compose_cfg):
         "experiment=vil",
         "data.extra_cameras=[right]",
         "data.name=scripted_left_48x64",
-        "data.val_exocentric=right",
+        "loader.val_exocentric=right",
         "trainer.max_steps=2",
     )
     run_collect(ccfg)

@@ -837,7 +837,7 @@ class EpisodeDataModule(L.LightningDataModule):
         bad = {s["index"] for s in skipped}
         warnings.warn(
             f"{self.info.root}: skipped {len(skipped)} episode(s) with non-finite data "
-            f"(data.skip_bad_episodes=true): " + "; ".join(s["reason"] for s in skipped),
+            f"(loader.skip_bad_episodes=true): " + "; ".join(s["reason"] for s in skipped),
             stacklevel=2,
         )
         train = [e for e in self.train_eps if e not in bad]

@@ -236,7 +236,7 @@ class EpisodeReader:
                 raise NonFiniteError(
                     f"{self.path}: /{k} holds {int(bad.sum())} non-finite value(s) (NaN/Inf); the first is "
                     f"/{k}{at} = {a[first]} (step {first[0]} of {len(a)}). Re-record the episode, or set "
-                    "data.skip_bad_episodes=true to train without it",
+                    "loader.skip_bad_episodes=true to train without it",
                     self.path,
                     f"/{k}",
                     first,

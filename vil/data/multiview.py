@@ -76,12 +76,16 @@ def check_separation(
 
 
 def training_slots(
-    data: Mapping[str, Any], train_view: Mapping[str, Any], cameras: Sequence[str], exocentric: str | None
+    data: Mapping[str, Any],
+    train_view: Mapping[str, Any],
+    cameras: Sequence[str],
+    exocentric: str | None,
+    val_exocentric: str | None = None,
 ) -> tuple[dict[str, Any], dict[str, str]]:
     """(training slots, validation slots) of a policy's cameras: each slot reads its own camera; with
     multi-view data (`data.train_views`) the exocentric slot samples every training view, checked to
-    stay `min_test_separation_deg` from the test views; `data.val_exocentric` (opt-in: the authors'
-    leaky protocol) validates the exocentric slot on another camera."""
+    stay `min_test_separation_deg` from the test views; `val_exocentric` (`loader.val_exocentric`,
+    opt-in: the authors' leaky protocol) validates the exocentric slot on another camera."""
     slots: dict[str, Any] = {c: c for c in cameras}
     val_slots: dict[str, str] = dict(slots)
     if data.get("train_views") and exocentric:
@@ -92,6 +96,6 @@ def training_slots(
             float(data.get("min_test_separation_deg", 15.0)),
         )
         slots[exocentric] = [exocentric, *(camera_name(v) for v in data["train_views"])]
-    if data.get("val_exocentric") and exocentric:
-        val_slots[exocentric] = str(data["val_exocentric"])
+    if val_exocentric and exocentric:
+        val_slots[exocentric] = str(val_exocentric)
     return slots, val_slots
