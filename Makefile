@@ -122,10 +122,13 @@ bench: $(STAMP)  ## simulation, collection, policy, evaluation, deployment, alig
 	$(BIN)/python -m experiments.bench.lerobot_bench
 	$(BIN)/python -m experiments.bench.sweep_bench --sweep outputs/sweeps/table1_$(PRESET)
 
+# Table I cells whose folders are gone (another machine), kept as the table JSON they were in: read
+# first, so a (method, task, seed) they hold is not retrained into the table twice
+TABLE1_ARCHIVES = $(sort $(wildcard experiments/table1/results/$(PRESET)/archive/*.json))
 reproduce-table: $(STAMP)  ## the main job: collect (reused) -> Table I sweep -> experiments/table1/results/$(PRESET)/
 	$(BIN)/python -m vil.collect -m task=transfer_cube,insertion preset=$(PRESET)
 	$(BIN)/python -m vil.sweep -m +sweep=table1 preset=$(PRESET) $(ARGS)
-	$(BIN)/python -m vil.table outputs/sweeps/table1_$(PRESET) --out experiments/table1/results/$(PRESET)
+	$(BIN)/python -m vil.table $(TABLE1_ARCHIVES) outputs/sweeps/table1_$(PRESET) --out experiments/table1/results/$(PRESET)
 
 robustness: $(STAMP)  ## the robustness study: data (reused) -> pretrain -> sweep -> experiments/robustness/results/
 	$(BIN)/python -m vil.collect -m task=transfer_cube data=scripted,multiview preset=$(PRESET)

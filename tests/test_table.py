@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -337,3 +338,21 @@ def test_table_columns_are_the_experiments_the_sweep_sweeps():
     assert paper_value("transfer_cube", "vil", "novel") == 93.3
     with pytest.raises(ValueError, match=r"unknown sweep 'tabel1'; valid sweep options: \['dp_budget'"):
         sweep_columns("tabel1")
+
+
+def test_the_committed_seed0_archives_rebuild_the_seed0_table_and_count_compute_once(tmp_path):
+    """`make reproduce-table` reads experiments/table1/results/<preset>/archive/*.json first: the 13
+    cells of the lost machine (counts only) and the 14-cell seed-0 table that added act_res_vit's
+    insertion cell (timed). Together they give the seed-0 table's rows exactly, and each cell's
+    compute once (the 13 from their table's caption, the 14th from its own record)."""
+    from vil.table import cost_summary
+
+    archive = Path(__file__).resolve().parent.parent / "experiments/table1/results/quick/archive"
+    sources = sorted(archive.glob("*.json"))
+    assert [f.name for f in sources] == ["table1_quick_13cells.json", "table1_quick_seed0.json"]
+    t = build_table(sources, tmp_path / "t")
+    assert t["rows"] == json.loads((archive / "table1_quick_seed0.json").read_text())["rows"]
+    cost = cost_summary(sources)
+    assert cost["cells_done"] == 14 and len(cost["cells_untimed"]) == 13
+    assert list(cost["archived_caption_hours"]) == [str(archive / "table1_quick_13cells.json")]
+    assert cost["hours"]["train"] < 1.0  # the one timed cell's 0.36 h, not the 13 cells' again

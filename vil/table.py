@@ -444,7 +444,10 @@ def cost_summary(sweep: Path | list[Path]) -> dict:
     untimed = [
         f"{r['experiment']}/{r['task']}/seed{r['seed']}" for r in rows if r.get("timing") == "not recorded"
     ]
-    archived = {str(f): archived_hours(f) for f in sources if f.is_file()} if untimed else {}
+    # a table file's recorded totals count where it supplied an untimed cell (a later table that merged
+    # an older one and added timed cells would otherwise count those cells twice)
+    untimed_from = {c["cell_dir"].split("/", 1)[0] for c in cells if c["status"] == "done" and c.get("untimed")}
+    archived = {str(f): archived_hours(f) for f in sources if f.is_file() and f.name in untimed_from}
     serial = sum(total.values()) / 3600
     return {
         "sweep": [str(s) for s in sources] if len(sources) > 1 else str(sources[0]),
