@@ -228,6 +228,10 @@ def test_rows_never_mix_training_recipes(tmp_path):
         r["max_steps"] = 2000 if r["experiment"] == "act" else 10000
         f.write_text(json.dumps(r))
     kept, aside = load_cells_and_aside([archive, new])
+    # a second archive holding the same old cell (a later table that merged the first) sets it aside once
+    again = tmp_path / "again"
+    _cell(again, "dp", "transfer_cube", 0, [0.0, 0.0, 0.05])
+    assert len(load_cells_and_aside([archive, again, new])[1]) == 1
     seeds = {(c["experiment"], c["seed"]) for c in kept}
     # the archived act seed 0 (2000 steps, like seeds 1-2) joins its row; dp seed 0 comes from the new
     # budget and the archived 2000-step dp cell stays out of the row

@@ -219,7 +219,8 @@ def merge_sources(per_source: Sequence[list[dict[str, Any]]]) -> tuple[list[dict
         for c in group:
             key = (m, task, c["seed"])
             if c["status"] == "done" and not same_recipe(c, ref):
-                aside.append(c)
+                if not any((method_of(a), a["task"], a["seed"]) == key and same_recipe(a, c) for a in aside):
+                    aside.append(c)  # once, though several sources hold it
             elif key not in kept or (kept[key]["status"] != "done" and c["status"] == "done"):
                 kept[key] = c
     return list(kept.values()), aside
@@ -446,7 +447,9 @@ def cost_summary(sweep: Path | list[Path]) -> dict:
     ]
     # a table file's recorded totals count where it supplied an untimed cell (a later table that merged
     # an older one and added timed cells would otherwise count those cells twice)
-    untimed_from = {c["cell_dir"].split("/", 1)[0] for c in cells if c["status"] == "done" and c.get("untimed")}
+    untimed_from = {
+        c["cell_dir"].split("/", 1)[0] for c in cells if c["status"] == "done" and c.get("untimed")
+    }
     archived = {str(f): archived_hours(f) for f in sources if f.is_file() and f.name in untimed_from}
     serial = sum(total.values()) / 3600
     return {
