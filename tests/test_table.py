@@ -360,3 +360,11 @@ def test_the_committed_seed0_archives_rebuild_the_seed0_table_and_count_compute_
     assert cost["cells_done"] == 14 and len(cost["cells_untimed"]) == 13
     assert list(cost["archived_caption_hours"]) == [str(archive / "table1_quick_13cells.json")]
     assert cost["hours"]["train"] < 1.0  # the one timed cell's 0.36 h, not the 13 cells' again
+
+
+def test_the_caption_names_the_methods_with_fewer_seeds_than_the_table(tmp_path):
+    for seed in (0, 1, 2):
+        _cell(tmp_path / "s", "act", "transfer_cube", seed, [1.0, 0.5, 0.0])
+    _cell(tmp_path / "s", "vil", "transfer_cube", 0, [1.0, 0.0, 0.0])
+    t = build_table(tmp_path / "s", tmp_path / "out")
+    assert "over training seeds [0, 1, 2] (seeds [0] only: vil) of each" in t["caption"]

@@ -87,6 +87,11 @@ def test_the_committed_one_seed_table_reads_as_its_log_does_and_a_moved_verdict_
     for row in later["rows"]:
         if (row["task"], row["method"], row["view"]) == ("transfer_cube", "dp", "same"):
             row.update(successes=13, trials=20, wilson95=[43.3, 81.9])
+    for row in later["rows"]:
+        if row["method"] == "dp":
+            row["seeds"] = [0, 1, 2]
+    seeds = {(c["claim"], c["task"]): c["seeds"] for c in read_claims(later)}
+    assert seeds[("C1", "transfer_cube")] == [0, 1, 2] and seeds[("C2", "transfer_cube")] == [0]  # rows read
     md, js = report(later, seed0)
     assert js["moved"] == ["C1 (transfer_cube): contradicted → supported"] and "**contradicted**" in md
     (tmp_path / "t.json").write_text(json.dumps(later))

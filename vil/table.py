@@ -468,6 +468,17 @@ def cost_summary(sweep: Path | list[Path]) -> dict:
     }
 
 
+def _fewer_seeds_text(rows: Sequence[dict[str, Any]], seeds: list[int]) -> str:
+    """' (seeds [0] only: act, vil)': the methods whose measured rows pool fewer seeds than the table."""
+    have: dict[tuple, list[str]] = {}
+    for r in rows:
+        if r.get("status") == "ok" and r.get("seeds") and r["seeds"] != seeds:
+            have.setdefault(tuple(r["seeds"]), [])
+            if r["method"] not in have[tuple(r["seeds"])]:
+                have[tuple(r["seeds"])].append(r["method"])
+    return "".join(f" (seeds {list(k)} only: {', '.join(ms)})" for k, ms in sorted(have.items()))
+
+
 def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> str:
     done = [c for c in cells if c["status"] == "done"]
     presets = sorted({c.get("preset", "?") for c in cells if "preset" in c or not c.get("untimed")}) or ["?"]
@@ -484,6 +495,7 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
         precision_text += f" ({unrecorded} older cells did not record theirs)"
     trials = sorted({c["protocol"]["n_trials"] for c in done if c["protocol"].get("n_trials")})
     seeds = sorted({c["seed"] for c in done})
+    fewer = _fewer_seeds_text(rows, seeds)
     wall = sum(c.get("wall_seconds", 0) for c in cells)
     fit = sum((c.get("train") or {}).get("fit_seconds") or 0 for c in done)
     setup = sum((c.get("train") or {}).get("setup_seconds") or 0 for c in done)
@@ -504,7 +516,7 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
         else ""
     )
     return smoke + (
-        f"Success rate (%) per task and viewpoint: mean ± std over training seeds {seeds} of each seed's "
+        f"Success rate (%) per task and viewpoint: mean ± std over training seeds {seeds}{fewer} of each seed's "
         f"success over its trials, [Wilson 95 % interval of all trials pooled]; 'paper' = Table I of the "
         f"VIL paper (3 seeds x 20 trials, ImageNet-pretrained backbones). Ours: preset {', '.join(presets)}, "
         f"images {', '.join(sizes) or '?'}, {steps_text}, "

@@ -62,18 +62,21 @@ class _Missing(KeyError):
     pass
 
 
-def _reader(table_rates) -> Callable[[str, str, str], dict[str, float]]:
+def _reader(table_rates, read: set) -> Callable[[str, str, str], dict[str, float]]:
+    """`get(task, method, view)`; every row it returns is added to `read`."""
+
     def get(task: str, method: str, view: str) -> dict[str, float]:
         if (task, method, view) not in table_rates:
             raise _Missing(f"{method} / {task} / {view}")
+        read.add((task, method, view))
         return table_rates[(task, method, view)]
 
     return get
 
 
-def _rules(get, task: str, methods: dict[str, list[str]]) -> dict[str, tuple[bool, bool, str]]:
-    """claim -> (support rule holds, contradiction rule holds, the numbers it read) on `task`;
-    `methods`: task -> the methods with a training-view row there."""
+def _rules(get, task: str, methods: dict[str, list[str]]) -> dict[str, Callable[[], tuple[bool, bool, str]]]:
+    """claim -> its rule on `task`: () -> (support rule holds, contradiction rule holds, the numbers it
+    read); `methods`: task -> the methods with a training-view row there."""
     out: dict[str, Callable[[], tuple[bool, bool, str]]] = {}
 
     def pct(m: str, v: str) -> str:
@@ -131,23 +134,23 @@ def _rules(get, task: str, methods: dict[str, list[str]]) -> dict[str, tuple[boo
         return ins < cube and ordered, reversed_, nums
 
     out.update(C1=c1, C2=c2, C3=c3, C4=c4, C5=c5, C6=c6, C7=c7)
-    read = {}
-    for claim, rule in out.items():
-        try:
-            read[claim] = rule()
-        except _Missing as e:
-            read[claim] = (None, None, str(e).strip("'"))
-    return read
+    return out
 
 
 def read_claims(table: dict[str, Any]) -> list[dict[str, Any]]:
     """One verdict per claim and task (C1, C6: the cube; C7: insertion against the cube)."""
     table_rates = rates(table)
-    get = _reader(table_rates)
+    read: set = set()  # the rows the current claim's rules read: their seeds are the claim's
+    get = _reader(table_rates, read)
     out = []
     methods = {t: sorted({m for (t2, m, v) in table_rates if t2 == t and v == "same"}) for t in TASKS}
     for task in TASKS:
-        for claim, (sup, con, nums) in _rules(get, task, methods).items():
+        for claim, rule in _rules(get, task, methods).items():
+            read.clear()
+            try:
+                sup, con, nums = rule()
+            except _Missing as e:
+                sup, con, nums = None, None, str(e).strip("'")
             if sup is None and nums in ("cube only", "insertion only"):
                 continue
             verdict = (
@@ -159,9 +162,7 @@ def read_claims(table: dict[str, Any]) -> list[dict[str, Any]]:
                 if sup
                 else "undecided"
             )
-            seeds = sorted(
-                {s for (t, _, _), r in table_rates.items() if t == task for s in (r["seeds"] or [])}
-            )
+            seeds = sorted({s for k in read for s in (table_rates[k]["seeds"] or [])})
             out.append({"claim": claim, "task": task, "verdict": verdict, "support_rule": sup,
                         "contradiction_rule": con, "numbers": nums, "seeds": seeds})  # fmt: skip
     return out
