@@ -117,6 +117,18 @@ def _index(conf_dir: str, stamp: float) -> tuple[frozenset[str], frozenset[str],
     return frozenset(keys), frozenset(free), frozenset(groups)
 
 
+# `loader.<key>` (train.yaml: how training reads the data) was `data.<key>` before the training side
+# got its own block, `loader.workers` as `data.loader_workers`: run fingerprints fold it back
+# (vil.runs), and an override of the old key is told the new one (vil.validate)
+LOADER_WAS_DATA = {"workers": "loader_workers"}
+
+
+def loader_key_before(key: str) -> str:
+    """`loader.<k>`'s old name under `data` (`loader.workers` -> `data.loader_workers`)."""
+    leaf = key.removeprefix("loader.")
+    return f"data.{LOADER_WAS_DATA.get(leaf, leaf)}"
+
+
 def known_keys() -> tuple[frozenset[str], frozenset[str], frozenset[str]]:
     """(every dotted key some config file defines, free-form keys, config group names)."""
     stamp = max((p.stat().st_mtime for p in CONF_DIR.rglob("*.yaml")), default=0.0)

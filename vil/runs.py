@@ -12,7 +12,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from vil.config import drop_builtin_targets, stated_trunk, to_dict
+from vil.config import drop_builtin_targets, loader_key_before, stated_trunk, to_dict
 from vil.models.policy_io import describe_weights, encoder_config
 from vil.runtime import precision_for, provenance
 
@@ -120,17 +120,14 @@ _VOLATILE = (
 )
 
 
-# `loader.<key>` (how training reads the data) as `data.<key>`: where those keys were before the
-# training side got its own block, so a run keeps its identity across the move
-_LOADER_AS_DATA = {"workers": "loader_workers"}
-
-
 def _fold_loader_into_data(d: dict[str, Any]) -> None:
+    """`loader.<key>` back where it was, under `data` (vil.config.loader_key_before): a run keeps its
+    identity across the move."""
     loader = d.pop("loader", None) or {}
     if loader:
         data = d.setdefault("data", {})
         for k, v in loader.items():
-            data[_LOADER_AS_DATA.get(k, k)] = v
+            data[loader_key_before(k).removeprefix("data.")] = v
 
 
 def fingerprint(resolved: dict[str, Any]) -> str:

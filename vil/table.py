@@ -473,9 +473,9 @@ def _fewer_seeds_text(rows: Sequence[dict[str, Any]], seeds: list[int]) -> str:
     have: dict[tuple, list[str]] = {}
     for r in rows:
         if r.get("status") == "ok" and r.get("seeds") and r["seeds"] != seeds:
-            have.setdefault(tuple(r["seeds"]), [])
-            if r["method"] not in have[tuple(r["seeds"])]:
-                have[tuple(r["seeds"])].append(r["method"])
+            ms = have.setdefault(tuple(r["seeds"]), [])
+            if r["method"] not in ms:
+                ms.append(r["method"])
     return "".join(f" (seeds {list(k)} only: {', '.join(ms)})" for k, ms in sorted(have.items()))
 
 

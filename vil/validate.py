@@ -22,7 +22,7 @@ from typing import Any
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from vil.config import _join, known_keys, set_verbosity
+from vil.config import _join, known_keys, loader_key_before, set_verbosity
 
 __all__ = ["ConfigError", "validate", "known_keys", "ENTRIES"]
 
@@ -274,15 +274,6 @@ def _added_by(key: str, overrides: list[str]) -> str | None:
     return None
 
 
-# keys that moved: the training side of `data` is `train.yaml`'s `loader` block
-MOVED_KEYS = {
-    **{f"data.{k}": f"loader.{k}" for k in ("train_split", "split_seed", "skip_bad_episodes", "val_exocentric",
-                                            "val_frames_per_episode", "cache_features", "feature_stat_frames",
-                                            "feature_batch", "frame_source")},
-    "data.loader_workers": "loader.workers",
-}  # fmt: skip
-
-
 def _unknown_key_errors(cfg: DictConfig, entry: str) -> list[str]:
     keys, free, _ = known_keys()
     overrides = _hydra_overrides(entry)
@@ -310,8 +301,9 @@ def _unknown_key_errors(cfg: DictConfig, entry: str) -> list[str]:
         origin = _added_by(p, overrides)
         src = f" (added by the override '{origin}')" if origin else ""
         hint = f"did you mean {' or '.join(repr(_join(parent, c)) for c in close)}? " if close else ""
-        if p in MOVED_KEYS:
-            hint = f"it is '{MOVED_KEYS[p]}' now; "
+        moved = [k for k in keys if k.startswith("loader.") and loader_key_before(k) == p]
+        if moved:  # a training key of `data` before the loader block
+            hint = f"it is '{moved[0]}' now; "
         errors.append(
             f"unknown config key '{p}'{src}: no config file under conf/ defines it; {hint}"
             f"valid keys {where}: {valid}"

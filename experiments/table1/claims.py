@@ -28,6 +28,8 @@ NO_ASYMMETRY = 10.0  # C4 "no asymmetry": symmetric and novel within 10 points
 ACT_VARIANTS = ("act", "act_res18_res50", "act_res_vit", "act_all_swin", "vil", "act_ego_only")
 SHIFTED = ("symmetric", "novel")
 TASKS = ("transfer_cube", "insertion")
+# claims read on one task only: C1's 80 % and C6's 83.3 % are the cube's; C7 sets insertion against the cube
+SCOPE = {"C1": ("transfer_cube",), "C6": ("transfer_cube",), "C7": ("insertion",)}
 RULES = {
     "C1": "supported: every ACT variant ≥ 80 % on the cube's training view; contradicted: any method "
           "(DP included) below 50 % there",
@@ -77,14 +79,11 @@ def _reader(table_rates, read: set) -> Callable[[str, str, str], dict[str, float
 def _rules(get, task: str, methods: dict[str, list[str]]) -> dict[str, Callable[[], tuple[bool, bool, str]]]:
     """claim -> its rule on `task`: () -> (support rule holds, contradiction rule holds, the numbers it
     read); `methods`: task -> the methods with a training-view row there."""
-    out: dict[str, Callable[[], tuple[bool, bool, str]]] = {}
 
     def pct(m: str, v: str) -> str:
         return f"{m} {v} {get(task, m, v)['rate']:.0f}"
 
     def c1():
-        if task != "transfer_cube":
-            raise _Missing("cube only")
         same = {m: get(task, m, "same")["rate"] for m in methods[task]}
         act_ok = all(get(task, m, "same")["rate"] >= 80 for m in ACT_VARIANTS)
         return act_ok, min(same.values()) < 50, ", ".join(f"{m} {r:.0f}" for m, r in same.items())
@@ -115,14 +114,10 @@ def _rules(get, task: str, methods: dict[str, list[str]]) -> dict[str, Callable[
             ", ".join(pct(m, x) for m in ("act_res18_res50", "act", "vil") for x in SHIFTED)  # fmt: skip
 
     def c6():
-        if task != "transfer_cube":
-            raise _Missing("cube only")  # the claim's 83.3 % is the cube's, as C1's 80 % bar
         e = get(task, "act_ego_only", "same")["rate"]
         return e >= 60, e <= NEAR_ZERO, pct("act_ego_only", "same")
 
     def c7():
-        if task != "insertion":
-            raise _Missing("insertion only")
         both = [m for m in methods["insertion"] if m in methods["transfer_cube"]]
         ins = sum(get("insertion", m, "same")["rate"] for m in both) / len(both)
         cube = sum(get("transfer_cube", m, "same")["rate"] for m in both) / len(both)
@@ -133,8 +128,13 @@ def _rules(get, task: str, methods: dict[str, list[str]]) -> dict[str, Callable[
         )
         return ins < cube and ordered, reversed_, nums
 
-    out.update(C1=c1, C2=c2, C3=c3, C4=c4, C5=c5, C6=c6, C7=c7)
-    return out
+    return {"C1": c1, "C2": c2, "C3": c3, "C4": c4, "C5": c5, "C6": c6, "C7": c7}
+
+
+def _verdict(sup: bool | None, con: bool | None) -> str:
+    if sup is None:
+        return "not measured"
+    return "contradicted" if con else "supported" if sup else "undecided"
 
 
 def read_claims(table: dict[str, Any]) -> list[dict[str, Any]]:
@@ -146,22 +146,14 @@ def read_claims(table: dict[str, Any]) -> list[dict[str, Any]]:
     methods = {t: sorted({m for (t2, m, v) in table_rates if t2 == t and v == "same"}) for t in TASKS}
     for task in TASKS:
         for claim, rule in _rules(get, task, methods).items():
+            if task not in SCOPE.get(claim, TASKS):
+                continue
             read.clear()
             try:
                 sup, con, nums = rule()
             except _Missing as e:
                 sup, con, nums = None, None, str(e).strip("'")
-            if sup is None and nums in ("cube only", "insertion only"):
-                continue
-            verdict = (
-                "not measured"
-                if sup is None
-                else "contradicted"
-                if con
-                else "supported"
-                if sup
-                else "undecided"
-            )
+            verdict = _verdict(sup, con)
             seeds = sorted({s for k in read for s in (table_rates[k]["seeds"] or [])})
             out.append({"claim": claim, "task": task, "verdict": verdict, "support_rule": sup,
                         "contradiction_rule": con, "numbers": nums, "seeds": seeds})  # fmt: skip
