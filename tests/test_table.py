@@ -211,6 +211,22 @@ def test_a_table_json_is_an_archive_that_merges_with_new_cells(tmp_path):
         build_table(tmp_path / "nowhere", tmp_path / "t_none")
 
 
+def test_compute_counts_every_attempt_where_the_cell_recorded_them(tmp_path):
+    """A cell resumed after a kill records its training time over all attempts (the fit clock in its
+    checkpoints); the cost summary and the caption's training hours count that, not the last attempt's."""
+    from vil.table import cost_summary
+
+    _cell(tmp_path, "act", "transfer_cube", 0, [1.0, 0.5, 0.0])
+    _cell(tmp_path, "act", "transfer_cube", 1, [1.0, 0.5, 0.0])
+    for seed, train in ((0, {"fit_seconds": 1800.0}),
+                        (1, {"fit_seconds": 600.0, "fit_seconds_all_attempts": 2400.0, "fit_attempts": 2})):  # fmt: skip
+        f = tmp_path / f"experiment=act,seed={seed},task=transfer_cube" / "result.json"
+        f.write_text(json.dumps({**json.loads(f.read_text()), "train": train}))
+    rows = {r["seed"]: r for r in cost_summary(tmp_path)["cells"] if r.get("experiment") == "act"}
+    assert rows[0]["train_s"] == 1800.0 and rows[1]["train_s"] == 2400.0
+    assert "1.17 h training" in build_table(tmp_path, tmp_path / "t")["caption"]  # (1800 + 2400) s
+
+
 def test_rows_never_mix_training_recipes(tmp_path):
     """A changed budget (recipe hash, or recorded steps for older cells) is set aside, not averaged."""
     from vil.table import load_cells_and_aside

@@ -214,11 +214,19 @@ def _add_horizons(cfg: DictConfig, cell: Path, p: EvalProtocol, done: dict[str, 
 TRAIN_KEYS = (
     "global_step",
     "fit_seconds",
+    "fit_seconds_all_attempts",
+    "fit_attempts",
     "setup_seconds",
     "samples_per_second",
     "n_parameters",
     "n_trainable",
 )
+
+
+def train_seconds(train: dict[str, Any]) -> float:
+    """A cell's training time from its record's `train` block: every attempt's where recorded (cells
+    trained before the fit clock existed have their last attempt's only)."""
+    return float(train.get("fit_seconds_all_attempts") or train.get("fit_seconds") or 0.0)
 
 
 def _done_record(cell: Path, train_metrics: dict[str, Any], evals: dict[str, Any], fingerprint, recipe):

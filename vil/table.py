@@ -39,7 +39,7 @@ from vil.config import sweep_columns
 from vil.evaluate.metrics import wilson
 from vil.io import atomic_write_text
 from vil.runs import SUPERSEDED
-from vil.sweep import RESULT
+from vil.sweep import RESULT, train_seconds
 
 __all__ = ["build_table", "TableCallback", "PAPER"]  # and METHODS, read from the sweep config (__getattr__)
 
@@ -429,7 +429,7 @@ def cost_summary(sweep: Path | list[Path]) -> dict:
             "task": c["task"],
             "seed": c["seed"],
             "status": "done",
-            "train_s": tr.get("fit_seconds") or 0.0,
+            "train_s": train_seconds(tr),
             "setup_s": tr.get("setup_seconds") or 0.0,
             "eval_s": ev,
             "samples_per_s": tr.get("samples_per_second"),
@@ -497,7 +497,7 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
     seeds = sorted({c["seed"] for c in done})
     fewer = _fewer_seeds_text(rows, seeds)
     wall = sum(c.get("wall_seconds", 0) for c in cells)
-    fit = sum((c.get("train") or {}).get("fit_seconds") or 0 for c in done)
+    fit = sum(train_seconds(c.get("train") or {}) for c in done)
     setup = sum((c.get("train") or {}).get("setup_seconds") or 0 for c in done)
     ev = sum(e.get("wall_seconds") or 0 for c in done for e in c.get("eval", {}).values())
     n_fail = sum(c["status"] == "failed" for c in cells)

@@ -184,6 +184,8 @@ def _trainer(cfg: DictConfig, run_dir: Path, precision: str, dm, max_steps: int)
     import lightning as L
     from lightning.pytorch.callbacks import ModelCheckpoint
 
+    from vil.models.lit import FitClock
+
     tr = cfg.trainer
     ckpt_dir = run_dir / "checkpoints"
     callbacks = [
@@ -192,6 +194,7 @@ def _trainer(cfg: DictConfig, run_dir: Path, precision: str, dm, max_steps: int)
                         enable_version_counter=False),
         ModelCheckpoint(dirpath=ckpt_dir, filename="best", monitor="val/l1", mode="min", save_top_k=1,
                         enable_version_counter=False),
+        FitClock(),  # training seconds over every attempt, kept in each checkpoint
     ]  # fmt: skip
     _check_launch(tr)
     return L.Trainer(
@@ -278,6 +281,7 @@ def _write_results(cfg, run_dir, resolved, caps, trainer, lit, policy, normalize
         "global_step": trainer.global_step,
         "resumed_from": ckpt_path,
         "fit_seconds": fit_s,
+        **_clock(trainer),
         "setup_seconds": setup_s,
         "samples_per_second": (trainer.global_step - start) * int(cfg.trainer.batch_size) / max(fit_s, 1e-9),
         "world_size": trainer.world_size,
@@ -292,9 +296,21 @@ def _write_results(cfg, run_dir, resolved, caps, trainer, lit, policy, normalize
         **metrics,
     }
     if trainer.global_step == start and old:  # nothing left to train: keep the real throughput figures
-        out.update({k: old[k] for k in ("fit_seconds", "samples_per_second", "setup_seconds") if k in old})
+        out.update({k: old[k] for k in (*KEPT_TIMINGS, "samples_per_second", "setup_seconds") if k in old})
     atomic_write_json(run_dir / "metrics.json", out)
     return out
+
+
+KEPT_TIMINGS = ("fit_seconds", "fit_seconds_all_attempts", "fit_attempts")
+
+
+def _clock(trainer) -> dict[str, Any]:
+    """`fit_seconds_all_attempts` / `fit_attempts`: this run's training time with that of the attempts
+    it resumed from (up to their last checkpoint; `fit_seconds` is this attempt's alone)."""
+    from vil.models.lit import FitClock
+
+    clock = next((c for c in trainer.callbacks if isinstance(c, FitClock)), None)
+    return {} if clock is None else {"fit_seconds_all_attempts": clock.seconds(), "fit_attempts": clock.attempts}
 
 
 def _write_failed(run_dir: Path, fingerprint: str, err: Exception, ckpt_dir: Path) -> None:

@@ -18,6 +18,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from vil.sweep import train_seconds
+
 HERE = Path(__file__).parent
 OUT = HERE / "results" / "dp_budget"
 TASKS = ("transfer_cube", "insertion")
@@ -37,7 +39,7 @@ def records(sweep_dir: Path) -> list[dict[str, Any]]:
             "task": c["task"], "seed": c["seed"], "max_steps": int(c["max_steps"]), "lr": c.get("lr"),
             "successes": int(e["successes"]), "n": int(e["n"]), "seeds": e.get("seeds"),
             "stage_rates": e.get("stage_rates"), "mean_max_reward": e.get("mean_max_reward"),
-            "train_hours": (c.get("train") or {}).get("fit_seconds", 0) / 3600,
+            "train_hours": train_seconds(c.get("train") or {}) / 3600,
             "wall_hours": (c.get("wall_seconds") or 0) / 3600, "precision": c.get("precision"),
         })  # fmt: skip
     return sorted(out, key=lambda r: (r["max_steps"], TASKS.index(r["task"]) if r["task"] in TASKS else 9))

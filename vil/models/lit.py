@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import random
+import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -24,6 +25,7 @@ from torch import nn
 from vil.models.frozen import fill_frozen, frozen_keys, strip_frozen
 
 __all__ = [
+    "FitClock",
     "LitPolicy",
     "NonFiniteTrainingError",
     "all_ranks_finite",
@@ -39,6 +41,35 @@ class NonFiniteTrainingError(RuntimeError):
     def __init__(self, message: str, step: int):
         super().__init__(message)
         self.step = step
+
+
+class FitClock(L.Callback):
+    """Training seconds over every attempt of a run. Each checkpoint keeps the seconds trained up to it
+    (and how many attempts trained), so a run resumed after a kill still counts what its earlier
+    attempts spent up to their last checkpoint; what a killed attempt trained after that checkpoint is
+    redone by the next one and counted there."""
+
+    def __init__(self) -> None:
+        self.before = 0.0  # seconds the earlier attempts trained, up to the checkpoint resumed from
+        self.attempts_before = 0
+        self._t0 = time.perf_counter()
+
+    def on_fit_start(self, trainer, pl_module) -> None:
+        self._t0 = time.perf_counter()
+
+    def seconds(self) -> float:
+        return self.before + time.perf_counter() - self._t0
+
+    @property
+    def attempts(self) -> int:
+        return self.attempts_before + 1
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"seconds": self.seconds(), "attempts": self.attempts}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.before = float(state.get("seconds", 0.0))
+        self.attempts_before = int(state.get("attempts", 0))
 
 
 def rng_state() -> dict[str, Any]:
