@@ -11,6 +11,10 @@ export PYOPENGL_PLATFORM ?= egl
 ARGS ?=
 # Scale of `make reproduce-table`: smoke (minutes, plumbing) | quick (a CPU laptop) | paper (GPUs)
 PRESET ?= quick
+# pytest processes for the test targets (pytest-xdist; whole files per process, so module fixtures are
+# built once): most tests use one core, so two processes on CI's two cores halve the wall time.
+TEST_JOBS ?= 2
+PYTEST_JOBS := $(if $(filter-out 0 1,$(TEST_JOBS)),-n $(TEST_JOBS) --dist loadfile,)
 
 .DEFAULT_GOAL := help
 .PHONY: help install test test-all coverage lint collect train eval bench reproduce-table robustness pretrained clean gpu-wheels gpu-check lerobot-venv lerobot-check
@@ -29,13 +33,13 @@ $(STAMP): pyproject.toml
 install: $(STAMP)  ## create .venv and install vil with its dev tools
 
 test: $(STAMP)  ## run the test suite CI runs (everything not marked slow/gpu/hardware)
-	$(BIN)/python -m pytest -m "not slow and not gpu and not hardware" -q --durations=15
+	$(BIN)/python -m pytest -m "not slow and not gpu and not hardware" -q --durations=15 $(PYTEST_JOBS)
 
 test-all: $(STAMP)  ## run every test, slow ones included
-	$(BIN)/python -m pytest -m "not gpu and not hardware" -q
+	$(BIN)/python -m pytest -m "not gpu and not hardware" -q $(PYTEST_JOBS)
 
 coverage: $(STAMP)  ## `make test` with line coverage of vil/ (term summary + coverage.json)
-	$(BIN)/python -m pytest -m "not slow and not gpu and not hardware" -q --cov=vil --cov-report=term:skip-covered --cov-report=json:coverage.json
+	$(BIN)/python -m pytest -m "not slow and not gpu and not hardware" -q --cov=vil --cov-report=term:skip-covered --cov-report=json:coverage.json $(PYTEST_JOBS)
 
 # The GPU check: `make gpu-wheels` here (network) fills $(WHEELS) with what a bare GPU machine lacks
 # (mujoco, hydra, omegaconf, diffusers, gym-aloha, ...: wheels for CPython $(GPU_PY)); `make gpu-check`
