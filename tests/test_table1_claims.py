@@ -93,6 +93,9 @@ def test_the_committed_one_seed_table_reads_as_its_log_does_and_a_moved_verdict_
     seeds = {(c["claim"], c["task"]): c["seeds"] for c in read_claims(later)}
     assert seeds[("C1", "transfer_cube")] == [0, 1, 2] and seeds[("C2", "transfer_cube")] == [0]  # rows read
     md, js = report(later, seed0)
+    # a verdict reading rows of different seeds names each method's, one reading a single list does not
+    assert "| C1 | transfer_cube | act [0]; act_all_swin [0];" in md and "dp [0, 1, 2];" in md
+    assert "| C2 | transfer_cube | [0] |" in md
     assert js["moved"] == ["C1 (transfer_cube): contradicted → supported"] and "**contradicted**" in md
     (tmp_path / "t.json").write_text(json.dumps(later))
     (tmp_path / "b.json").write_text(json.dumps(seed0))

@@ -154,10 +154,23 @@ def read_claims(table: dict[str, Any]) -> list[dict[str, Any]]:
             except _Missing as e:
                 sup, con, nums = None, None, str(e).strip("'")
             verdict = _verdict(sup, con)
-            seeds = sorted({s for k in read for s in (table_rates[k]["seeds"] or [])})
+            by_method: dict[str, set] = {}
+            for k in read:
+                by_method.setdefault(k[1], set()).update(table_rates[k]["seeds"] or [])
+            seeds = sorted(set().union(*by_method.values()))
             out.append({"claim": claim, "task": task, "verdict": verdict, "support_rule": sup,
-                        "contradiction_rule": con, "numbers": nums, "seeds": seeds})  # fmt: skip
+                        "contradiction_rule": con, "numbers": nums, "seeds": seeds,
+                        "seeds_by_method": {m: sorted(v) for m, v in sorted(by_method.items())}})  # fmt: skip
     return out
+
+
+def _seeds_text(c: dict[str, Any]) -> str:
+    """The training seeds a verdict read: one list where every method it read has the same, else per
+    method (so a verdict that leans on a one-seed row says so)."""
+    per = c.get("seeds_by_method") or {}
+    if len({tuple(v) for v in per.values()}) <= 1:
+        return str(c["seeds"])
+    return "; ".join(f"{m} {v}" for m, v in per.items())
 
 
 def report(after: dict[str, Any], before: dict[str, Any] | None) -> tuple[str, dict[str, Any]]:
@@ -180,7 +193,7 @@ def report(after: dict[str, Any], before: dict[str, Any] | None) -> tuple[str, d
             moved.append(f"{c['claim']} ({c['task']}): {b['verdict']} → {c['verdict']}")
             was = f"**{was}**"
         lines.append(
-            f"| {c['claim']} | {c['task']} | {c['seeds']} | {c['verdict']} | {was} | {c['numbers']} |"
+            f"| {c['claim']} | {c['task']} | {_seeds_text(c)} | {c['verdict']} | {was} | {c['numbers']} |"
         )
     lines += ["", "Moved since the one-seed table: " + ("; ".join(moved) if moved else "none"), ""]
     return "\n".join(lines), {"rules": RULES, "claims": now, "before": list(then.values()), "moved": moved}
