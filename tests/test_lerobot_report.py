@@ -10,6 +10,8 @@ from pathlib import Path
 from experiments.lerobot.act import report
 from vil.evaluate.metrics import wilson
 
+TABLE = Path(__file__).resolve().parent.parent / "experiments/table1/results/quick/table1.json"
+
 
 def _served(root: Path, name: str, wins: dict[str, int], n: int = 50) -> None:
     for view, k in wins.items():
@@ -31,7 +33,14 @@ def test_the_table_reads_l0_and_l1_by_their_bounds_and_survives_lost_outputs(tmp
     md = (out / "viewpoints.md").read_text()
     lo, hi = wilson(45, 50)
     assert f"| LeRobot ACT | 90 [{100 * lo:.0f}, {100 * hi:.0f}] (45/50) |" in md and "**supported**" in md
-    assert "| vil `act` (Table I, quick, seed 0) | 100 [84, 100] (20/20) | 45 [26, 66] (9/20) |" in md
+    # the context row is the committed Table I's act row on the cube, named with the seeds it pools
+    vil = {r["view"]: r for r in json.loads(TABLE.read_text())["rows"]
+           if (r["task"], r["method"]) == ("transfer_cube", "act")}  # fmt: skip
+    seeds = vil["same"]["seeds"]
+    cells = [f"{r['mean']:.0f} [{r['wilson95'][0]:.0f}, {r['wilson95'][1]:.0f}] ({r['successes']}/{r['trials']})"
+             for r in (vil[v] for v in ("same", "symmetric", "novel"))]  # fmt: skip
+    which = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}"
+    assert f"| vil `act` (Table I, quick, {which}) | " + " | ".join(cells) + " |" in md
     assert (out / "viewpoints.csv").read_text().count("\n") == 4 and (
         out / "viewpoints.png"
     ).stat().st_size > 5000

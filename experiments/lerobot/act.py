@@ -118,6 +118,13 @@ def _vil_act() -> dict[str, Any]:
     }
 
 
+def vil_act_label(vil_act: dict[str, Any]) -> str:
+    """The context row's name, with the training seeds the table pools for it."""
+    seeds = sorted({s for r in vil_act.values() for s in r.get("seeds") or []})
+    which = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}" if seeds else "no seeds"
+    return f"vil `act` (Table I, quick, {which})"
+
+
 def collect(name: str, root: Path = ROOT, out: Path = HERE / "results") -> dict[str, Any] | None:
     """The served policy's measured conditions (live, under `root`), else the last report's archived
     record (`out`/viewpoints.json)."""
@@ -178,7 +185,7 @@ def report(
     lines.append(f"| {label} | " + " | ".join(cells) + " |")
     vrow = [f"{r['mean']:.0f} [{r['wilson95'][0]:.0f}, {r['wilson95'][1]:.0f}] ({r['successes']}/{r['trials']})"
             if (r := vil_act.get(v)) else "n/a" for v in VIEWS]  # fmt: skip
-    lines.append("| vil `act` (Table I, quick, seed 0) | " + " | ".join(vrow) + " |")
+    lines.append(f"| {vil_act_label(vil_act)} | " + " | ".join(vrow) + " |")
     shifted = [rec[v] for v in ("symmetric", "novel") if v in rec]
     verdict = None
     if learned and len(shifted) == 2:
