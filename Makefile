@@ -12,7 +12,8 @@ ARGS ?=
 # Scale of `make reproduce-table`: smoke (minutes, plumbing) | quick (a CPU laptop) | paper (GPUs)
 PRESET ?= quick
 # pytest processes for the test targets (pytest-xdist; whole files per process, so module fixtures are
-# built once): most tests use one core, so two processes on CI's two cores halve the wall time.
+# built once): most tests use one core, so two processes on CI's two cores halve the wall time; each
+# process gets its share of the cores for torch (tests/conftest.py sets VIL_THREADS, OMP_NUM_THREADS).
 TEST_JOBS ?= 2
 PYTEST_JOBS := $(if $(filter-out 0 1,$(TEST_JOBS)),-n $(TEST_JOBS) --dist loadfile,)
 

@@ -48,7 +48,7 @@ workers: 0               # 0: episodes one after another in this process; N: N s
 device: null             # where the policy runs: null = cuda when available, else cpu (rendering stays on MuJoCo's side)
 exact: false             # workers > 0: query one row at a time, bit-identical to workers=0 (batched kernels
                          # differ from batch-1 ones in the last bits; outcomes agree either way)
-threads: 2
+threads: ${oc.decode:${oc.env:VIL_THREADS,2}}  # torch threads (env VIL_THREADS, else 2)
 policy_server:           # a policy served from another environment over a pipe (vil/evaluate/policy_server.py)
   checkpoint: null       # lerobot: a pretrained_model folder (config.json, model.safetensors, processors);
                          # replay: a (T, A) .npy of actions

@@ -12,7 +12,7 @@ defaults:
 
 backbone: ${oc.select:trunk.backbone,resnet18}
 seed: ${oc.select:trunk.seed,0}
-threads: 2
+threads: ${oc.decode:${oc.env:VIL_THREADS,2}}  # torch threads (env VIL_THREADS, else 2)
 verbose: false          # true: libraries' INFO lines (Lightning, torch, ...) and deprecation notes on the console
 progress: true
 overwrite: false

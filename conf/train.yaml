@@ -25,7 +25,7 @@ seed: 0
 # side's own): null (each backbone's default: random init), random, imagenet (torchvision / timm
 # weight enums; needs them downloaded), or a folder holding <backbone name>.pth files.
 weights: null
-threads: 2              # torch threads per job; sweep jobs x threads <= cores
+threads: ${oc.decode:${oc.env:VIL_THREADS,2}}  # torch threads per job (env VIL_THREADS, else 2); sweep jobs x threads <= cores
 verbose: false          # true: libraries' INFO lines (Lightning, torch, ...) and deprecation notes on the console
 resume: true            # an existing run folder continues from its last checkpoint
 freeze_backbones: null  # null: each experiment's own choice; true: a preset freezes all (says so in outputs)

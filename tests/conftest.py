@@ -6,6 +6,12 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+if os.environ.get("PYTEST_XDIST_WORKER_COUNT"):  # `make test` runs pytest processes side by side:
+    # each gets its share of the cores for torch (the configs' `threads` reads VIL_THREADS), in this
+    # process and the CLI runs it starts; oversubscribed OpenMP threads made training tests 2-6x slower
+    _share = str(max(1, (os.cpu_count() or 1) // int(os.environ["PYTEST_XDIST_WORKER_COUNT"])))
+    os.environ.setdefault("VIL_THREADS", _share)
+    os.environ.setdefault("OMP_NUM_THREADS", _share)
 
 from collections.abc import Sequence  # noqa: E402
 from pathlib import Path  # noqa: E402

@@ -259,3 +259,25 @@ def test_killed_sweep_parent_takes_its_joblib_workers(sweep_root, tmp_path):
                 c.kill()
             except psutil.NoSuchProcess:
                 pass
+
+
+def test_job_progress_is_empty_outside_a_multirun_job_and_counts_inside_one(monkeypatch):
+    """A Hydra config whose job number is unset (a single run, or one a test left behind) gives no
+    `[job n/N]` prefix rather than an error in the middle of recording a cell."""
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import OmegaConf
+
+    from tests.conftest import compose_config
+    from vil.config import JOBS_ENV, job_progress
+
+    cfg = compose_config("train", ["preset=smoke"], return_hydra_config=True)
+    monkeypatch.setenv(JOBS_ENV, "24")
+    try:
+        HydraConfig.instance().set_config(cfg)
+        assert OmegaConf.is_missing(cfg.hydra.job, "num") and job_progress() == ""
+        OmegaConf.set_readonly(cfg.hydra, False)
+        cfg.hydra.job.num = 2
+        HydraConfig.instance().set_config(cfg)
+        assert job_progress() == "[job 3/24] "
+    finally:
+        HydraConfig.instance().cfg = None

@@ -384,11 +384,13 @@ def sweep_size(task_overrides: list[str], sweeper_params: dict[str, Any] | None)
 
 def job_progress() -> str:
     """`[job 3/24]` inside a multirun job (Hydra's job number; the count from SweptKeys), else ''."""
+    from omegaconf.errors import MissingMandatoryValue
+
     try:
         from hydra.core.hydra_config import HydraConfig
 
         num = int(HydraConfig.get().job.num)
-    except (ValueError, TypeError, AttributeError):
+    except (ValueError, TypeError, AttributeError, MissingMandatoryValue):  # no Hydra, or a single run
         return ""
     total = os.environ.get(JOBS_ENV)
     return f"[job {num + 1}/{total}] " if total else f"[job {num + 1}] "
