@@ -262,7 +262,7 @@ def test_killed_sweep_parent_takes_its_joblib_workers(sweep_root, tmp_path):
 
 
 def test_job_progress_is_empty_outside_a_multirun_job_and_counts_inside_one(monkeypatch):
-    """A Hydra config whose job number is unset (a single run, or one a test left behind) gives no
+    """A Hydra config whose job number is unset (composed outside a launcher, or one a test left behind) gives no
     `[job n/N]` prefix rather than an error in the middle of recording a cell."""
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import OmegaConf

@@ -390,7 +390,7 @@ def job_progress() -> str:
         from hydra.core.hydra_config import HydraConfig
 
         num = int(HydraConfig.get().job.num)
-    except (ValueError, TypeError, AttributeError, MissingMandatoryValue):  # no Hydra, or a single run
+    except (ValueError, TypeError, AttributeError, MissingMandatoryValue):  # no Hydra, or a config with no job number
         return ""
     total = os.environ.get(JOBS_ENV)
     return f"[job {num + 1}/{total}] " if total else f"[job {num + 1}] "

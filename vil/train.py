@@ -251,6 +251,10 @@ def _end_wandb_run(ok: bool) -> None:
         wandb.finish(exit_code=0 if ok else 1)
 
 
+# what a run with nothing left to train keeps of its metrics.json
+KEPT_TIMINGS = ("fit_seconds", "fit_seconds_all_attempts", "fit_attempts")
+
+
 def _write_results(cfg, run_dir, resolved, caps, trainer, lit, policy, normalizer, dm, fit_s, setup_s,
                    ckpt_path, start) -> dict[str, Any]:  # fmt: skip
     """policy.pt, normalizer.json and metrics.json (rank 0 only)."""
@@ -301,16 +305,15 @@ def _write_results(cfg, run_dir, resolved, caps, trainer, lit, policy, normalize
     return out
 
 
-KEPT_TIMINGS = ("fit_seconds", "fit_seconds_all_attempts", "fit_attempts")
-
-
 def _clock(trainer) -> dict[str, Any]:
     """`fit_seconds_all_attempts` / `fit_attempts`: this run's training time with that of the attempts
     it resumed from (up to their last checkpoint; `fit_seconds` is this attempt's alone)."""
     from vil.models.lit import FitClock
 
     clock = next((c for c in trainer.callbacks if isinstance(c, FitClock)), None)
-    return {} if clock is None else {"fit_seconds_all_attempts": clock.seconds(), "fit_attempts": clock.attempts}
+    return (
+        {} if clock is None else {"fit_seconds_all_attempts": clock.seconds(), "fit_attempts": clock.attempts}
+    )
 
 
 def _write_failed(run_dir: Path, fingerprint: str, err: Exception, ckpt_dir: Path) -> None:

@@ -121,7 +121,14 @@ def _vil_act() -> dict[str, Any]:
 def vil_act_label(vil_act: dict[str, Any]) -> str:
     """The context row's name, with the training seeds the table pools for it."""
     seeds = sorted({s for r in vil_act.values() for s in r.get("seeds") or []})
-    which = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}" if seeds else "no seeds"
+    if not seeds:
+        which = "no seeds"
+    elif len(seeds) == 1:
+        which = f"seed {seeds[0]}"
+    elif seeds == list(range(seeds[0], seeds[-1] + 1)):
+        which = f"seeds {seeds[0]}-{seeds[-1]}"
+    else:  # not a run of seeds: each named
+        which = "seeds " + ", ".join(map(str, seeds))
     return f"vil `act` (Table I, quick, {which})"
 
 
