@@ -14,9 +14,8 @@ PRESET ?= quick
 # pytest processes for the test targets (pytest-xdist; whole files per process, so module fixtures are
 # built once): most tests use one core, so two processes on CI's two cores halve the wall time; each
 # process gets its share of the cores for torch (tests/conftest.py sets VIL_THREADS, OMP_NUM_THREADS).
-# Default 1 until tests/hardware/test_session.py's real-time recording stops flaking beside another
-# process (it failed once in four two-process runs: a frame stall next to its SLAM gap).
-TEST_JOBS ?= 1
+# `make test TEST_JOBS=1` runs them in one process.
+TEST_JOBS ?= 2
 PYTEST_JOBS := $(if $(filter-out 0 1,$(TEST_JOBS)),-n $(TEST_JOBS) --dist loadfile,)
 
 .DEFAULT_GOAL := help

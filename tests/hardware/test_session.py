@@ -111,11 +111,22 @@ def test_session_to_demo_to_episode(tmp_path, monkeypatch):
         f"{h:.6f},{round(d * 1e6)},{int(r)}" for h, d, r in zip(host, log.device_t, log.raw, strict=True)
     ]
     (sess / "trigger.log").write_text("\n".join(lines) + "\n")
-    # SLAM of the same motion in a map frame, lost for 0.3 s in the middle (within the 0.5 s rule)
+    # SLAM of the same motion in a map frame, lost for 0.3 s in the middle (within the 0.5 s rule).
+    # The frames came in real time, so under load one can stall, and a stall at the hole's edge adds
+    # to it (seen once beside a training process: "SLAM gap 0.68 s"). The hole is therefore placed
+    # where the frames are steady: of the centres in the middle of the recording, the one that leaves
+    # the shortest span between the last frame before the hole and the first after it (the gap the
+    # fusion measures is at most that span: every frame outside the hole has a SLAM pose within 1/120 s).
     map_T_cam = np.eye(4)
     map_T_cam[:3, 3] = [1.0, 2.0, 0.5]
     ts = np.arange(t[0], t[-1], 1 / 60)
-    keep = np.abs(ts - ts.mean()) > 0.15
+
+    def span(c):
+        return t[t > c + 0.15].min() - t[t < c - 0.15].max()
+
+    centre = min(np.linspace(t[0] + 0.8, t[-1] - 0.8, 40), key=span)
+    assert span(centre) < 0.45, f"no steady stretch for the hole: frame intervals {np.diff(t).round(3)}"
+    keep = np.abs(ts - centre) > 0.15
     # ORB-SLAM3's poses are the wrist camera's (the rig's wrist_camera extrinsic from the TCP)
     wrist_T_tcp = RIG.slam_to_tcp()
     slam = [map_T_cam @ cam_T_tcp(x - t0) @ np.linalg.inv(wrist_T_tcp) for x in ts[keep]]
