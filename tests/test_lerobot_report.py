@@ -7,7 +7,7 @@ import json
 import shutil
 from pathlib import Path
 
-from experiments.lerobot.act import report
+from experiments.lerobot.act import report, vil_act_label
 from vil.evaluate.metrics import wilson
 
 TABLE = Path(__file__).resolve().parent.parent / "experiments/table1/results/quick/table1.json"
@@ -36,11 +36,9 @@ def test_the_table_reads_l0_and_l1_by_their_bounds_and_survives_lost_outputs(tmp
     # the context row is the committed Table I's act row on the cube, named with the seeds it pools
     vil = {r["view"]: r for r in json.loads(TABLE.read_text())["rows"]
            if (r["task"], r["method"]) == ("transfer_cube", "act")}  # fmt: skip
-    seeds = vil["same"]["seeds"]
     cells = [f"{r['mean']:.0f} [{r['wilson95'][0]:.0f}, {r['wilson95'][1]:.0f}] ({r['successes']}/{r['trials']})"
              for r in (vil[v] for v in ("same", "symmetric", "novel"))]  # fmt: skip
-    which = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}"
-    assert f"| vil `act` (Table I, quick, {which}) | " + " | ".join(cells) + " |" in md
+    assert f"| {vil_act_label(vil)} | " + " | ".join(cells) + " |" in md
     assert (out / "viewpoints.csv").read_text().count("\n") == 4 and (
         out / "viewpoints.png"
     ).stat().st_size > 5000
@@ -57,3 +55,15 @@ def test_a_policy_that_did_not_learn_is_plumbing_only_and_l1_is_not_read(tmp_pat
     assert "(plumbing only: < 50 % on the training view)" in (tmp_path / "r" / "viewpoints.md").read_text()
     _served(root, "y", {"same": 40, "symmetric": 20, "novel": 10}, n=40)  # 37.5 % shifted: between the bounds
     assert report("y", root=root, out=tmp_path / "y")["verdict"]["L1"] == "undecided"
+
+
+def test_the_context_row_names_the_seeds_it_pools():
+    def label(*seed_sets):
+        return vil_act_label(
+            {v: {"seeds": list(x)} for v, x in zip(("same", "symmetric"), seed_sets, strict=False)}
+        )
+
+    assert label([0]) == "vil `act` (Table I, quick, seed 0)"
+    assert label([0, 1, 2], [2, 0]) == "vil `act` (Table I, quick, seeds 0-2)"
+    assert label([0, 2]) == "vil `act` (Table I, quick, seeds 0, 2)"  # not a run: each named, not "0-2"
+    assert label([]) == "vil `act` (Table I, quick, no seeds)"
