@@ -225,6 +225,18 @@ def test_compute_counts_every_attempt_where_the_cell_recorded_them(tmp_path):
     rows = {r["seed"]: r for r in cost_summary(tmp_path)["cells"] if r.get("experiment") == "act"}
     assert rows[0]["train_s"] == 1800.0 and rows[1]["train_s"] == 2400.0
     assert "1.17 h training" in build_table(tmp_path, tmp_path / "t")["caption"]  # (1800 + 2400) s
+    # the Markdown lists each cell's own minutes, and the sum
+    md = (tmp_path / "t" / "table1.md").read_text()
+    assert "| transfer_cube | `act` | 0 | 30.0 | 0.0 | 0.1 | 30.1 | ? |" in md  # 3 views x 1 s eval
+    assert "| transfer_cube | `act` | 1 | 40.0 | 0.0 | 0.1 | 40.0 | ? |" in md  # 2403 s
+    assert "| all | 2 cells | | 1.17 h | 0.00 h | 0.00 h | 1.17 h | |" in md and "†" not in md
+    # a cell that trained in two attempts before the fit clock spanned them is flagged as short
+    for seed in (0, 1):
+        for a in ("attempt0", "attempt1"):
+            (tmp_path / f"experiment=act,seed={seed},task=transfer_cube" / "logs" / a).mkdir(parents=True)
+    md = build_table(tmp_path, tmp_path / "t2") and (tmp_path / "t2" / "table1.md").read_text()
+    assert "| transfer_cube | `act` | 0 | 30.0 † |" in md and "the last attempt's time only" in md
+    assert "| transfer_cube | `act` | 1 | 40.0 |" in md  # seed 1 recorded its two attempts itself
 
 
 def test_rows_never_mix_training_recipes(tmp_path):

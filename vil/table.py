@@ -256,6 +256,8 @@ def _load_one(sweep_dir: Path) -> list[dict[str, Any]]:
         except json.JSONDecodeError:
             continue  # a cell being written by a running job
         r["cell_dir"] = str(f.parent.relative_to(sweep_dir))
+        if (f.parent / "logs").is_dir():  # how many times training started (killed ones included)
+            r["log_attempts"] = sum(1 for _ in (f.parent / "logs").glob("attempt*"))
         for view, e in (r.get("eval") or {}).items():  # results written before they kept the outcomes
             m = f.parent / "eval" / view / "metrics.json"
             if e.get("outcomes") is None and m.exists():
@@ -409,6 +411,75 @@ def _paper_text(r: dict[str, Any]) -> str:
     return "n/a" if r["paper"] is None else f"{r['paper']:.1f}"
 
 
+def cell_cost(c: Mapping[str, Any]) -> dict[str, Any]:
+    """One done cell's own record of its compute, in seconds: training (every attempt's where recorded),
+    data set-up and feature caches, evaluation (every horizon's rollouts), and their total."""
+    tr = c.get("train") or {}
+    row = {
+        "experiment": c["experiment"],
+        "task": c["task"],
+        "seed": c["seed"],
+        "status": "done",
+        "train_s": train_seconds(tr),
+        "setup_s": tr.get("setup_seconds") or 0.0,
+        "eval_s": sum(e.get("wall_seconds") or 0 for e in c.get("eval", {}).values()),
+        "samples_per_s": tr.get("samples_per_second"),
+        # trained in several attempts before the fit clock spanned them: the last attempt's time only
+        "train_last_attempt_only": not tr.get("fit_attempts") and (c.get("log_attempts") or 1) > 1,
+    }
+    row["total_s"] = row["train_s"] + row["setup_s"] + row["eval_s"]
+    return row
+
+
+def compute_markdown(cells: Sequence[dict[str, Any]], methods: Sequence[str]) -> str:
+    """The per-cell compute section: what each done cell recorded of itself, in minutes, by task and
+    method (the table's order) and seed, and the sum; cells restored without timings are named."""
+    done = [c for c in cells if c["status"] == "done"]
+    timed = [c for c in done if not c.get("untimed")]
+    if not timed:
+        return ""
+    order = {m: i for i, m in enumerate(methods)}
+    timed.sort(key=lambda c: (TASKS.index(c["task"]) if c["task"] in TASKS else 9,
+                              order.get(method_of(c), len(order)), c["seed"]))  # fmt: skip
+    out = io.StringIO()
+    out.write(
+        "## Compute per cell (minutes, from each cell's own record)\n\n"
+        "| task | method | seed | training | set-up & feature caches | evaluation | total | samples/s |\n"
+        "|---|---|---|---|---|---|---|---|\n"
+    )
+    total = {"train_s": 0.0, "setup_s": 0.0, "eval_s": 0.0, "total_s": 0.0}
+    partial = False
+    for c in timed:
+        r = cell_cost(c)
+        for k in total:
+            total[k] += r[k]
+        partial = partial or r["train_last_attempt_only"]
+        sps = f"{r['samples_per_s']:.1f}" if r["samples_per_s"] else "?"
+        mins = [f"{r[k] / 60:.1f}" for k in ("train_s", "setup_s", "eval_s", "total_s")]
+        if r["train_last_attempt_only"]:
+            mins[0] += " †"
+        out.write(f"| {c['task']} | `{method_of(c)}` | {c['seed']} | {' | '.join(mins)} | {sps} |\n")
+    out.write(
+        f"| all | {len(timed)} cells | | "
+        + " | ".join(f"{total[k] / 3600:.2f} h" for k in ("train_s", "setup_s", "eval_s", "total_s"))
+        + " | |\n\n"
+    )
+    if partial:
+        out.write(
+            "†: trained in more than one attempt (its log folder holds several) before the training "
+            "clock spanned attempts: the figure is the last attempt's time only, short of what the cell "
+            "took.\n\n"
+        )
+    untimed = [c for c in done if c.get("untimed")]
+    if untimed:
+        out.write(
+            "Not recorded (restored from an older table file that kept no timings): "
+            + ", ".join(f"`{method_of(c)}` {c['task']} seed {c['seed']}" for c in untimed)
+            + ".\n\n"
+        )
+    return out.getvalue()
+
+
 def cost_summary(sweep: Path | list[Path]) -> dict:
     """What a sweep's cells recorded of their own compute (training, data set-up / feature caches,
     evaluation), per cell and summed: the sweep's wall time on a serial launcher. Untimed cells
@@ -422,19 +493,7 @@ def cost_summary(sweep: Path | list[Path]) -> dict:
             rows.append({k: c.get(k) for k in ("experiment", "task", "seed", "status")})
             rows[-1]["timing"] = "not recorded" if c.get("untimed") else None
             continue
-        tr = c.get("train") or {}
-        ev = sum(e.get("wall_seconds") or 0 for e in c.get("eval", {}).values())
-        row = {
-            "experiment": c["experiment"],
-            "task": c["task"],
-            "seed": c["seed"],
-            "status": "done",
-            "train_s": train_seconds(tr),
-            "setup_s": tr.get("setup_seconds") or 0.0,
-            "eval_s": ev,
-            "samples_per_s": tr.get("samples_per_second"),
-        }
-        row["total_s"] = row["train_s"] + row["setup_s"] + row["eval_s"]
+        row = cell_cost(c)
         for k in total:
             total[k] += row[f"{k}_s"]
         rows.append(row)
@@ -580,7 +639,9 @@ def horizons_markdown(by_steps: Mapping[str, Sequence[dict[str, Any]]]) -> str:
     return out.getvalue()
 
 
-def to_markdown(rows, cap: str, title: str = "Table I (reproduction)", comps=None, horizons=None) -> str:
+def to_markdown(
+    rows, cap: str, title: str = "Table I (reproduction)", comps=None, horizons=None, compute: str = ""
+) -> str:
     out = io.StringIO()
     out.write(f"# {title}\n\n")
     if cap.startswith("SMOKE PRESET"):  # said before the numbers, not only in the caption below them
@@ -610,6 +671,7 @@ def to_markdown(rows, cap: str, title: str = "Table I (reproduction)", comps=Non
         out.write("\n")
     out.write(horizons_markdown(horizons or {}))
     out.write(comparisons_markdown(comps or []))
+    out.write(compute)
     out.write(f"*{cap}*\n")
     return out.getvalue()
 
@@ -720,7 +782,8 @@ def build_table(
     stem = lay["stem"]
     comps = comparisons(cells) if layout == "table1" else []
     at = horizon_rows(cells, list(dict.fromkeys(r["method"] for r in rows)))
-    atomic_write_text(out / f"{stem}.md", to_markdown(rows, cap, lay["title"], comps, at))
+    per_cell = compute_markdown(cells, lay["methods"]) if layout == "table1" else ""
+    atomic_write_text(out / f"{stem}.md", to_markdown(rows, cap, lay["title"], comps, at, per_cell))
     atomic_write_text(out / f"{stem}.csv", to_csv(rows))
     atomic_write_text(out / f"{stem}.tex", to_latex(rows, cap))
     records = [{k: v for k, v in c.items() if k != "traceback"} for c in cells]  # the archive (see above)
