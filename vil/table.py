@@ -7,7 +7,9 @@ table1.md / table1.csv / table1.tex / table1.png (and table1.json with every num
 folder or `--out`. Per (task, method, view): mean ± std over seeds of the per-seed success rate over
 its trials, the Wilson 95 % interval of all trials pooled, and the paper's number (the VIL paper, Table I).
 Missing cells print as `missing`, failed ones as `failed`; ego-only cells under symmetric / novel
-print `n/a` as in the paper. Also the Hydra callback that runs it at the end of a multirun.
+print `n/a` as in the paper. Table I's Markdown adds the insertion reward stages, the 700-step
+horizon, the paired comparisons and each cell's own record of its compute. Also the Hydra
+callback that runs it at the end of a multirun.
 
 Layouts: `table1` (the paper's seven methods x both tasks, files table1.*) and `robustness`
 (conf/sweep/robustness.yaml: the random-init baselines and each robustness mechanism overlay as its
