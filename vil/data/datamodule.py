@@ -48,6 +48,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 from vil.data.dataset import DatasetInfo, load_dataset_info, split_episodes
 from vil.data.episode import EpisodeError, EpisodeReader, NonFiniteError
 from vil.data.normalizer import Normalizer
+from vil.io import atomic_write_json
 from vil.models.backbones import Backbone
 from vil.models.plucker import pose_key
 from vil.runtime import default_device, module_device
@@ -124,18 +125,49 @@ def _on_device(m: torch.nn.Module, device: torch.device) -> Iterator[None]:
 
 class _NpyWriter:
     """A C-order .npy file written block by block (only the block in RAM) to a temporary file, renamed
-    onto `path` by `commit` once every row is written; `abort` removes the temporary file."""
+    onto `path` by `commit` once every row is written; `abort` removes the temporary file.
 
-    def __init__(self, path: Path, shape: tuple[int, ...], dtype: np.dtype):
+    `tmp` names the temporary file (default: one per process). `resume_rows` reopens an existing
+    temporary file and goes on after its first `resume_rows` rows (what a killed build had made sure
+    of with `sync`); rows after them are cut off."""
+
+    def __init__(
+        self,
+        path: Path,
+        shape: tuple[int, ...],
+        dtype: np.dtype,
+        tmp: Path | None = None,
+        resume_rows: int = 0,
+    ):
         self.path, self.shape, self.dtype, self.rows = path, tuple(int(n) for n in shape), np.dtype(dtype), 0
-        self.tmp = path.with_name(path.name + f".partial-{os.getpid()}.npy")
-        self.fh = open(self.tmp, "wb")
+        self.tmp = tmp or path.with_name(path.name + f".partial-{os.getpid()}.npy")
         header = {
             "descr": np.lib.format.dtype_to_descr(self.dtype),
             "fortran_order": False,
             "shape": self.shape,
         }
-        np.lib.format.write_array_header_1_0(self.fh, header)
+        if resume_rows:
+            self.fh = open(self.tmp, "r+b")
+            np.lib.format.read_magic(self.fh)
+            got = np.lib.format.read_array_header_1_0(self.fh)
+            if got != (self.shape, False, self.dtype):
+                self.fh.close()
+                raise ValueError(f"{self.tmp.name}: header {got}, expected {(self.shape, False, self.dtype)}")
+            self.fh.seek(self.fh.tell() + resume_rows * self.row_bytes)
+            self.fh.truncate()
+            self.rows = resume_rows
+        else:
+            self.fh = open(self.tmp, "wb")
+            np.lib.format.write_array_header_1_0(self.fh, header)
+
+    @property
+    def row_bytes(self) -> int:
+        return int(np.prod(self.shape[1:], dtype=np.int64)) * self.dtype.itemsize
+
+    def sync(self) -> None:
+        """Every row written so far is on disk (a resumed build may count on them)."""
+        self.fh.flush()
+        os.fsync(self.fh.fileno())
 
     def write(self, block: np.ndarray) -> None:
         if block.shape[1:] != self.shape[1:] or block.dtype != self.dtype:
@@ -205,14 +237,24 @@ def _build_feature_cache(
 
     device = device or torch.device("cpu")
     total = sum(_episode_lengths(info))
+    tmp, progress_file = (
+        path.with_name(path.name + ".partial.npy"),
+        path.with_name(path.name + ".partial.json"),
+    )
+    for stale in path.parent.glob(path.name + ".partial-*"):  # per-process files of older builds
+        stale.unlink(missing_ok=True)  # (under the build lock: no builder of this file is alive)
+    done = _resumable(progress_file, tmp, key, total, batch)
     writer = None
+    if done:
+        writer = _NpyWriter(path, (total, *done["row_shape"]), np.float16, tmp, resume_rows=done["rows"])
+    start = done["episodes"] if done else 0
     was_training = bb.training
     try:
         with _on_device(bb, device):
             bb.eval()
-            for ep in tqdm(
-                info.episodes, desc=f"features {cam}/{bb.name}", disable=not progress, leave=False
-            ):
+            eps = tqdm(total=len(info.episodes), initial=start, desc=f"features {cam}/{bb.name}",
+                       disable=not progress, leave=False)  # fmt: skip
+            for k, ep in enumerate(info.episodes[start:], start):
                 with EpisodeReader(ep) as r:
                     ims = r.images(cam)
                     for i in range(0, len(ims), batch):  # batches within an episode, as always
@@ -220,19 +262,47 @@ def _build_feature_cache(
                         x = torch.from_numpy(frames).to(device).permute(0, 3, 1, 2).float().div_(255)
                         f = bb.trunk_forward(x).to(torch.float16).cpu().numpy()
                         if writer is None:
-                            writer = _NpyWriter(path, (total, *f.shape[1:]), np.float16)
+                            writer = _NpyWriter(path, (total, *f.shape[1:]), np.float16, tmp)
                         writer.write(f)
+                if writer is not None:  # a killed build goes on from the next episode
+                    writer.sync()
+                    row_shape = list(writer.shape[1:])
+                    atomic_write_json(progress_file, dict(key=key, total=total, batch=batch, episodes=k + 1,
+                                                          rows=writer.rows, row_shape=row_shape))  # fmt: skip
+                eps.update()
+            eps.close()
         if writer is None:
             raise ValueError(f"{info.root}: camera {cam!r} has no frames")
         writer.commit()
-    except BaseException:
-        if writer is not None:
+    except Exception:
+        if writer is not None:  # a failed build (not a killed one) starts over
             writer.abort()
+        progress_file.unlink(missing_ok=True)
         raise
     finally:
         bb.train(was_training)
     path.with_suffix(".json").write_text(json.dumps(key, indent=1))
+    progress_file.unlink(missing_ok=True)
     return np.load(path, mmap_mode="r")
+
+
+def _resumable(progress_file: Path, tmp: Path, key: dict, total: int, batch: int) -> dict[str, Any] | None:
+    """What an interrupted build of this very cache left that can be gone on with: its progress record
+    (same key, frame count and batch, so the remaining batches are the ones an uninterrupted build
+    computes) and a temporary file holding at least the rows it records; None to start over."""
+    try:
+        done = json.loads(progress_file.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    same = (done.get("key"), done.get("total"), done.get("batch")) == (
+        json.loads(json.dumps(key)),
+        total,
+        batch,
+    )
+    if not same or not tmp.exists():
+        return None
+    row_bytes = int(np.prod(done["row_shape"], dtype=np.int64)) * 2  # float16
+    return done if tmp.stat().st_size >= done["rows"] * row_bytes else None
 
 
 # ---------------------------------------------------------------------------------- frame cache
