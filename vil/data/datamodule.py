@@ -153,7 +153,11 @@ class _NpyWriter:
             if got != (self.shape, False, self.dtype):
                 self.fh.close()
                 raise ValueError(f"{self.tmp.name}: header {got}, expected {(self.shape, False, self.dtype)}")
-            self.fh.seek(self.fh.tell() + resume_rows * self.row_bytes)
+            end = self.fh.tell() + resume_rows * self.row_bytes
+            if os.fstat(self.fh.fileno()).st_size < end:
+                self.fh.close()
+                raise ValueError(f"{self.tmp.name}: shorter than the {resume_rows} rows it is said to hold")
+            self.fh.seek(end)
             self.fh.truncate()
             self.rows = resume_rows
         else:
@@ -243,10 +247,12 @@ def _build_feature_cache(
     )
     for stale in path.parent.glob(path.name + ".partial-*"):  # per-process files of older builds
         stale.unlink(missing_ok=True)  # (under the build lock: no builder of this file is alive)
-    done = _resumable(progress_file, tmp, key, total, batch)
-    writer = None
+    done, writer = _resumable(progress_file, tmp, key, total, batch), None
     if done:
-        writer = _NpyWriter(path, (total, *done["row_shape"]), np.float16, tmp, resume_rows=done["rows"])
+        try:
+            writer = _NpyWriter(path, (total, *done["row_shape"]), np.float16, tmp, resume_rows=done["rows"])
+        except ValueError:  # a temporary file that does not hold what its record says: start over
+            done = None
     start = done["episodes"] if done else 0
     was_training = bb.training
     try:
@@ -287,22 +293,15 @@ def _build_feature_cache(
 
 
 def _resumable(progress_file: Path, tmp: Path, key: dict, total: int, batch: int) -> dict[str, Any] | None:
-    """What an interrupted build of this very cache left that can be gone on with: its progress record
-    (same key, frame count and batch, so the remaining batches are the ones an uninterrupted build
-    computes) and a temporary file holding at least the rows it records; None to start over."""
+    """The progress record an interrupted build of this very cache left (same key, frame count and
+    batch, so the remaining batches are the ones an uninterrupted build computes), None to start over.
+    Whether its temporary file holds the rows it records is `_NpyWriter`'s check on reopening it."""
     try:
         done = json.loads(progress_file.read_text())
     except (OSError, json.JSONDecodeError):
         return None
-    same = (done.get("key"), done.get("total"), done.get("batch")) == (
-        json.loads(json.dumps(key)),
-        total,
-        batch,
-    )
-    if not same or not tmp.exists():
-        return None
-    row_bytes = int(np.prod(done["row_shape"], dtype=np.int64)) * 2  # float16
-    return done if tmp.stat().st_size >= done["rows"] * row_bytes else None
+    want = {"key": json.loads(json.dumps(key)), "total": total, "batch": batch}
+    return done if tmp.exists() and all(done.get(k) == v for k, v in want.items()) else None
 
 
 # ---------------------------------------------------------------------------------- frame cache
