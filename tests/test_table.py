@@ -396,3 +396,9 @@ def test_the_caption_names_the_methods_with_fewer_seeds_than_the_table(tmp_path)
     _cell(tmp_path / "s", "vil", "transfer_cube", 0, [1.0, 0.0, 0.0])
     t = build_table(tmp_path / "s", tmp_path / "out")
     assert "over training seeds [0, 1, 2] (seeds [0] only: vil) of each" in t["caption"]
+    # a method with every seed on one task and fewer on another is named on that task
+    for seed in (1, 2):
+        _cell(tmp_path / "s", "vil", "transfer_cube", seed, [1.0, 0.0, 0.0])
+    _cell(tmp_path / "s", "vil", "insertion", 0, [1.0, 0.0, 0.0])
+    t = build_table(tmp_path / "s", tmp_path / "out2")
+    assert "(seeds [0] only: vil on insertion) of each" in t["caption"]

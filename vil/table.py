@@ -530,14 +530,20 @@ def cost_summary(sweep: Path | list[Path]) -> dict:
 
 
 def _fewer_seeds_text(rows: Sequence[dict[str, Any]], seeds: list[int]) -> str:
-    """' (seeds [0] only: act, vil)': the methods whose measured rows pool fewer seeds than the table."""
-    have: dict[tuple, list[str]] = {}
+    """' (seeds [0] only: act on insertion, vil)': the methods whose measured rows pool fewer seeds
+    than the table, named on their task where another task of theirs has every seed."""
+    short: dict[tuple, dict[str, set]] = {}
+    tasks: dict[str, set] = {}
     for r in rows:
-        if r.get("status") == "ok" and r.get("seeds") and r["seeds"] != seeds:
-            ms = have.setdefault(tuple(r["seeds"]), [])
-            if r["method"] not in ms:
-                ms.append(r["method"])
-    return "".join(f" (seeds {list(k)} only: {', '.join(ms)})" for k, ms in sorted(have.items()))
+        if r.get("status") == "ok" and r.get("seeds"):
+            tasks.setdefault(r["method"], set()).add(r["task"])
+            if r["seeds"] != seeds:
+                short.setdefault(tuple(r["seeds"]), {}).setdefault(r["method"], set()).add(r["task"])
+    parts = []
+    for k, ms in sorted(short.items()):
+        names = [m if ts == tasks[m] else f"{m} on {', '.join(sorted(ts))}" for m, ts in ms.items()]
+        parts.append(f" (seeds {list(k)} only: {', '.join(names)})")
+    return "".join(parts)
 
 
 def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> str:
