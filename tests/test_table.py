@@ -143,6 +143,7 @@ def test_extra_horizons_are_their_own_section_and_survive_the_archive(tmp_path):
 
     assert section((tmp_path / "again" / "table1.md").read_text()) == section(md)
     assert "| ACT (`act`) | 65.0 ± 7.1 [" in section(md)
+    assert section(md).splitlines()[2].endswith(" | 0, 1 |")  # the training seeds it pools
 
 
 def test_a_table_json_is_an_archive_that_merges_with_new_cells(tmp_path):

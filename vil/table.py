@@ -636,12 +636,22 @@ def horizons_markdown(by_steps: Mapping[str, Sequence[dict[str, Any]]]) -> str:
     for h, rows in by_steps.items():
         for task in dict.fromkeys(r["task"] for r in rows):
             out.write(f"## {task} evaluated for {h} steps (the same policies and evaluation seeds)\n\n")
-            out.write("| method | " + " | ".join(VIEWS) + " |\n|---|" + "---|" * len(VIEWS) + "\n")
+            # cells trained before the longer evaluation existed have none: each row names its seeds
+            out.write(
+                "| method | "
+                + " | ".join(VIEWS)
+                + " | training seeds |\n|---|"
+                + "---|" * (len(VIEWS) + 1)
+                + "\n"
+            )
             for m in dict.fromkeys(r["method"] for r in rows if r["task"] == task):
                 rs = {r["view"]: r for r in rows if r["task"] == task and r["method"] == m}
                 label = next(iter(rs.values()))["label"]
+                seeds = sorted({s for r in rs.values() for s in r.get("seeds") or []})
                 out.write(
-                    f"| {label} (`{m}`) | " + " | ".join(_cell_text(rs[v]) for v in VIEWS if v in rs) + " |\n"
+                    f"| {label} (`{m}`) | "
+                    + " | ".join(_cell_text(rs[v]) for v in VIEWS if v in rs)
+                    + f" | {', '.join(map(str, seeds))} |\n"
                 )
             out.write("\n")
     return out.getvalue()
