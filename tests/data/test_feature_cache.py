@@ -4,6 +4,7 @@ building waits for it and loads that file instead of computing the features a se
 from __future__ import annotations
 
 import json
+import os
 import threading
 
 import numpy as np
@@ -72,7 +73,9 @@ def test_a_killed_build_goes_on_from_its_last_episode_and_ends_as_an_uninterrupt
     try:
         feature_cache(info, cam, bb, batch=batch, progress=False)
     except KeyboardInterrupt:
-        pass
+        # while the traceback still holds the build's frames (a REPL keeps it as sys.last_traceback),
+        # its temporary file is already closed: no handle left to write into the file a resume uses
+        assert str(path.with_name(path.name + ".partial.npy")) not in _open_files()
     else:
         raise AssertionError("the build was not interrupted")
     partial = path.with_name(path.name + ".partial.json")
@@ -102,4 +105,14 @@ def _lengths(info) -> list[int]:
     for ep in info.episodes:
         with EpisodeReader(ep) as r:
             out.append(r.qpos.shape[0])
+    return out
+
+
+def _open_files() -> list[str]:
+    out = []
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            out.append(os.readlink(f"/proc/self/fd/{fd}"))
+        except FileNotFoundError:  # the listing's own descriptor, closed by now
+            pass
     return out

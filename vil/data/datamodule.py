@@ -192,6 +192,10 @@ class _NpyWriter:
         self.fh.close()
         self.tmp.unlink(missing_ok=True)
 
+    def close(self) -> None:
+        """Stop writing and keep the temporary file (what a resumed build goes on from)."""
+        self.fh.close()
+
 
 def _read_frames(ims, i: int, j: int) -> np.ndarray:
     """Frames i..j-1 (uint8 (n, H, W, 3)) of one camera of an open episode."""
@@ -284,6 +288,10 @@ def _build_feature_cache(
         if writer is not None:  # a failed build (not a killed one) starts over
             writer.abort()
         progress_file.unlink(missing_ok=True)
+        raise
+    except BaseException:  # killed (Ctrl-C, SystemExit): the synced episodes stay for the next build,
+        if writer is not None:  # and no handle left open writes into the file a resumed build uses
+            writer.close()
         raise
     finally:
         bb.train(was_training)
