@@ -4,7 +4,10 @@ worse, a changed training config that kept its fingerprint would be skipped. The
 the fingerprints of the Table I / study / mechanism cells as composed before the redesign (with a
 fixed dataset shape and precision, so they do not depend on this machine). The DP cells changed once,
 on purpose: the Table I issue's budget rule gave DP its own quick budget, so `experiment=dp` now
-retrains; the archived ACT-budget DP cells keep their identity as `~policy.quick_budget`."""
+retrains; the archived ACT-budget DP cells keep their identity as `~policy.quick_budget`. The shared-trunk
+`act` cells changed once more, on purpose (the recipe issue's defect fix: per-camera feature statistics,
+`encoder.feature_stats`): `golden/cell_fingerprints_v1_feature_stats.json` holds their identities
+before it, which a config.yaml written before the fix still hashes to."""
 
 from __future__ import annotations
 
@@ -16,6 +19,7 @@ import pytest
 from vil.runs import resolved_config
 
 GOLDEN = json.loads((Path(__file__).parent / "golden" / "cell_fingerprints.json").read_text())
+V1 = json.loads((Path(__file__).parent / "golden" / "cell_fingerprints_v1_feature_stats.json").read_text())
 DATASET = {"dir": "/x", "state_dim": 14, "action_dim": 14, "action_spec": {"kind": "joint"},
            "cameras": ["cam_left_wrist", "cam_right_wrist", "top"]}  # fmt: skip
 
@@ -27,6 +31,28 @@ def test_a_cells_fingerprint_is_the_one_it_had(compose_cfg, overrides):
         ov.append("preset=quick")
     cfg = compose_cfg("train", *ov, "paths.root_dir=/r")
     assert resolved_config(cfg, DATASET, "bf16-mixed")["config_fingerprint"] == GOLDEN[overrides]
+
+
+@pytest.mark.parametrize("overrides", sorted(V1))
+def test_a_shared_trunk_cell_before_the_feature_stats_fix_keeps_its_old_identity(compose_cfg, overrides):
+    """Such a cell's config.yaml has no `feature_stats` key: it hashes to its old fingerprint (so it is
+    found, reported as predating the fix, and never mixed with a cell trained after it)."""
+    from vil.runs import feature_stats_version, fingerprint
+
+    ov = overrides.split()
+    if not any(o.startswith("preset=") for o in ov):
+        ov.append("preset=quick")
+    new = resolved_config(compose_cfg("train", *ov, "paths.root_dir=/r"), DATASET, "bf16-mixed")
+    old = json.loads(json.dumps(new))
+    for key in ("encoder", "encoder_resolved"):
+        old[key].pop("feature_stats")
+    assert fingerprint(old) == V1[overrides] != new["config_fingerprint"] == GOLDEN[overrides]
+    assert feature_stats_version(old) == 1 and feature_stats_version(new) == 2
+
+
+def test_only_shared_trunk_cells_changed_identity_with_the_feature_stats_fix(compose_cfg):
+    assert V1 and all(k.split()[0] == "experiment=act" for k in V1)
+    assert not any(m in k for k in V1 for m in ("pretrain", "act_", "vil", "dp"))  # one trunk per camera
 
 
 def test_the_golden_file_covers_every_experiment_and_mechanism():

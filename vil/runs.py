@@ -17,6 +17,7 @@ from vil.models.policy_io import describe_weights, encoder_config
 from vil.runtime import precision_for, provenance
 
 __all__ = ["resolve_run", "resolved_config", "fingerprint", "run_fingerprint", "supersede", "finished",
+           "feature_stats_version", "FEATURE_STATS_VERSION",
            "SUPERSEDED"]  # fmt: skip
 
 log = logging.getLogger(__name__)
@@ -130,6 +131,38 @@ def _fold_loader_into_data(d: dict[str, Any]) -> None:
             data[loader_key_before(k).removeprefix("data.")] = v
 
 
+# The recipe version of feature statistics: 2 = each camera slot's own (or pooled
+# over a shared trunk's cameras, or none). Version 1 fitted one set per backbone from its first camera,
+# so a shared trunk standardised every camera with the wrist camera's statistics.
+FEATURE_STATS_VERSION = 2
+
+
+def _feature_stats_identity(d: dict[str, Any]) -> None:
+    """`encoder.feature_stats` in a cell's identity only where it changes the weights: with one trunk
+    per camera, slot and pooled statistics are the version-1 numbers (the key is dropped, old cells keep
+    their identity); a shared trunk's cameras, or `none`, train differently, so the key and the version
+    stay in the hash and no such cell matches one trained before the fix."""
+    changed = False
+    for key in ("encoder", "encoder_resolved"):
+        enc = d.get(key)
+        if not isinstance(enc, dict) or "feature_stats" not in enc:
+            continue
+        if enc["feature_stats"] in ("slot", "pooled") and not enc.get("shared"):
+            enc.pop("feature_stats")
+        else:
+            changed = True
+    if changed:
+        d["feature_stats_version"] = FEATURE_STATS_VERSION
+
+
+def feature_stats_version(config: dict[str, Any]) -> int:
+    """The feature-statistics recipe a run's resolved config was trained with: 1 (a shared trunk's
+    cameras all standardised with the first camera's statistics) when it predates `feature_stats` and
+    shares a trunk; otherwise the current version."""
+    enc = config.get("encoder_resolved") or config.get("encoder") or {}
+    return 1 if enc.get("shared") and "feature_stats" not in enc else FEATURE_STATS_VERSION
+
+
 def fingerprint(resolved: dict[str, Any]) -> str:
     """Hash of what determines the trained weights (not where they go, threads or progress bars).
     Keys added after runs existed count only away from their neutral value, so an old run keeps its
@@ -155,6 +188,7 @@ def fingerprint(resolved: dict[str, Any]) -> str:
             d.get("trainer", {}).pop(k, None)
     if d.get("data", {}).get("skip_bad_episodes") is False:  # added later; off = every episode, as before
         d["data"].pop("skip_bad_episodes")
+    _feature_stats_identity(d)
     if (d.get("preprocess") or {}).get("name", "none") == "none":
         d.pop("preprocess", None)
     if (d.get("mechanism") or {}).get("name", "none") == "none":

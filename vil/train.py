@@ -140,6 +140,7 @@ def _data_module(cfg: DictConfig, info, policy, normalizer, caps):
         feature_batch=int(ld.feature_batch),
         frame_source=str(ld.frame_source),
         skip_bad_episodes=bool(ld.skip_bad_episodes),
+        feature_stats=dict(enc.stats),
     )
 
 

@@ -4,4 +4,5 @@ defaults:
   - _self_
 name: ego_only
 shared: false
+feature_stats: slot     # slot | pooled | none (see shared_resnet18.yaml); one trunk per camera: slot = pooled
 exocentric: null

@@ -7,3 +7,4 @@ defaults:
   - _self_
 name: hybrid_effnet
 shared: false
+feature_stats: slot     # slot | pooled | none (see shared_resnet18.yaml); one trunk per camera: slot = pooled

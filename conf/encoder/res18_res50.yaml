@@ -5,3 +5,4 @@ defaults:
   - _self_
 name: res18_res50
 shared: false
+feature_stats: slot     # slot | pooled | none (see shared_resnet18.yaml); one trunk per camera: slot = pooled

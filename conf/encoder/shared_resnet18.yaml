@@ -5,3 +5,6 @@ defaults:
   - _self_
 name: shared_resnet18
 shared: true
+# per-channel standardisation of each camera's trunk features: slot (its own statistics) | pooled (over
+# every camera of the shared trunk) | none (raw features, as LeRobot's ACT)
+feature_stats: slot

@@ -223,7 +223,8 @@ def test_feature_statistics_equal_the_old_in_ram_computation(train_cfg):
                 with torch.no_grad():
                     x = torch.cat([bb.trunk_forward(imgs[i : i + 64]) for i in range(0, len(imgs), 64)])
             x = x.transpose(0, 1).reshape(x.shape[1], -1)
-            assert torch.equal(bb.feat_mean, x.mean(1)) and torch.equal(bb.feat_std, x.std(1).clamp_min(1e-3))
+            st = dm.feature_stats[s]
+            assert torch.equal(st.mean, x.mean(1)) and torch.equal(st.std, x.std(1).clamp_min(1e-3))
 
 
 @pytest.mark.gpu
@@ -247,8 +248,8 @@ def test_features_and_statistics_on_cuda_match_the_cpu(train_cfg, tmp_path):
         dm = _module(info, False, workers=0, feature_stat_frames=128)
         dm.device = torch.device(dev)
         dm._fit_feature_stats({})
-        stats[dev] = [(dm.backbones[s].feat_mean.clone(), dm.backbones[s].feat_std.clone()) for s in dm.slots]
-        assert all(b.feat_mean.device.type == "cpu" for b in dm.backbones.values())
+        stats[dev] = [(dm.feature_stats[s].mean.clone(), dm.feature_stats[s].std.clone()) for s in dm.slots]
+        assert all(st.mean.device.type == "cpu" for st in dm.feature_stats.values())
     for (mc, sc), (mg, sg) in zip(stats["cpu"], stats["cuda"], strict=True):
         assert torch.allclose(mc, mg, rtol=2e-2, atol=2e-2 * float(mc.abs().max()))
         assert torch.allclose(sc, sg, rtol=2e-2, atol=2e-2 * float(sc.abs().max()))

@@ -48,8 +48,7 @@ def test_feature_ablation_removes_exactly_the_ablated_camera():
     bb = enc.backbone_for("left")
     with torch.no_grad():  # a fitted, non-trivial training mean (as vil.train leaves it)
         raw = bb.trunk_forward(torch.rand(8, 3, 48, 64))
-        bb.feat_mean.copy_(raw.mean((0, 2, 3)))
-        bb.feat_std.copy_(raw.std((0, 2, 3)).clamp_min(1e-3))
+        enc.stats["left"].set(raw.mean((0, 2, 3)) + 0.5, raw.std((0, 2, 3)).clamp_min(1e-3))
     wrist = torch.rand(1, 3, 48, 64)
     a, b = ({"wrist": wrist, "left": torch.rand(1, 3, 48, 64)} for _ in range(2))
     with torch.no_grad():

@@ -50,6 +50,7 @@ from vil.data.episode import EpisodeError, EpisodeReader, NonFiniteError
 from vil.data.normalizer import Normalizer
 from vil.io import atomic_write_json
 from vil.models.backbones import Backbone
+from vil.models.encoder import FeatureStats
 from vil.models.plucker import pose_key
 from vil.runtime import default_device, module_device
 
@@ -862,12 +863,17 @@ class EpisodeDataModule(L.LightningDataModule):
         feature_batch: int = 64,
         frame_source: str = "cache",
         skip_bad_episodes: bool = False,
+        feature_stats: Mapping[str, FeatureStats] | None = None,
     ):
         super().__init__()
         _check_settings(info, slots, val_slots, epoch_mode, num_workers, frame_source)
         self.pose_slots = list(pose_slots)
         self.info, self.slots, self.chunk, self.norm = info, dict(slots), chunk, normalizer
         self.backbones, self.batch_size, self.steps_per_epoch = backbones, batch_size, steps_per_epoch
+        # slot -> where its feature statistics go (the policy's encoder.stats; default: one per slot)
+        self.feature_stats = dict(feature_stats) if feature_stats is not None else {
+            s: FeatureStats(backbones[s].trunk_channels, pool=s) for s in self.slots
+        }
         self.epoch_mode, self.seed, self.progress = epoch_mode, seed, progress
         # validation: the training view only (view 0 of a multi-view slot) unless told otherwise
         self.val_slots = dict(val_slots or {s: c if isinstance(c, str) else c[0] for s, c in slots.items()})
@@ -959,32 +965,34 @@ class EpisodeDataModule(L.LightningDataModule):
 
     @torch.no_grad()
     def _fit_feature_stats(self, feats: Mapping[str, np.ndarray]) -> None:
-        """Per-channel mean/std of trunk features over (a sample of) training frames, per backbone;
-        live frames go through the backbone on `self.device`, `feature_batch` at a time."""
-        done = set()
+        """Per-channel mean/std of raw trunk features over (a sample of) training frames, into each
+        slot's `FeatureStats`: per slot, or over every slot of one pool (`FeatureStats.pool`: the
+        cameras of a shared trunk, with `encoder.feature_stats=pooled`), the same number of frames from
+        each. Live frames go through the backbone on `self.device`, `feature_batch` at a time."""
+        pools: dict[str, list[str]] = {}
         for s in self.slots:
-            bb = self.backbones[s]
-            if id(bb) in done:
-                continue
-            done.add(id(bb))
-            g = torch.Generator().manual_seed(0)
-            fr, n = self.train_store.frames[s], len(self.train_store.rows)
-            # every training view of a multi-view slot: sample i = view * n + frame
-            idx = torch.randperm(self.train_store.n_views[s] * n, generator=g)[: self.stat_frames]
-            view, flat, B = idx // n, idx % n, self.feature_batch
-            parts = [(flat[i : i + B], view[i : i + B]) for i in range(0, len(idx), B)]
-            live = self.train_store.kinds[s] == "image"
-            with _on_device(bb, self.device) if live else contextlib.nullcontext():
-                if live:
-                    x = torch.cat(
-                        [bb.trunk_forward(fr.read(*p).to(self.device).float().div(255)) for p in parts]
-                    )
-                else:
-                    x = torch.cat([fr.read(*p) for p in parts]).float()
-                x = x.transpose(0, 1).reshape(x.shape[1], -1)
-                mean, std = x.mean(1), x.std(1).clamp_min(1e-3)
-            bb.feat_mean.copy_(mean)
-            bb.feat_std.copy_(std)
+            pools.setdefault(self.feature_stats[s].pool or s, []).append(s)
+        for slots in pools.values():
+            x = torch.cat([self._raw_sample(s) for s in slots], 1)
+            mean, std = x.mean(1), x.std(1).clamp_min(1e-3)
+            for s in slots:
+                self.feature_stats[s].set(mean, std)
+
+    def _raw_sample(self, s: str) -> Tensor:
+        """(channels, samples): raw trunk features of up to `stat_frames` training frames of slot `s`
+        (every training view of a multi-view slot: sample i = view * n + frame), positions flattened."""
+        bb = self.backbones[s]
+        g = torch.Generator().manual_seed(0)
+        fr, n = self.train_store.frames[s], len(self.train_store.rows)
+        idx = torch.randperm(self.train_store.n_views[s] * n, generator=g)[: self.stat_frames]
+        view, flat, B = idx // n, idx % n, self.feature_batch
+        parts = [(flat[i : i + B], view[i : i + B]) for i in range(0, len(idx), B)]
+        if self.train_store.kinds[s] == "image":
+            with _on_device(bb, self.device):
+                x = torch.cat([bb.trunk_forward(fr.read(*p).to(self.device).float().div(255)) for p in parts])
+        else:
+            x = torch.cat([fr.read(*p) for p in parts]).float()
+        return x.transpose(0, 1).reshape(x.shape[1], -1).cpu()
 
     def kinds(self) -> dict[str, str]:
         return dict(self.train_store.kinds)

@@ -143,10 +143,6 @@ class Backbone(nn.Module):
         if freeze:
             self.trunk.requires_grad_(False)
             self.trunk.eval()
-        # per-channel standardisation of trunk features (fitted on the training split; identity by
-        # default). Random-init trunks have arbitrary feature scales: this keeps the adapter's input sane.
-        self.register_buffer("feat_mean", torch.zeros(self.trunk_channels))
-        self.register_buffer("feat_std", torch.ones(self.trunk_channels))
 
     # -- to implement
     def build_trunk(self, weights: str | None) -> nn.Module:
@@ -178,9 +174,9 @@ class Backbone(nn.Module):
             return self.trunk_features(self.preprocess(images))
 
     def from_trunk(self, feats: Tensor) -> Tensor:
-        """Raw trunk features (from `trunk_forward` or the cache) → adapter output (B, 512, h, w)."""
-        feats = (feats.float() - self.feat_mean[None, :, None, None]) / self.feat_std[None, :, None, None]
-        return self.adapter(feats)
+        """Trunk features (from `trunk_forward` or the cache; the encoder standardises them per camera
+        first, `vil.models.encoder.FeatureStats`) → adapter output (B, 512, h, w)."""
+        return self.adapter(feats.float())
 
     def forward(self, images: Tensor) -> Tensor:
         return self.from_trunk(self.trunk_forward(images))

@@ -2,9 +2,11 @@
 
 An encoder config names a backbone for the egocentric (wrist) cameras and one for the exocentric
 camera (or none: `ego_only`). Each camera gets its own backbone instance, matched by position, unless
-`shared: true` (ACT's original code ran every camera through one ResNet18). After the per-backbone
-adapters (→ 512 ch) a shared 1x1 conv projects to the policy's hidden size and every camera gets the
-same DETR-style 2D sine position embedding; camera token sets are concatenated.
+`shared: true` (ACT's original code ran every camera through one ResNet18). Each camera's raw trunk
+features are standardised per channel with statistics of its own slot (`feature_stats: slot`), of every
+camera its trunk serves (`pooled`), or passed through (`none`, as LeRobot's ACT); then the backbone's
+adapter (→ 512 ch), a shared 1x1 conv to the policy's hidden size and the same DETR-style 2D sine
+position embedding for every camera; camera token sets are concatenated.
 """
 
 from __future__ import annotations
@@ -18,7 +20,9 @@ from torch import Tensor, nn
 
 from .backbones import ADAPTER_CHANNELS, Backbone, WeightsFileError, instantiate_backbone
 
-__all__ = ["ImageEncoder", "sine_position_embedding", "build_encoder"]
+__all__ = ["FEATURE_STATS", "FeatureStats", "ImageEncoder", "sine_position_embedding", "build_encoder"]
+
+FEATURE_STATS = ("slot", "pooled", "none")  # encoder.feature_stats (see the module doc)
 
 
 def sine_position_embedding(h: int, w: int, dim: int, temperature: float = 10000.0) -> Tensor:
@@ -36,6 +40,32 @@ def sine_position_embedding(h: int, w: int, dim: int, temperature: float = 10000
     return torch.cat((py, px), dim=-1).reshape(h * w, dim)
 
 
+class FeatureStats(nn.Module):
+    """Per-channel mean/std of one camera slot's raw trunk features over the training split (fitted by
+    vil.data.datamodule; `pool` names the slots fitted together). `forward` standardises with them, or
+    passes the features through when `standardise` is false; `mean` is the slot's training mean for
+    feature ablation either way. `fitted`: the statistics are this slot's own (false in a policy saved
+    before per-slot statistics, for every camera of a shared trunk but the first)."""
+
+    def __init__(self, channels: int, standardise: bool = True, pool: str = ""):
+        super().__init__()
+        self.standardise, self.pool = bool(standardise), pool
+        self.register_buffer("mean", torch.zeros(channels))
+        self.register_buffer("std", torch.ones(channels))
+        self.register_buffer("fitted", torch.tensor(False))
+
+    def set(self, mean: Tensor, std: Tensor) -> None:
+        self.mean.copy_(mean)
+        self.std.copy_(std)
+        self.fitted.fill_(True)
+
+    def forward(self, feats: Tensor) -> Tensor:
+        feats = feats.float()
+        if not self.standardise:
+            return feats
+        return (feats - self.mean[None, :, None, None]) / self.std[None, :, None, None]
+
+
 class ImageEncoder(nn.Module):
     """images {cam: (B, 3, H, W)} or trunk features {cam: (B, C, h, w)} → tokens (B, N, hidden), pos (N, hidden)."""
 
@@ -48,8 +78,11 @@ class ImageEncoder(nn.Module):
         shared: bool = False,
         plucker: bool = False,
         image_hw: Sequence[int] | None = None,
+        feature_stats: str = "slot",
     ):
         super().__init__()
+        if feature_stats not in FEATURE_STATS:
+            raise ValueError(f"encoder.feature_stats={feature_stats!r}; valid: {list(FEATURE_STATS)}")
         if plucker and (exocentric is None or image_hw is None):
             raise ValueError("plucker conditioning needs an exocentric camera and the image size")
         self.plucker = bool(plucker)
@@ -60,18 +93,44 @@ class ImageEncoder(nn.Module):
         self.exocentric = exocentric
         self.shared = shared
         self.backbones = nn.ModuleDict(backbones)
+        self.feature_stats = feature_stats
+        key = {c: "shared" if shared else c for c in self.cameras}
+        self.stats = nn.ModuleDict(
+            {
+                c: FeatureStats(self.backbone_for(c).trunk_channels, feature_stats != "none",
+                                pool=key[c] if feature_stats == "pooled" else c)  # fmt: skip
+                for c in self.cameras
+            }
+        )
+        self.register_load_state_dict_pre_hook(self._per_slot_statistics)
         self.proj = nn.Conv2d(ADAPTER_CHANNELS, hidden, 1)
         self.hidden = hidden
         self._pos_cache: dict[tuple[int, int], Tensor] = {}
         self.ablated: frozenset[str] = frozenset()  # see set_ablation
         self._trunk_hw: dict[tuple, tuple[int, int]] = {}  # (camera, H, W) -> trunk output size
 
+    def _per_slot_statistics(self, _module, state, prefix, *_args) -> None:
+        """A state dict saved before per-slot statistics (`backbones.<b>.feat_mean/std`, fitted on the
+        first slot a backbone served) → the same numbers in every slot of that backbone, so the policy
+        computes what it was trained with; only the first slot's are marked its own (`fitted`)."""
+        for b in self.backbones:
+            old = f"{prefix}backbones.{b}.feat_"
+            if old + "mean" not in state:
+                continue
+            mean, std = state.pop(old + "mean"), state.pop(old + "std")
+            for i, c in enumerate(c for c in self.cameras if (self.shared and b == "shared") or c == b):
+                new = f"{prefix}stats.{c}."
+                state.setdefault(new + "mean", mean)
+                state.setdefault(new + "std", std)
+                state.setdefault(new + "fitted", torch.tensor(i == 0))
+
     def set_ablation(self, slots: Sequence[str]) -> list[str]:
         """Feature ablation (an evaluation probe, never trained with): the frozen trunk features of
-        `slots` are replaced by their per-channel training mean, so those cameras carry no information
-        while the policy's token layout stays the same. `exocentric` names the exocentric slot. Only
-        frozen trunks have a training mean (`Backbone.feat_mean`, fitted on the training split); a
-        trainable trunk drifted from the statistics fitted at its initialisation and is refused.
+        `slots` are replaced by their slot's own per-channel training mean (`FeatureStats.mean`), so
+        those cameras carry no information while the policy's token layout stays the same.
+        `exocentric` names the exocentric slot. Only frozen trunks have a training mean; a trainable
+        trunk drifted from the statistics fitted at its initialisation and is refused, as is a slot
+        whose statistics are not its own (a shared trunk saved before per-slot statistics).
         Returns the slots, resolved; `set_ablation([])` restores the policy."""
         out = []
         for s in slots:
@@ -82,6 +141,12 @@ class ImageEncoder(nn.Module):
                 raise ValueError(
                     f"cannot ablate camera {s!r}: its backbone is trainable, so the feature statistics "
                     "fitted before training are not its training mean"
+                )
+            if not bool(self.stats[s].fitted):
+                raise ValueError(
+                    f"cannot ablate camera {s!r}: this policy was saved before per-camera feature "
+                    "statistics, and its shared trunk holds the first camera's only (no training mean of "
+                    f"{s!r}); retrain it to ablate"
                 )
             out.append(s)
         self.ablated = frozenset(out)
@@ -98,7 +163,7 @@ class ImageEncoder(nn.Module):
 
     def _features(self, inputs: Mapping[str, Tensor], kind: str | Mapping[str, str], cam: str) -> Tensor:
         """kind "image": pixels through the whole backbone; "trunk": cached trunk features."""
-        bb = self.backbone_for(cam)
+        bb, st = self.backbone_for(cam), self.stats[cam]
         k = kind if isinstance(kind, str) else kind[cam]
         if cam in self.ablated:  # the training mean in place of what the camera sees (no trunk pass)
             x = inputs[cam]
@@ -110,10 +175,10 @@ class ImageEncoder(nn.Module):
                 h, w = self._trunk_hw[key]
             else:
                 h, w = x.shape[-2:]
-            mean = bb.feat_mean[None, :, None, None].expand(x.shape[0], -1, h, w)
-            f = self.proj(bb.from_trunk(mean))
+            raw = st.mean[None, :, None, None].expand(x.shape[0], -1, h, w)
         else:
-            f = self.proj(bb(inputs[cam]) if k == "image" else bb.from_trunk(inputs[cam]))
+            raw = bb.trunk_forward(inputs[cam]) if k == "image" else inputs[cam]
+        f = self.proj(bb.from_trunk(st(raw)))
         if self.plucker and cam == self.exocentric:
             from .plucker import plucker_grid, pose_key
 
@@ -182,6 +247,9 @@ def build_encoder(
         raise ValueError(f"encoder {cfg.get('name')!r} needs an exocentric camera but the dataset has none")
     cameras = [*egocentric, *([exocentric] if use_exo else [])]
     shared = bool(cfg.get("shared", False))
+    stats = str(cfg.get("feature_stats") or "slot")  # a run saved before the key: what it trained with
+    if stats not in FEATURE_STATS:
+        raise ValueError(f"encoder.feature_stats={stats!r}; valid: {list(FEATURE_STATS)}")
     if shared:
         if use_exo and exo_cfg["name"] != ego_cfg["name"]:
             raise ValueError(
@@ -210,4 +278,5 @@ def build_encoder(
         shared,
         plucker=plucker,
         image_hw=image_hw,
+        feature_stats=stats,
     )
