@@ -38,6 +38,9 @@ grid:                    # offsets from the training view (the evaluation issue'
 appearance: robot        # how the arms look at test time (robot | handheld); not robot: eval/<look>-look/...
 ablate: []               # feature ablation: camera slots (or `exocentric`) whose frozen trunk features are
                          # replaced by their training mean at every query; results under eval/ablate-<slots>/
+blind: []               # exocentric-blind probe (vil and served policies alike): camera slots (or `exocentric`)
+                         # shown, at every query, the frame their camera saw at the start of the episode of
+                         # seed + 10007 (another cube position); results under eval/blind-<slots>/
 tag: null                # a protocol variant beside the default: results under eval/<tag>/ (e.g. max_steps=700
                          # tag=steps700 keeps the 400-step results of eval/ and adds the authors' 700)
 overwrite: false

@@ -7,6 +7,8 @@ results in eval/parametric_az-50_el40_d1.1/); see vil.evaluate.conditions.
 
 `ablate=[exocentric]` (or any camera slot) is the feature-ablation probe: that camera's frozen trunk
 features are replaced by their training mean at every query, results under eval/ablate-<slots>/.
+`blind=[exocentric]` is the image-level probe, for vil and served policies alike: the camera shows the
+frame it saw at the start of another episode at every query, results under eval/blind-<slots>/.
 
 Writes <run>/eval/<condition>/metrics.json per condition (see conf/eval.yaml), videos of the first
 trials, and for the grid a summary (area under the success-vs-azimuth curve, first offset below 50 %)
@@ -35,12 +37,14 @@ def eval_dir(
     appearance: str = "robot",
     ablate: list[str] | None = None,
     tag: str | None = None,
+    blind: list[str] | None = None,
 ) -> Path:
     base = Path(run_dir) / "eval"
     base = base / tag if tag else base  # a protocol variant kept beside the default (e.g. steps700)
     base = base if checkpoint == "final" else base / checkpoint
     base = base if appearance == "robot" else base / f"{appearance}-look"
-    return base / ("ablate-" + "+".join(sorted(ablate))) if ablate else base
+    base = base / ("ablate-" + "+".join(sorted(ablate))) if ablate else base
+    return base / ("blind-" + "+".join(sorted(blind))) if blind else base
 
 
 def _write_json(path: Path, obj: Any) -> None:
@@ -81,7 +85,7 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     import torch
 
     from vil.evaluate.conditions import expand_conditions
-    from vil.evaluate.protocol import EvalProtocol
+    from vil.evaluate.protocol import EvalProtocol, resolve_blind
     from vil.models.policy_io import load_policy
 
     torch.set_num_threads(int(cfg.threads))
@@ -90,9 +94,10 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     conditions = expand_conditions(list(cfg.viewpoints), run_cfg["viewpoint"], *_views(cfg))
     ckpt_step = run_cfg.get("checkpoint_step", run_cfg["trainer"].get("max_steps_resolved"))
     ablate = policy.encoder.set_ablation([str(s) for s in cfg.get("ablate") or []])
-    protocol = EvalProtocol.from_config(cfg).with_(ablate=tuple(ablate))
+    blind = resolve_blind([str(s) for s in cfg.get("blind") or []], policy.encoder.cameras, policy.encoder.exocentric)
+    protocol = EvalProtocol.from_config(cfg).with_(ablate=tuple(ablate), blind=blind)
     resolved = protocol.resolve(run_cfg, ablate)  # the one place the run's defaults are filled in
-    base = eval_dir(run_dir, ck, protocol.appearance, ablate, tag)
+    base = eval_dir(run_dir, ck, protocol.appearance, ablate, tag, list(blind))
 
     def evaluate(cond, path, video_dir):
         from vil.evaluate.rollout import evaluate_policy
@@ -122,7 +127,7 @@ def _run_served(cfg: DictConfig) -> dict[str, Any]:
     vil.evaluate.served): vil's seeds, simulation and metrics files, the policy's `select_action`.
     Results: <paths.output_dir>/served/<policy_server.name>/eval/<condition>/metrics.json."""
     from vil.evaluate.conditions import expand_conditions
-    from vil.evaluate.protocol import EvalProtocol
+    from vil.evaluate.protocol import EvalProtocol, resolve_blind
     from vil.evaluate.rollout import evaluate_runner
     from vil.evaluate.served import serve_policy
 
@@ -130,9 +135,12 @@ def _run_served(cfg: DictConfig) -> dict[str, Any]:
     _check_served(cfg)
     folder = served_dir(cfg.paths.output_dir, str(ps.name))
     protocol = EvalProtocol.from_config(cfg)
-    base = eval_dir(folder, "final", protocol.appearance, None, _tag(cfg))
     with serve_policy(to_dict(ps), name=str(ps.name), threads=int(cfg.threads),
-                      log_path=base / "policy_server.log") as served:  # fmt: skip
+                      log_path=eval_dir(folder, "final", protocol.appearance, None, _tag(cfg))
+                      / "policy_server.log") as served:  # fmt: skip
+        runner = served.runner
+        protocol = protocol.with_(blind=resolve_blind(protocol.blind, runner.slots, runner.exocentric))
+        base = eval_dir(folder, "final", protocol.appearance, None, _tag(cfg), list(protocol.blind))
         world, step = served.world, served.identity.get("step")
         conditions = expand_conditions(list(cfg.viewpoints), world["viewpoint"], *_views(cfg))
         resolved = protocol.resolve(world)

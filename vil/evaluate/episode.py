@@ -21,7 +21,7 @@ import hashlib
 import sys
 import time
 import traceback
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -66,6 +66,7 @@ def run_episode(
     record_every: int | None = None,
     aligners: Mapping[str, Any] | None = None,
     record_actions: bool = False,
+    blind: Sequence[str] = (),
 ) -> dict[str, Any]:
     """One closed-loop episode. Cameras are rendered at query steps only, unless `record_every` is set:
     then every `record_every`-th step is rendered too and handed to `on_frame` (videos; the policy
@@ -76,10 +77,12 @@ def run_episode(
     called first so that the policy's sampling noise depends on this episode's seed only
     (`vil.evaluate.rollout.PolicyRunner`, or `RemoteRunner` in an env worker). The record's
     `action_digest` hashes the executed actions (float64 bytes): equal digests, equal rollouts;
-    `record_actions` also keeps them (`actions`, (steps, A))."""
+    `record_actions` also keeps them (`actions`, (steps, A)). `blind`: slots whose frame at every query
+    is the one their camera saw at the start of another episode (vil.evaluate.protocol, `blind`)."""
     t_start = time.perf_counter()
     if hasattr(runner, "reset"):
         runner.reset(seed)
+    stale = _blind_frames(env, seed, blind, slot_to_camera)
     obs = env.reset(seed=seed)
     cam_names = list(dict.fromkeys(slot_to_camera.values()))
     aligners = dict(aligners or {})
@@ -101,7 +104,7 @@ def run_episode(
             if on_frame is not None and (recording or record_every is None):
                 on_frame(t, frames)
         if query:
-            frames, poses = _policy_inputs(env, frames, slot_to_camera, aligners, pose_slots, t)
+            frames, poses = _policy_inputs(env, {**frames, **stale}, slot_to_camera, aligners, pose_slots, t)
             plan.add(t, runner.chunk(obs["qpos"], frames, poses))
             queries += 1
         action = plan.action(t)
@@ -125,6 +128,17 @@ def run_episode(
         "action_digest": digest.hexdigest()[:16],
         **({"actions": np.stack(executed)} if record_actions else {}),
     }
+
+
+def _blind_frames(env: AlohaEnv, seed: int, blind: Sequence[str], slot_to_camera) -> dict[str, np.ndarray]:
+    """{slot: the frame its camera shows at the start of the episode of seed + BLIND_SEED_OFFSET}."""
+    if not blind:
+        return {}
+    from vil.evaluate.protocol import BLIND_SEED_OFFSET
+
+    env.reset(seed=seed + BLIND_SEED_OFFSET)
+    cams = env.render(list(dict.fromkeys(slot_to_camera[s] for s in blind)))
+    return {s: cams[slot_to_camera[s]].copy() for s in blind}
 
 
 class _ChunkPlan:

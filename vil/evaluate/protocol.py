@@ -14,13 +14,28 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-__all__ = ["EvalProtocol", "ResolvedProtocol", "DEFAULT_QUERY_EVERY", "NOISE"]
+__all__ = ["EvalProtocol", "ResolvedProtocol", "DEFAULT_QUERY_EVERY", "NOISE", "BLIND_SEED_OFFSET", "resolve_blind"]
 
 DEFAULT_QUERY_EVERY = 35  # ACT's chunk execution in the authors' sim protocol (35 of each 100-chunk)
 # How a stochastic policy's sampling noise is drawn (the protocol of its results): from a generator
 # seeded by each episode's own seed. Diffusion results recorded before had one generator for a whole
 # condition, so they do not count as the same protocol.
 NOISE = "per_episode_seed"
+# The exocentric-blind probe (`blind`): a blinded slot is shown, at every query, the frame its camera saw
+# at the start of the episode of evaluation seed + BLIND_SEED_OFFSET (another cube position): a real
+# scene from the evaluated view that carries nothing of the episode being run.
+BLIND_SEED_OFFSET = 10007
+
+
+def resolve_blind(names: Sequence[str], slots: Sequence[str], exocentric: str | None) -> tuple[str, ...]:
+    """`blind` camera names → the policy's slots (`exocentric` = the slot fed the evaluated view)."""
+    out = []
+    for s in names:
+        s = exocentric if s == "exocentric" and exocentric else s
+        if s not in slots:
+            raise ValueError(f"blind={list(names)}: no camera slot {s!r}; the policy's slots are {list(slots)}")
+        out.append(s)
+    return tuple(sorted(set(out)))
 
 
 @dataclass(frozen=True)
@@ -34,6 +49,7 @@ class EvalProtocol:
     temporal_ensemble: bool = False
     appearance: str = "robot"
     ablate: tuple[str, ...] = ()
+    blind: tuple[str, ...] = ()
     videos: int = 0
     video_stride: int = 2
     conditions: tuple[str, ...] = field(default=("same",))
@@ -52,6 +68,7 @@ class EvalProtocol:
             temporal_ensemble=bool(g("temporal_ensemble", False)),
             appearance=str(g("appearance", "robot")),
             ablate=tuple(str(s) for s in (g("ablate") or [])),
+            blind=tuple(str(s) for s in (g("blind") or [])),
             videos=int(g("videos", 0)),
             video_stride=int(g("video_stride", 2)),
             conditions=tuple(str(c) for c in (conditions or ["same"])),
@@ -139,6 +156,7 @@ class ResolvedProtocol:
             **({"appearance": b.appearance} if b.appearance != "robot" else {}),
             **({"preprocess": self.preprocess} if self.preprocess != "none" else {}),
             **({"ablate": list(self.ablate)} if self.ablate else {}),
+            **({"blind": list(b.blind), "blind_seed_offset": BLIND_SEED_OFFSET} if b.blind else {}),
             **({"noise": self.noise} if self.noise else {}),
         }
 
@@ -153,6 +171,7 @@ class ResolvedProtocol:
             and p.get("appearance", "robot") == self.base.appearance
             and p.get("preprocess", "none") == self.preprocess
             and list(p.get("ablate", [])) == list(self.ablate)
+            and list(p.get("blind", [])) == list(self.base.blind)
             and p.get("noise") == self.noise
             and metrics.get("checkpoint_step") == checkpoint_step
             and metrics.get("viewpoint_path") == viewpoint_path

@@ -200,6 +200,7 @@ def evaluate_runner(
             temporal_ensemble=resolved.temporal_ensemble,
             gripper_filter=_gripper_filter(run_cfg),
             record_actions=record_actions,
+            blind=list(resolved.blind),
         )
         done = lambda i: (videos.finished(i), bar.update())  # noqa: E731
         if workers == 0:
