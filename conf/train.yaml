@@ -18,6 +18,7 @@ defaults:
   - calibration: sim     # the rig (handheld data); `sim` is the simulation's own gripper calibration
   - experiment: act
   - preset: quick
+  - recipe: none        # a training-recipe overlay (conf/recipe/: lerobot_budget, trained, lerobot_act), after the preset
   - mechanism: none     # a robustness mechanism overlay (experiments/robustness/), after the preset
 
 seed: 0
@@ -29,7 +30,8 @@ threads: ${oc.decode:${oc.env:VIL_THREADS,2}}  # torch threads per job (env VIL_
 verbose: false          # true: libraries' INFO lines (Lightning, torch, ...) and deprecation notes on the console
 resume: true            # an existing run folder continues from its last checkpoint
 freeze_backbones: null  # null: each experiment's own choice; true: a preset freezes all (says so in outputs)
-run_dir: ${paths.output_dir}/train/${experiment_name}${mechanism.tag}/${task.name}/seed${seed}
+trunk_lr: null          # the lr of every trained trunk whose backbone sets none (null: the policy's lr_backbone)
+run_dir: ${paths.output_dir}/train/${experiment_name}${mechanism.tag}${recipe.tag}/${task.name}/seed${seed}
 # How training reads the recorded data (`data` holds what was recorded and where: vil.collect's side).
 loader:
   train_split: 0.8        # by episode, as the authors

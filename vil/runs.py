@@ -116,6 +116,8 @@ _VOLATILE = (
     "data.loader_workers",  # the batches are the same for any number of loader processes
     "data.frame_source",  # ... and whichever copy of the frames they are read from
     "policy.quick_budget",  # read by the preset into trainer.max_steps and the lr, which stay in the hash
+    "policy.budgets",  # read by a recipe (conf/recipe/) into the trainer and optimiser keys, likewise
+    "recipe",  # a recipe's name and folder tag: what it sets is hashed where it lands
     "data.feature_batch",
     "data.shrink",  # a collection setting
 )
@@ -182,13 +184,19 @@ def fingerprint(resolved: dict[str, Any]) -> str:
     # options added after runs existed, at their neutral value: such a run's weights are unchanged
     if d.get("data", {}).get("appearance") == "robot":
         d["data"].pop("appearance")
-    neutral = {"devices": 1, "num_nodes": 1, "strategy": "auto", "compile": False}
+    neutral = {"devices": 1, "num_nodes": 1, "strategy": "auto", "compile": False, "gradient_clip_val": None}
     for k, v in neutral.items():  # how the steps are run, at the single-process default
         if d.get("trainer", {}).get(k, v) == v:
             d.get("trainer", {}).pop(k, None)
     if d.get("data", {}).get("skip_bad_episodes") is False:  # added later; off = every episode, as before
         d["data"].pop("skip_bad_episodes")
     _feature_stats_identity(d)
+    if d.get("trunk_lr", 0) is None:  # added with the recipes; unset = each backbone's own lr, as before
+        d.pop("trunk_lr")
+    policy_neutral = {"init": "torch", "decoder_norm": False, "l1_reduction": "valid"}  # ACT, before the parity recipe
+    for k, v in policy_neutral.items():
+        if d.get("policy", {}).get(k, v) == v:
+            d.get("policy", {}).pop(k, None)
     if (d.get("preprocess") or {}).get("name", "none") == "none":
         d.pop("preprocess", None)
     if (d.get("mechanism") or {}).get("name", "none") == "none":

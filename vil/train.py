@@ -205,6 +205,7 @@ def _trainer(cfg: DictConfig, run_dir: Path, precision: str, dm, max_steps: int)
         num_nodes=int(tr.get("num_nodes", 1)),
         strategy=str(tr.get("strategy", "auto")),
         precision=precision,
+        gradient_clip_val=None if tr.get("gradient_clip_val") is None else float(tr.gradient_clip_val),
         logger=_logger(cfg),
         callbacks=callbacks,
         val_check_interval=int(dm.steps_per_epoch) if tr.epoch_mode == "steps" else None,

@@ -21,5 +21,11 @@ optimizer:
 lr_backbone: 5.0e-6
 lr_schedule: constant  # constant | cosine (decay to 0 at the last step, after warm-up)
 warmup_steps: 0
+init: torch             # torch: PyTorch's default init, small learned embeddings | lerobot: Xavier-uniform
+                        # transformer weights, N(0, 1) learned embeddings (LeRobot's ACT)
+decoder_norm: false     # a final LayerNorm after the decoder layers (LeRobot's ACT)
+l1_reduction: valid     # valid: L1 mean over unpadded chunk entries | all: over every entry (LeRobot's ACT)
+budgets:                # what a recipe of conf/recipe/ means for this policy (read there, not in the identity)
+  lerobot: {batch_size: 8, max_steps: 3000, lr: 1.0e-4, lr_backbone: 1.0e-4, lr_schedule: constant, warmup_steps: 0}
 query_every: 35         # evaluation: execute 35 of each chunk, then re-query (the authors' sim protocol)
 ema_power: null         # null: no weight averaging (ACT)

@@ -13,5 +13,6 @@ accelerator: auto       # auto | cpu | gpu | cuda
 devices: 1              # processes per node (DDP when > 1): an int, or a list of GPU indices
 num_nodes: 1            # nodes (SLURM through the submitit launcher: set tasks_per_node = devices)
 strategy: auto          # auto | ddp | ddp_find_unused_parameters_true | ... (Lightning's names)
+gradient_clip_val: null # clip the gradient norm at this value (LeRobot's ACT: 10); null: no clipping
 compile: false          # torch.compile the policy (GPUs; the first steps pay the compile time)
 progress: true

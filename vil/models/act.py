@@ -8,6 +8,11 @@ Decoder depth: ACT's code stacks 7 decoder layers but its head reads the *first*
 only one layer was effectively trained (LeRobot sets n_decoder_layers=1 for that reason). Here the head
 reads the last layer: `n_decoder_layers=1` is what ACT effectively trained; larger values are a
 genuinely deeper decoder.
+
+LeRobot's ACT differs in three details that `init`, `decoder_norm` and `l1_reduction` reproduce
+(conf/recipe/lerobot_act.yaml): Xavier-uniform weights in the transformer encoder and decoder with
+N(0, 1) learned embeddings (here by default PyTorch's init and N(0, 0.02) embeddings), a final LayerNorm
+after the decoder, and the L1 mean over every chunk entry, padded ones counting as zero.
 """
 
 from __future__ import annotations
@@ -20,7 +25,10 @@ from torch import Tensor, nn
 
 from .encoder import ImageEncoder
 
-__all__ = ["ACT"]
+__all__ = ["ACT", "INITS", "L1_REDUCTIONS"]
+
+INITS = ("torch", "lerobot")
+L1_REDUCTIONS = ("valid", "all")
 
 
 def sinusoid_table(n: int, dim: int) -> Tensor:
@@ -84,8 +92,16 @@ class ACT(nn.Module):
         latent_dim: int = 32,
         dropout: float = 0.1,
         kl_weight: float = 10.0,
+        init: str = "torch",
+        decoder_norm: bool = False,
+        l1_reduction: str = "valid",
     ):
         super().__init__()
+        if init not in INITS:
+            raise ValueError(f"policy.init={init!r}; valid: {list(INITS)}")
+        if l1_reduction not in L1_REDUCTIONS:
+            raise ValueError(f"policy.l1_reduction={l1_reduction!r}; valid: {list(L1_REDUCTIONS)}")
+        self.l1_reduction = l1_reduction
         self.encoder = encoder
         self.state_dim, self.action_dim, self.chunk_size = state_dim, action_dim, chunk_size
         self.latent_dim, self.kl_weight = latent_dim, kl_weight
@@ -106,11 +122,17 @@ class ACT(nn.Module):
         self.dec_layers = nn.ModuleList(
             DecoderLayer(hidden, heads, ff, dropout) for _ in range(n_decoder_layers)
         )
+        self.dec_norm = nn.LayerNorm(hidden) if decoder_norm else nn.Identity()
         self.query = nn.Parameter(torch.zeros(chunk_size, hidden))
         self.action_head = nn.Linear(hidden, action_dim)
-        nn.init.normal_(self.query, std=0.02)
-        nn.init.normal_(self.extra_pos, std=0.02)
-        nn.init.normal_(self.cls, std=0.02)
+        std = 1.0 if init == "lerobot" else 0.02  # LeRobot's nn.Embedding: N(0, 1)
+        nn.init.normal_(self.query, std=std)
+        nn.init.normal_(self.extra_pos, std=std)
+        nn.init.normal_(self.cls, std=std)
+        if init == "lerobot":  # LeRobot: Xavier-uniform on the encoder's and decoder's matrices (not the CVAE's)
+            for p in [*self.enc_layers.parameters(), *self.dec_layers.parameters()]:
+                if p.dim() > 1:
+                    nn.init.xavier_uniform_(p)
 
     def encode_latent(self, qpos: Tensor, actions: Tensor, is_pad: Tensor) -> tuple[Tensor, Tensor]:
         B = qpos.shape[0]
@@ -135,7 +157,7 @@ class ACT(nn.Module):
         x = torch.zeros_like(q)
         for layer in self.dec_layers:
             x = layer(x, mem, q, pos)
-        return self.action_head(x)
+        return self.action_head(self.dec_norm(x))
 
     def forward(self, batch: dict, kind: str = "image") -> dict[str, Tensor]:
         """Training loss on a normalised batch."""
@@ -144,9 +166,9 @@ class ACT(nn.Module):
         z = mu + torch.randn_like(mu) * (0.5 * logvar).exp()
         pred = self.decode(batch["obs"], qpos, z, kind)
         valid = (~is_pad).unsqueeze(-1).float()
-        l1 = (F.l1_loss(pred.float(), actions, reduction="none") * valid).sum() / (
-            valid.sum() * self.action_dim
-        )
+        err = F.l1_loss(pred.float(), actions, reduction="none") * valid
+        n = err.numel() if self.l1_reduction == "all" else valid.sum() * self.action_dim
+        l1 = err.sum() / n
         kl = (-0.5 * (1 + logvar - mu.pow(2) - logvar.exp())).sum(1).mean()
         return {"loss": l1 + self.kl_weight * kl, "l1": l1, "kl": kl}
 

@@ -17,8 +17,8 @@ __all__ = ["encoder_config", "describe_weights", "policy_class", "build_policy",
 
 def encoder_config(cfg: DictConfig) -> dict[str, Any]:
     """The encoder section as the policy is built from it: each side's `freeze` after the preset's
-    `freeze_backbones` (a side marked `finetune` trains whatever the preset says), one spelling of
-    random init."""
+    `freeze_backbones` (a side marked `finetune` trains whatever the preset says), a trained trunk's
+    `lr` from the top-level `trunk_lr` where its backbone sets none, one spelling of random init."""
     enc = to_dict(cfg.encoder)
     for side in ("egocentric", "exocentric"):
         b = enc.get(side)
@@ -28,6 +28,8 @@ def encoder_config(cfg: DictConfig) -> dict[str, Any]:
             b["freeze"] = False
         elif cfg.get("freeze_backbones") is not None:
             b["freeze"] = bool(cfg.freeze_backbones)
+        if not b.get("freeze", True) and b.get("lr") is None and cfg.get("trunk_lr") is not None:
+            b["lr"] = float(cfg.trunk_lr)  # a recipe's lr for every trained trunk (conf/recipe/trained.yaml)
         if b.get("weights") in ("random", "none", "null", ""):
             b["weights"] = None  # one spelling of random init (runs' fingerprints and caches agree)
     return enc
