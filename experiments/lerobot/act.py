@@ -46,6 +46,9 @@ RECIPE: dict[str, Any] = {
     "batch_size": 8,
     "save_freq": 500,
 }
+# Variants of RECIPE (experiments/recipe/, E3): `frozen` keeps the random-init trunk fixed (LeRobot's
+# backbone param group at lr 0: AdamW then moves neither the weights nor, through weight decay, their size).
+VARIANTS: dict[str, dict[str, Any]] = {"trained": {}, "frozen": {"policy.optimizer_lr_backbone": 0.0}}
 CAMERAS = ("wrist", "left")  # vil's cameras of the quick data: egocentric wrist, exocentric `left`
 
 
@@ -70,8 +73,14 @@ def _last_step(out: Path) -> int | None:
     return int(step) if step and step.isdigit() else None
 
 
-def train(task: str, seed: int, python: Path, out: Path, dataset: Path) -> Path:
-    """lerobot-train with RECIPE on `dataset` into `out`; the final checkpoint's pretrained_model."""
+def run_name(task: str, seed: int, variant: str = "trained") -> str:
+    """The training and served folder name of a cell (the trained variant keeps the first cell's name)."""
+    return f"lerobot_act{'' if variant == 'trained' else '_' + variant}_{task}_s{seed}"
+
+
+def train(task: str, seed: int, python: Path, out: Path, dataset: Path, variant: str = "trained") -> Path:
+    """lerobot-train with RECIPE (and `variant`'s changes) on `dataset` into `out`; the final
+    checkpoint's pretrained_model."""
     steps = int(RECIPE["steps"])
     done = _last_step(out)
     ckpt = out / "checkpoints" / "last" / "pretrained_model"
@@ -93,7 +102,7 @@ def train(task: str, seed: int, python: Path, out: Path, dataset: Path) -> Path:
         cmd = [trainer, f"--dataset.repo_id=vil/{task}", f"--dataset.root={dataset}", "--policy.device=cpu",
                "--policy.push_to_hub=false", f"--policy.input_features={json.dumps(feats)}", f"--seed={seed}",
                "--num_workers=0", "--log_freq=50", "--wandb.enable=false", f"--output_dir={out}",
-               *(_flag(k, v) for k, v in RECIPE.items())]  # fmt: skip
+               *(_flag(k, v) for k, v in {**RECIPE, **VARIANTS[variant]}.items())]  # fmt: skip
     out.parent.mkdir(parents=True, exist_ok=True)
     with open(out.parent / f"{out.name}.log", "a") as log:
         t0 = time.time()
@@ -257,16 +266,19 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--n-trials", type=int, default=50)
     ap.add_argument("--python", type=Path, default=ROOT / ".venv-lerobot" / "bin" / "python")
+    ap.add_argument("--variant", choices=sorted(VARIANTS), default="trained",
+                    help="trained: the pre-registered recipe; frozen: its trunk at lr 0 (experiments/recipe/, E3)")
     ap.add_argument("--report-only", action="store_true")
     args = ap.parse_args(argv)
-    name = f"lerobot_act_{args.task}_s{args.seed}"
+    name = run_name(args.task, args.seed, args.variant)
     out = ROOT / "outputs" / "lerobot_train" / name
     if not args.report_only:
         if not (args.python.parents[1] / ".installed").is_file():
             raise SystemExit(f"{args.python}: no LeRobot environment; build it with `make lerobot-venv`")
-        ckpt = train(args.task, args.seed, args.python, out, export(args.task))
+        ckpt = train(args.task, args.seed, args.python, out, export(args.task), args.variant)
         evaluate(ckpt, name, args.n_trials)
-    report(name, out.parent / f"{name}.log")
+    if (args.seed, args.variant) == (0, "trained"):  # this study's own cell; the others report in experiments/recipe/
+        report(name, out.parent / f"{name}.log")
 
 
 if __name__ == "__main__":

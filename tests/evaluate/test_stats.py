@@ -67,3 +67,35 @@ def test_partial_comparison_drops_a_seed_from_every_view_it_cannot_pair_on():
     assert t["seeds"] == [1] and t["unpaired_seeds"] == {0: "a cell kept only counts"}
     assert (t["n"], t["a_only"], t["b_only"]) == (4, 2, 0)  # seed 1's novel and same pairs only
     assert compare_cells(a[:1], b[:1], ["same"], partial=True) is None  # no seed pairs
+
+
+def test_paired_difference_interval_is_bonett_price_and_covers_at_its_level():
+    """The adjusted Wald interval's values by hand, and its coverage over simulated paired designs of
+    this project's size (50 pairs): within a point or two of 95 %, where the plain Wald interval is not."""
+    import random
+
+    from vil.evaluate.stats import paired_difference_ci
+
+    lo, hi = paired_difference_ci(0, 0, 50)
+    assert abs(lo + 0.0533) < 1e-3 and abs(hi - 0.0533) < 1e-3
+    lo, hi = paired_difference_ci(20, 0, 50)
+    assert abs(lo - 0.2420) < 1e-3 and abs(hi - 0.5272) < 1e-3
+    rng = random.Random(0)
+
+    def wald(a, b, n):
+        d = (a - b) / n
+        half = 1.959964 * math.sqrt(max((a + b) / n - d * d, 0.0) / n)
+        return d - half, d + half
+
+    for p12, p21 in ((0.05, 0.0), (0.2, 0.1), (0.3, 0.3)):
+        hits = {"bonett_price": 0, "wald": 0}
+        trials = 2000
+        for _ in range(trials):
+            u = [rng.random() for _ in range(50)]
+            a, b = sum(x < p12 for x in u), sum(p12 <= x < p12 + p21 for x in u)
+            for name, f in (("bonett_price", paired_difference_ci), ("wald", wald)):
+                lo, hi = f(a, b, 50)
+                hits[name] += lo <= p12 - p21 <= hi
+        assert hits["bonett_price"] / trials >= 0.93, (p12, p21, hits)
+        if p21 == 0:  # a few discordant pairs, all one way: the plain interval is far too short
+            assert hits["wald"] / trials < 0.93, hits

@@ -18,7 +18,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["mcnemar", "detectable_difference", "paired_outcomes", "compare_cells"]
+__all__ = ["mcnemar", "paired_difference_ci", "detectable_difference", "paired_outcomes", "compare_cells"]
 
 
 def _binom_two_sided(k: int, n: int) -> float:
@@ -49,6 +49,18 @@ def mcnemar(a: Sequence[bool | int], b: Sequence[bool | int]) -> dict[str, Any]:
         "diff": (a_only - b_only) / n,
         "p": _binom_two_sided(a_only, a_only + b_only),
     }
+
+
+def paired_difference_ci(a_only: int, b_only: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """95 % interval of the paired difference in success rate a - b from the discordant counts of `n`
+    pairs: Bonett and Price's (2012) adjusted Wald interval (one pseudo-count added to each discordant
+    cell), which keeps its coverage at small counts where the plain Wald interval does not."""
+    if n < 1:
+        raise ValueError(f"need n >= 1 pairs, got {n}")
+    p12, p21 = (a_only + 1) / (n + 2), (b_only + 1) / (n + 2)
+    d = p12 - p21
+    half = z * math.sqrt(max(p12 + p21 - d * d, 0.0) / (n + 2))
+    return max(-1.0, d - half), min(1.0, d + half)
 
 
 def _z(q: float) -> float:
@@ -148,6 +160,7 @@ def compare_cells(
     seeds = sorted({c["seed"] for c in cells_a} & {c["seed"] for c in cells_b})
     return {
         **t,
+        "ci95": paired_difference_ci(t["a_only"], t["b_only"], t["n"]),
         "seeds": seeds,
         "unpaired_seeds": dict(sorted(unpaired.items())),
         "rate_a": sum(xa) / len(xa),
