@@ -18,7 +18,7 @@ defaults:
   - calibration: sim     # the rig (handheld data); `sim` is the simulation's own gripper calibration
   - experiment: act
   - preset: quick
-  - recipe: none        # a training-recipe overlay (conf/recipe/: lerobot_budget, trained, lerobot_act), after the preset
+  - train_recipe: none  # a training-recipe overlay (conf/train_recipe/: lerobot_budget, trained, lerobot_act), after the preset
   - mechanism: none     # a robustness mechanism overlay (experiments/robustness/), after the preset
 
 seed: 0
@@ -31,7 +31,7 @@ verbose: false          # true: libraries' INFO lines (Lightning, torch, ...) an
 resume: true            # an existing run folder continues from its last checkpoint
 freeze_backbones: null  # null: each experiment's own choice; true: a preset freezes all (says so in outputs)
 trunk_lr: null          # the lr of every trained trunk whose backbone sets none (null: the policy's lr_backbone)
-run_dir: ${paths.output_dir}/train/${experiment_name}${mechanism.tag}${recipe.tag}/${task.name}/seed${seed}
+run_dir: ${paths.output_dir}/train/${experiment_name}${mechanism.tag}${train_recipe.tag}/${task.name}/seed${seed}
 # How training reads the recorded data (`data` holds what was recorded and where: vil.collect's side).
 loader:
   train_split: 0.8        # by episode, as the authors

@@ -116,8 +116,8 @@ _VOLATILE = (
     "data.loader_workers",  # the batches are the same for any number of loader processes
     "data.frame_source",  # ... and whichever copy of the frames they are read from
     "policy.quick_budget",  # read by the preset into trainer.max_steps and the lr, which stay in the hash
-    "policy.budgets",  # read by a recipe (conf/recipe/) into the trainer and optimiser keys, likewise
-    "recipe",  # a recipe's name and folder tag: what it sets is hashed where it lands
+    "policy.budgets",  # read by a recipe (conf/train_recipe/) into the trainer and optimiser keys, likewise
+    "train_recipe",  # a training recipe's name and folder tag: what it sets is hashed where it lands
     "data.feature_batch",
     "data.shrink",  # a collection setting
 )

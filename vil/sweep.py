@@ -231,6 +231,8 @@ def train_seconds(train: dict[str, Any]) -> float:
 
 def _done_record(cell: Path, train_metrics: dict[str, Any], evals: dict[str, Any], fingerprint, recipe):
     """A finished cell's result.json fields: its training summary, budget, weights and evaluations."""
+    from vil.runs import feature_stats_version
+
     run = OmegaConf.to_container(OmegaConf.load(cell / "config.yaml"))
     return dict(
         status="done",
@@ -241,6 +243,9 @@ def _done_record(cell: Path, train_metrics: dict[str, Any], evals: dict[str, Any
         image_hw=[run["data"]["height"], run["data"]["width"]],
         max_steps=run["trainer"]["max_steps_resolved"],
         lr=run["policy"]["optimizer"].get("lr"),
+        batch_size=run["trainer"].get("batch_size"),
+        train_recipe=(run.get("train_recipe") or {}).get("name", "none"),
+        feature_stats_version=feature_stats_version(run),
         eval={k: _summary(v) for k, v in evals.items()},
         config_fingerprint=train_metrics.get("config_fingerprint", fingerprint),
         recipe=train_metrics.get("recipe", recipe),

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import io
 import json
 import math
@@ -112,6 +113,39 @@ LAYOUTS: dict[str, dict[str, Any]] = {
 def method_of(cell: dict[str, Any]) -> str:
     """The table row of a cell: its experiment plus its mechanism tag (`act+plucker`)."""
     return str(cell.get("method") or cell["experiment"])
+
+
+@functools.lru_cache(maxsize=None)
+def _shares_a_trunk(method: str) -> bool:
+    """Does the method's encoder run one trunk for every camera (`act`: one ResNet18)?"""
+    from vil.config import compose
+
+    exp, _, mech = method.partition("+")
+    try:
+        cfg = compose("train", [f"experiment={exp}", *([f"mechanism={mech}"] if mech else [])])
+    except Exception:  # noqa: BLE001 - a method no longer in conf/ (an archived row): not known to share
+        return False
+    return bool(cfg.encoder.get("shared"))
+
+
+def predates_feature_stats_fix(cell: Mapping[str, Any]) -> bool:
+    """Was the cell trained with version-1 feature statistics (a shared trunk standardising every camera
+    with its first camera's statistics)? Cells recorded before the version was kept: by their method."""
+    from vil.runs import FEATURE_STATS_VERSION
+
+    v = cell.get("feature_stats_version")
+    if v is not None:
+        return int(v) < FEATURE_STATS_VERSION
+    return _shares_a_trunk(method_of(cell))
+
+
+def _predates_text(done: Sequence[dict[str, Any]]) -> str:
+    old = sorted({method_of(c) for c in done if predates_feature_stats_fix(c)})
+    if not old:
+        return ""
+    n = sum(predates_feature_stats_fix(c) for c in done)
+    return (f" {n} cells ({', '.join(old)}) predate the per-camera feature-statistics fix: their shared trunk "
+            "standardised the exocentric camera with the wrist camera's statistics (experiments/recipe/).")
 
 
 def paper_value(task: str, method: str, view: str) -> float | None:
@@ -551,6 +585,10 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
     presets = sorted({c.get("preset", "?") for c in cells if "preset" in c or not c.get("untimed")}) or ["?"]
     sizes = sorted({"x".join(map(str, c["image_hw"])) for c in done if c.get("image_hw")})
     steps_text = _budget_text(done)
+    recipes = sorted({c["train_recipe"] for c in done if c.get("train_recipe", "none") != "none"})
+    batches = sorted({c["batch_size"] for c in done if c.get("batch_size")})
+    if recipes:  # a training-recipe overlay (conf/train_recipe/): named with the batch it trains at
+        steps_text += f", training recipe {', '.join(recipes)} (batch {', '.join(map(str, batches))})"
     weights = sorted(
         {c.get("weights") or "?" for c in done if "weights" in c or not c.get("untimed")}
         | {w for c in done for w in c.get("weights_in_table", [])}
@@ -592,7 +630,7 @@ def caption(cells: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]) -> 
         f"{n_missing} view cells missing. Compute recorded by the done cells: {fit / 3600:.2f} h training, "
         f"{setup / 3600:.2f} h data set-up and feature caches, {ev / 3600:.2f} h evaluation (2 CPU cores "
         f"where run here); sweep wall time {wall / 3600:.2f} h (cells trained before the sweep count only "
-        f"their skip{untimed_text})."
+        f"their skip{untimed_text}).{_predates_text(done)}"
     )
 
 

@@ -25,7 +25,7 @@ init: torch             # torch: PyTorch's default init, small learned embedding
                         # transformer weights, N(0, 1) learned embeddings (LeRobot's ACT)
 decoder_norm: false     # a final LayerNorm after the decoder layers (LeRobot's ACT)
 l1_reduction: valid     # valid: L1 mean over unpadded chunk entries | all: over every entry (LeRobot's ACT)
-budgets:                # what a recipe of conf/recipe/ means for this policy (read there, not in the identity)
+budgets:                # what a recipe of conf/train_recipe/ means for this policy (read there, not in the identity)
   lerobot: {batch_size: 8, max_steps: 3000, lr: 1.0e-4, lr_backbone: 1.0e-4, lr_schedule: constant, warmup_steps: 0}
 query_every: 35         # evaluation: execute 35 of each chunk, then re-query (the authors' sim protocol)
 ema_power: null         # null: no weight averaging (ACT)

@@ -26,7 +26,7 @@ gripper_filter: [0.5, 0.7]  # close below 0.5, open above 0.7 (the authors' fix 
 quick_budget:
   max_steps: 10000
   lr: 1.0e-3
-# What a recipe of conf/recipe/ means for this policy: DP keeps its own quick budget under LeRobot's ACT
+# What a recipe of conf/train_recipe/ means for this policy: DP keeps its own quick budget under LeRobot's ACT
 # budget (the quick preset's batch 32, cosine schedule and 100 warm-up steps, the steps and lr above).
 budgets:
   lerobot: {batch_size: 32, max_steps: "${oc.select:policy.quick_budget.max_steps,2000}",

@@ -149,7 +149,7 @@ COMPARISONS = (
                _rule(lambda d, p: d >= 0.15 and p < 0.05, lambda d, p: d <= 0.05)),
     Comparison("H6b-imagenet", "EffNet-Lite0 ImageNet: trained - frozen", "e6_imagenet_trained", "e6_imagenet_frozen",
                SHIFTED, _rule(lambda d, p: d >= 0.15 and p < 0.05, lambda d, p: d <= 0.05)),
-    *(Comparison(f"P-{v}", f"parity on {v}: vil act recipe=lerobot_act - LeRobot ACT", "p", "lerobot", (v,), _parity)
+    *(Comparison(f"P-{v}", f"parity on {v}: vil act train_recipe=lerobot_act - LeRobot ACT", "p", "lerobot", (v,), _parity)
       for v in VIEWS),
     Comparison("stats", "feature statistics: pooled - slot (E4), seeds 1020-1049, all views", "e4_pooled", "e4",
                VIEWS, _stats_choice, seed_min=1020),

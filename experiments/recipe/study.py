@@ -68,17 +68,17 @@ def _cells() -> dict[str, Cell]:
             Cell(f"e4_pooled{sfx}", "E4 act, frozen, quick budget, pooled statistics",
                  ("experiment=act", "encoder.feature_stats=pooled"), s),  # fmt: skip
             Cell(f"e1{sfx}", "E1 act, frozen, LeRobot budget",
-                 ("experiment=act", "recipe=lerobot_budget", *LEROBOT_DATA), s, blind=s == 0),  # fmt: skip
+                 ("experiment=act", "train_recipe=lerobot_budget", *LEROBOT_DATA), s, blind=s == 0),  # fmt: skip
             Cell(f"e2_lerobot{sfx}", "E2 act, trunk trained, LeRobot budget",
-                 ("experiment=act", "recipe=trained", *LEROBOT_DATA), s),  # fmt: skip
+                 ("experiment=act", "train_recipe=trained", *LEROBOT_DATA), s),  # fmt: skip
             Cell(f"e2_quick{sfx}", "E2 act, trunk trained, quick budget",
                  ("experiment=act", "freeze_backbones=false", "trunk_lr=1e-5"), s),  # fmt: skip
             Cell(f"lerobot{sfx}", "LeRobot ACT (trunk trained)", seed=s, lerobot="trained", blind=s == 0),
             Cell(f"e3{sfx}", "E3 LeRobot ACT, trunk frozen", seed=s, lerobot="frozen"),
-            Cell(f"p{sfx}", "P act, recipe=lerobot_act", ("experiment=act", "recipe=lerobot_act"), s),
+            Cell(f"p{sfx}", "P act, recipe=lerobot_act", ("experiment=act", "train_recipe=lerobot_act"), s),
         ]
         for init, w in (("random", "null"), ("imagenet", "imagenet")):
-            base = ("experiment=vil_effnet_imagenet", f"encoder.exocentric.weights={w}", "recipe=lerobot_budget")
+            base = ("experiment=vil_effnet_imagenet", f"encoder.exocentric.weights={w}", "train_recipe=lerobot_budget")
             c += [
                 Cell(f"e6_{init}_frozen{sfx}", f"E6 EffNet-Lite0 {init}, frozen", base, s),
                 Cell(f"e6_{init}_trained{sfx}", f"E6 EffNet-Lite0 {init}, trained", (*base, *EXO_FT), s),

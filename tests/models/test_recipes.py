@@ -22,7 +22,7 @@ def _built(train_cfg, *overrides):
 
 @pytest.mark.parametrize("experiment", ["act", "dp"])
 def test_lerobot_budget_is_act_s_reference_budget_and_dp_keeps_its_own(compose_cfg, experiment):
-    cfg = compose_cfg("train", f"experiment={experiment}", "preset=quick", "recipe=lerobot_budget")
+    cfg = compose_cfg("train", f"experiment={experiment}", "preset=quick", "train_recipe=lerobot_budget")
     tr, p = cfg.trainer, cfg.policy
     got = (tr.batch_size, tr.max_steps, p.optimizer.lr, p.lr_schedule, p.warmup_steps)
     assert got == ((8, 3000, 1e-4, "constant", 0) if experiment == "act" else (32, 10000, 1e-3, "cosine", 100))
@@ -30,7 +30,7 @@ def test_lerobot_budget_is_act_s_reference_budget_and_dp_keeps_its_own(compose_c
 
 
 def test_the_trained_recipe_trains_every_trunk_at_its_own_lr(train_cfg):
-    _, resolved, policy = _built(train_cfg, "experiment=vil", "recipe=trained")
+    _, resolved, policy = _built(train_cfg, "experiment=vil", "train_recipe=trained")
     assert all(not b["freeze"] and b["lr"] == 1e-5 for b in
                (resolved["encoder_resolved"]["egocentric"], resolved["encoder_resolved"]["exocentric"]))  # fmt: skip
     groups = {g["name"]: g for g in param_groups(policy, 1e-4, 1e-4)}
@@ -40,7 +40,7 @@ def test_the_trained_recipe_trains_every_trunk_at_its_own_lr(train_cfg):
 
 
 def test_the_lerobot_act_recipe_sets_each_option_and_trains(train_cfg):
-    cfg, resolved, policy = _built(train_cfg, "experiment=act", "recipe=lerobot_act", "trainer.max_steps=3",
+    cfg, resolved, policy = _built(train_cfg, "experiment=act", "train_recipe=lerobot_act", "trainer.max_steps=3",
                                    "trainer.ckpt_every=3", "trainer.steps_per_epoch=3")  # fmt: skip
     assert cfg.loader.train_split == 1.0 and cfg.trainer.gradient_clip_val == 10.0
     assert policy.encoder.feature_stats == "none" and len(policy.vae_layers) == 4

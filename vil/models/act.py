@@ -10,7 +10,7 @@ reads the last layer: `n_decoder_layers=1` is what ACT effectively trained; larg
 genuinely deeper decoder.
 
 LeRobot's ACT differs in three details that `init`, `decoder_norm` and `l1_reduction` reproduce
-(conf/recipe/lerobot_act.yaml): Xavier-uniform weights in the transformer encoder and decoder with
+(conf/train_recipe/lerobot_act.yaml): Xavier-uniform weights in the transformer encoder and decoder with
 N(0, 1) learned embeddings (here by default PyTorch's init and N(0, 0.02) embeddings), a final LayerNorm
 after the decoder, and the L1 mean over every chunk entry, padded ones counting as zero.
 """

@@ -2,7 +2,7 @@
 # LeRobot 0.4.4's ACT budget as run here (experiments/lerobot/): batch 8, 3000 steps, constant lr 1e-4,
 # no warm-up. Fixed from the reference implementation, never from a shifted-view result. Each policy
 # states what this recipe means for it (`policy.budgets.lerobot`): DP keeps its own quick budget.
-recipe:
+train_recipe:
   name: lerobot_budget
   tag: _lerobot_budget
 trainer:

@@ -7,7 +7,7 @@
 defaults:
   - trained
   - _self_
-recipe:
+train_recipe:
   name: lerobot_act
   tag: _lerobot_act
 loader:

@@ -5,7 +5,7 @@
 defaults:
   - lerobot_budget
   - _self_
-recipe:
+train_recipe:
   name: trained
   tag: _trained
 freeze_backbones: false
