@@ -47,11 +47,18 @@ def test_budget_and_blind_verdicts_follow_the_pre_registered_bounds(tmp_path, mo
     cells = _relocated(tmp_path, monkeypatch)
     _cell(tmp_path, "e4_s0", {"same": 50, "symmetric": 20, "novel": 5}, blind={"same": 10, "symmetric": 2})
     _cell(tmp_path, "e1_s0", {"same": 45, "symmetric": 40, "novel": 35})
-    _cell(tmp_path, "lerobot_s0", {"same": 50, "symmetric": 42, "novel": 37}, blind={"same": 48, "symmetric": 40})
+    _cell(
+        tmp_path,
+        "lerobot_s0",
+        {"same": 50, "symmetric": 42, "novel": 37},
+        blind={"same": 48, "symmetric": 40},
+    )
     fam = families(live_cells(cells))
     by = {c.id: c for c in COMPARISONS}
     h1 = compare(fam, by["H1"])  # (40 + 35) - (20 + 5) of 100 paired trials: +50 points
-    assert h1["n"] == 100 and abs(h1["diff"] - 0.50) < 1e-9 and h1["p"] < 1e-6 and h1["verdict"] == "supported"
+    assert (
+        h1["n"] == 100 and abs(h1["diff"] - 0.50) < 1e-9 and h1["p"] < 1e-6 and h1["verdict"] == "supported"
+    )
     assert h1["ci95"][0] > 0.35 and h1["ci95"][1] < 0.65
     assert compare(fam, by["H0b"])["verdict"] == "supported"  # 50 -> 10 blinded: it needs the camera
     assert compare(fam, by["H0a"])["verdict"] == "supported"  # 50 -> 48: LeRobot's does not
@@ -79,5 +86,8 @@ def test_the_report_regenerates_from_its_archive_alone(tmp_path, monkeypatch):
     shutil.rmtree(tmp_path / "outputs")
     assert not live_cells(__import__("experiments.recipe.study", fromlist=["CELLS"]).CELLS)
     again = write_report(tmp_path, out)  # outputs/ gone: the archive's trials
-    assert again["comparisons"] == first["comparisons"] and merged({}, out / "recipe.json").keys() == first["cells"].keys()
+    assert (
+        again["comparisons"] == first["comparisons"]
+        and merged({}, out / "recipe.json").keys() == first["cells"].keys()
+    )
     assert "| H1 |" in (out / "recipe.md").read_text()

@@ -94,7 +94,9 @@ def run_eval(cfg: DictConfig) -> dict[str, Any]:
     conditions = expand_conditions(list(cfg.viewpoints), run_cfg["viewpoint"], *_views(cfg))
     ckpt_step = run_cfg.get("checkpoint_step", run_cfg["trainer"].get("max_steps_resolved"))
     ablate = policy.encoder.set_ablation([str(s) for s in cfg.get("ablate") or []])
-    blind = resolve_blind([str(s) for s in cfg.get("blind") or []], policy.encoder.cameras, policy.encoder.exocentric)
+    blind = resolve_blind(
+        [str(s) for s in cfg.get("blind") or []], policy.encoder.cameras, policy.encoder.exocentric
+    )
     protocol = EvalProtocol.from_config(cfg).with_(ablate=tuple(ablate), blind=blind)
     resolved = protocol.resolve(run_cfg, ablate)  # the one place the run's defaults are filled in
     base = eval_dir(run_dir, ck, protocol.appearance, ablate, tag, list(blind))

@@ -193,7 +193,11 @@ def fingerprint(resolved: dict[str, Any]) -> str:
     _feature_stats_identity(d)
     if d.get("trunk_lr", 0) is None:  # added with the recipes; unset = each backbone's own lr, as before
         d.pop("trunk_lr")
-    policy_neutral = {"init": "torch", "decoder_norm": False, "l1_reduction": "valid"}  # ACT, before the parity recipe
+    policy_neutral = {
+        "init": "torch",
+        "decoder_norm": False,
+        "l1_reduction": "valid",
+    }  # ACT, before the parity recipe
     for k, v in policy_neutral.items():
         if d.get("policy", {}).get(k, v) == v:
             d.get("policy", {}).pop(k, None)

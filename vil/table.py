@@ -115,7 +115,7 @@ def method_of(cell: dict[str, Any]) -> str:
     return str(cell.get("method") or cell["experiment"])
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _shares_a_trunk(method: str) -> bool:
     """Does the method's encoder run one trunk for every camera (`act`: one ResNet18)?"""
     from vil.config import compose
@@ -144,8 +144,10 @@ def _predates_text(done: Sequence[dict[str, Any]]) -> str:
     if not old:
         return ""
     n = sum(predates_feature_stats_fix(c) for c in done)
-    return (f" {n} cells ({', '.join(old)}) predate the per-camera feature-statistics fix: their shared trunk "
-            "standardised the exocentric camera with the wrist camera's statistics (experiments/recipe/).")
+    return (
+        f" {n} cells ({', '.join(old)}) predate the per-camera feature-statistics fix: their shared trunk "
+        "standardised the exocentric camera with the wrist camera's statistics (experiments/recipe/)."
+    )
 
 
 def paper_value(task: str, method: str, view: str) -> float | None:

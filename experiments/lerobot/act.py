@@ -266,8 +266,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--n-trials", type=int, default=50)
     ap.add_argument("--python", type=Path, default=ROOT / ".venv-lerobot" / "bin" / "python")
-    ap.add_argument("--variant", choices=sorted(VARIANTS), default="trained",
-                    help="trained: the pre-registered recipe; frozen: its trunk at lr 0 (experiments/recipe/, E3)")
+    ap.add_argument(
+        "--variant",
+        choices=sorted(VARIANTS),
+        default="trained",
+        help="trained: the pre-registered recipe; frozen: its trunk at lr 0 (experiments/recipe/, E3)",
+    )
     ap.add_argument("--report-only", action="store_true")
     args = ap.parse_args(argv)
     name = run_name(args.task, args.seed, args.variant)
@@ -277,7 +281,10 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(f"{args.python}: no LeRobot environment; build it with `make lerobot-venv`")
         ckpt = train(args.task, args.seed, args.python, out, export(args.task), args.variant)
         evaluate(ckpt, name, args.n_trials)
-    if (args.seed, args.variant) == (0, "trained"):  # this study's own cell; the others report in experiments/recipe/
+    if (args.seed, args.variant) == (
+        0,
+        "trained",
+    ):  # this study's own cell; the others report in experiments/recipe/
         report(name, out.parent / f"{name}.log")
 
 

@@ -214,7 +214,10 @@ def markdown(cells: dict[str, dict], comps: list[dict]) -> str:
     missing = [c.id for c in COMPARISONS if c.id not in {x["id"] for x in comps}]
     if missing:
         lines += ["", f"Not yet measured (a cell missing): {', '.join(missing)}."]
-    lines += ["", "Regenerate: `python -m experiments.recipe.study report` (cells: `python -m experiments.recipe.study list`)."]
+    lines += [
+        "",
+        "Regenerate: `python -m experiments.recipe.study report` (cells: `python -m experiments.recipe.study list`).",
+    ]
     return "\n".join(lines) + "\n"
 
 

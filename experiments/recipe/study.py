@@ -65,20 +65,41 @@ def _cells() -> dict[str, Cell]:
         sfx = f"_s{s}"
         c += [
             Cell(f"e4{sfx}", "E4 act, frozen, quick budget (fixed)", ("experiment=act",), s, blind=s == 0),
-            Cell(f"e4_pooled{sfx}", "E4 act, frozen, quick budget, pooled statistics",
-                 ("experiment=act", "encoder.feature_stats=pooled"), s),  # fmt: skip
-            Cell(f"e1{sfx}", "E1 act, frozen, LeRobot budget",
-                 ("experiment=act", "train_recipe=lerobot_budget", *LEROBOT_DATA), s, blind=s == 0),  # fmt: skip
-            Cell(f"e2_lerobot{sfx}", "E2 act, trunk trained, LeRobot budget",
-                 ("experiment=act", "train_recipe=trained", *LEROBOT_DATA), s),  # fmt: skip
-            Cell(f"e2_quick{sfx}", "E2 act, trunk trained, quick budget",
-                 ("experiment=act", "freeze_backbones=false", "trunk_lr=1e-5"), s),  # fmt: skip
+            Cell(
+                f"e4_pooled{sfx}",
+                "E4 act, frozen, quick budget, pooled statistics",
+                ("experiment=act", "encoder.feature_stats=pooled"),
+                s,
+            ),  # fmt: skip
+            Cell(
+                f"e1{sfx}",
+                "E1 act, frozen, LeRobot budget",
+                ("experiment=act", "train_recipe=lerobot_budget", *LEROBOT_DATA),
+                s,
+                blind=s == 0,
+            ),  # fmt: skip
+            Cell(
+                f"e2_lerobot{sfx}",
+                "E2 act, trunk trained, LeRobot budget",
+                ("experiment=act", "train_recipe=trained", *LEROBOT_DATA),
+                s,
+            ),  # fmt: skip
+            Cell(
+                f"e2_quick{sfx}",
+                "E2 act, trunk trained, quick budget",
+                ("experiment=act", "freeze_backbones=false", "trunk_lr=1e-5"),
+                s,
+            ),  # fmt: skip
             Cell(f"lerobot{sfx}", "LeRobot ACT (trunk trained)", seed=s, lerobot="trained", blind=s == 0),
             Cell(f"e3{sfx}", "E3 LeRobot ACT, trunk frozen", seed=s, lerobot="frozen"),
             Cell(f"p{sfx}", "P act, recipe=lerobot_act", ("experiment=act", "train_recipe=lerobot_act"), s),
         ]
         for init, w in (("random", "null"), ("imagenet", "imagenet")):
-            base = ("experiment=vil_effnet_imagenet", f"encoder.exocentric.weights={w}", "train_recipe=lerobot_budget")
+            base = (
+                "experiment=vil_effnet_imagenet",
+                f"encoder.exocentric.weights={w}",
+                "train_recipe=lerobot_budget",
+            )
             c += [
                 Cell(f"e6_{init}_frozen{sfx}", f"E6 EffNet-Lite0 {init}, frozen", base, s),
                 Cell(f"e6_{init}_trained{sfx}", f"E6 EffNet-Lite0 {init}, trained", (*base, *EXO_FT), s),
@@ -104,12 +125,34 @@ def run(cell: Cell) -> None:
     views = f"viewpoints=[{','.join(VIEWS)}]"
     if cell.lerobot is not None:
         _vil("experiments.lerobot.act", "--seed", str(cell.seed), "--variant", cell.lerobot)
-        ckpt = ROOT / "outputs" / "lerobot_train" / cell.served_name / "checkpoints" / "last" / "pretrained_model"
+        ckpt = (
+            ROOT
+            / "outputs"
+            / "lerobot_train"
+            / cell.served_name
+            / "checkpoints"
+            / "last"
+            / "pretrained_model"
+        )
         where = [f"policy_server.checkpoint={ckpt}", f"policy_server.name={cell.served_name}"]
     else:
-        _vil("vil.train", *cell.overrides, f"seed={cell.seed}", f"run_dir={cell.run_dir}", "trainer.progress=false")
+        _vil(
+            "vil.train",
+            *cell.overrides,
+            f"seed={cell.seed}",
+            f"run_dir={cell.run_dir}",
+            "trainer.progress=false",
+        )
         where = [f"run_dir={cell.run_dir}"]
-        _vil("vil.eval", *where, views, f"n_trials={N_TRIALS}", f"seed={EVAL_SEED}", "videos=1", "progress=false")
+        _vil(
+            "vil.eval",
+            *where,
+            views,
+            f"n_trials={N_TRIALS}",
+            f"seed={EVAL_SEED}",
+            "videos=1",
+            "progress=false",
+        )
     if cell.blind:
         _vil("vil.eval", *where, f"viewpoints=[{','.join(BLIND_VIEWS)}]", "blind=[exocentric]",
              f"n_trials={N_TRIALS}", f"seed={EVAL_SEED}", "videos=1", "progress=false")  # fmt: skip

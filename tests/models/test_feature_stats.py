@@ -14,7 +14,9 @@ from vil.train import _data_module
 def _policy_and_data(train_cfg, *overrides):
     """What vil.train builds before fitting: the policy, and its data module after `setup` (the feature
     statistics fitted), frozen trunks with cached features, every training frame in the statistics."""
-    cfg = train_cfg("experiment=act", "freeze_backbones=true", "loader.feature_stat_frames=100000", *overrides)
+    cfg = train_cfg(
+        "experiment=act", "freeze_backbones=true", "loader.feature_stat_frames=100000", *overrides
+    )
     resolved, info, caps = resolve_run(cfg)
     policy, norm = build_policy(resolved, info.state_dim, info.action_dim)
     dm = _data_module(cfg, info, policy, norm, caps)
@@ -50,7 +52,9 @@ def test_a_shared_trunk_standardises_each_camera_with_its_own_statistics(train_c
         # the 1x1 projection is affine: training features of mean zero give a mean token equal to its bias
         centred = tok - bias
         offset = centred.mean((0, 1)).norm() / centred.norm(dim=-1).mean()
-        assert offset < 0.25, f"camera {cam!r}: its standardised training features are off-centre ({offset:.2f})"
+        assert offset < 0.25, (
+            f"camera {cam!r}: its standardised training features are off-centre ({offset:.2f})"
+        )
 
 
 def test_pooled_statistics_are_shared_by_the_cameras_of_one_trunk(train_cfg):

@@ -25,7 +25,9 @@ def test_lerobot_budget_is_act_s_reference_budget_and_dp_keeps_its_own(compose_c
     cfg = compose_cfg("train", f"experiment={experiment}", "preset=quick", "train_recipe=lerobot_budget")
     tr, p = cfg.trainer, cfg.policy
     got = (tr.batch_size, tr.max_steps, p.optimizer.lr, p.lr_schedule, p.warmup_steps)
-    assert got == ((8, 3000, 1e-4, "constant", 0) if experiment == "act" else (32, 10000, 1e-3, "cosine", 100))
+    assert got == (
+        (8, 3000, 1e-4, "constant", 0) if experiment == "act" else (32, 10000, 1e-3, "cosine", 100)
+    )
     assert cfg.run_dir.endswith(f"{cfg.experiment_name}_lerobot_budget/transfer_cube/seed0")
 
 
@@ -45,7 +47,9 @@ def test_the_lerobot_act_recipe_sets_each_option_and_trains(train_cfg):
     assert cfg.loader.train_split == 1.0 and cfg.trainer.gradient_clip_val == 10.0
     assert policy.encoder.feature_stats == "none" and len(policy.vae_layers) == 4
     assert isinstance(policy.dec_norm, torch.nn.LayerNorm) and policy.l1_reduction == "all"
-    assert 0.8 < float(policy.query.detach().std()) < 1.2  # N(0, 1) learned embeddings (LeRobot's nn.Embedding)
+    assert (
+        0.8 < float(policy.query.detach().std()) < 1.2
+    )  # N(0, 1) learned embeddings (LeRobot's nn.Embedding)
     w = policy.enc_layers[0].ff[0].weight  # Xavier-uniform: bound sqrt(6 / (fan_in + fan_out))
     bound = (6 / (w.shape[0] + w.shape[1])) ** 0.5
     assert float(w.abs().max()) <= bound and float(w.abs().max()) > 0.9 * bound
@@ -53,7 +57,10 @@ def test_the_lerobot_act_recipe_sets_each_option_and_trains(train_cfg):
     assert m["status"] == "done" and m["global_step"] == 3
     loaded, _, run = load_policy(cfg.run_dir)
     assert isinstance(loaded.dec_norm, torch.nn.LayerNorm) and run["recipe"] == m["recipe"]
-    assert json.loads((Path(cfg.run_dir) / "metrics.json").read_text())["config_fingerprint"] == resolved["config_fingerprint"]
+    assert (
+        json.loads((Path(cfg.run_dir) / "metrics.json").read_text())["config_fingerprint"]
+        == resolved["config_fingerprint"]
+    )
 
 
 def test_l1_over_every_entry_weighs_a_padded_chunk_by_its_valid_share(train_cfg):

@@ -871,9 +871,11 @@ class EpisodeDataModule(L.LightningDataModule):
         self.info, self.slots, self.chunk, self.norm = info, dict(slots), chunk, normalizer
         self.backbones, self.batch_size, self.steps_per_epoch = backbones, batch_size, steps_per_epoch
         # slot -> where its feature statistics go (the policy's encoder.stats; default: one per slot)
-        self.feature_stats = dict(feature_stats) if feature_stats is not None else {
-            s: FeatureStats(backbones[s].trunk_channels, pool=s) for s in self.slots
-        }
+        self.feature_stats = (
+            dict(feature_stats)
+            if feature_stats is not None
+            else {s: FeatureStats(backbones[s].trunk_channels, pool=s) for s in self.slots}
+        )
         self.epoch_mode, self.seed, self.progress = epoch_mode, seed, progress
         # validation: the training view only (view 0 of a multi-view slot) unless told otherwise
         self.val_slots = dict(val_slots or {s: c if isinstance(c, str) else c[0] for s, c in slots.items()})

@@ -14,7 +14,14 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-__all__ = ["EvalProtocol", "ResolvedProtocol", "DEFAULT_QUERY_EVERY", "NOISE", "BLIND_SEED_OFFSET", "resolve_blind"]
+__all__ = [
+    "EvalProtocol",
+    "ResolvedProtocol",
+    "DEFAULT_QUERY_EVERY",
+    "NOISE",
+    "BLIND_SEED_OFFSET",
+    "resolve_blind",
+]
 
 DEFAULT_QUERY_EVERY = 35  # ACT's chunk execution in the authors' sim protocol (35 of each 100-chunk)
 # How a stochastic policy's sampling noise is drawn (the protocol of its results): from a generator
@@ -33,7 +40,9 @@ def resolve_blind(names: Sequence[str], slots: Sequence[str], exocentric: str | 
     for s in names:
         s = exocentric if s == "exocentric" and exocentric else s
         if s not in slots:
-            raise ValueError(f"blind={list(names)}: no camera slot {s!r}; the policy's slots are {list(slots)}")
+            raise ValueError(
+                f"blind={list(names)}: no camera slot {s!r}; the policy's slots are {list(slots)}"
+            )
         out.append(s)
     return tuple(sorted(set(out)))
 

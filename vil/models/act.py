@@ -129,7 +129,9 @@ class ACT(nn.Module):
         nn.init.normal_(self.query, std=std)
         nn.init.normal_(self.extra_pos, std=std)
         nn.init.normal_(self.cls, std=std)
-        if init == "lerobot":  # LeRobot: Xavier-uniform on the encoder's and decoder's matrices (not the CVAE's)
+        if (
+            init == "lerobot"
+        ):  # LeRobot: Xavier-uniform on the encoder's and decoder's matrices (not the CVAE's)
             for p in [*self.enc_layers.parameters(), *self.dec_layers.parameters()]:
                 if p.dim() > 1:
                     nn.init.xavier_uniform_(p)

@@ -97,8 +97,11 @@ class ImageEncoder(nn.Module):
         key = {c: "shared" if shared else c for c in self.cameras}
         self.stats = nn.ModuleDict(
             {
-                c: FeatureStats(self.backbone_for(c).trunk_channels, feature_stats != "none",
-                                pool=key[c] if feature_stats == "pooled" else c)  # fmt: skip
+                c: FeatureStats(
+                    self.backbone_for(c).trunk_channels,
+                    feature_stats != "none",
+                    pool=key[c] if feature_stats == "pooled" else c,
+                )  # fmt: skip
                 for c in self.cameras
             }
         )

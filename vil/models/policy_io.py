@@ -29,7 +29,9 @@ def encoder_config(cfg: DictConfig) -> dict[str, Any]:
         elif cfg.get("freeze_backbones") is not None:
             b["freeze"] = bool(cfg.freeze_backbones)
         if not b.get("freeze", True) and b.get("lr") is None and cfg.get("trunk_lr") is not None:
-            b["lr"] = float(cfg.trunk_lr)  # a recipe's lr for every trained trunk (conf/train_recipe/trained.yaml)
+            b["lr"] = float(
+                cfg.trunk_lr
+            )  # a recipe's lr for every trained trunk (conf/train_recipe/trained.yaml)
         if b.get("weights") in ("random", "none", "null", ""):
             b["weights"] = None  # one spelling of random init (runs' fingerprints and caches agree)
     return enc
