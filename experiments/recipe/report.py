@@ -21,7 +21,7 @@ from vil.io import atomic_write_json, atomic_write_text
 
 VIEWS = ("same", "symmetric", "novel")
 SHIFTED = ("symmetric", "novel")
-FAMILY_ORDER = ("lerobot", "e3", "e4", "e4_pooled", "e1", "e2_lerobot", "e2_quick", "p",
+FAMILY_ORDER = ("lerobot", "e3", "e4", "e4_pooled", "e4_none", "e1", "e2_lerobot", "e2_quick", "p",
                 "e6_random_frozen", "e6_imagenet_frozen", "e6_random_trained", "e6_imagenet_trained")  # fmt: skip
 
 
@@ -151,6 +151,8 @@ COMPARISONS = (
                SHIFTED, _rule(lambda d, p: d >= 0.15 and p < 0.05, lambda d, p: d <= 0.05)),
     *(Comparison(f"P-{v}", f"parity on {v}: vil act train_recipe=lerobot_act - LeRobot ACT", "p", "lerobot", (v,), _parity)
       for v in VIEWS),
+    Comparison("X1", "added: raw trunk features - per-slot standardisation (E4 none - E4), shifted", "e4_none", "e4",
+               SHIFTED, _rule(lambda d, p: d >= 0.20 and p < 0.05, lambda d, p: d <= 0.05)),
     Comparison("stats", "feature statistics: pooled - slot (E4), seeds 1020-1049, all views", "e4_pooled", "e4",
                VIEWS, _stats_choice, seed_min=1020),
 )  # fmt: skip
