@@ -19,7 +19,7 @@ TEST_JOBS ?= 2
 PYTEST_JOBS := $(if $(filter-out 0 1,$(TEST_JOBS)),-n $(TEST_JOBS) --dist loadfile,)
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-all coverage lint collect train eval bench reproduce-table robustness pretrained clean gpu-wheels gpu-check lerobot-venv lerobot-check
+.PHONY: help install test test-all coverage lint collect train eval bench reproduce-table robustness pretrained clean gpu-wheels gpu-check lerobot-venv lerobot-check firmware-check
 
 help:  ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  \033[36m%-16s\033[0m %s\n", $$1, $$2}'
@@ -102,6 +102,13 @@ lerobot-check: $(STAMP) $(LEROBOT_STAMP)  ## lerobot 0.4.4 reads vil's exports f
 	$(BIN)/python -m vil.train paths.root_dir=$(LRD) data=lerobot data.name=lerobot_written preset=quick \
 		trainer.max_steps=2 trainer.ckpt_every=2 trainer.progress=false run_dir=$(LRD)/train
 	$(LRPY) summary --dir $(LRD) --json $(LEROBOT_CHECK_RECORD)
+
+# The trigger firmware on an emulated Arduino Nano (hardware/check_firmware.py): Debian 12's avr-gcc and
+# Arduino AVR core build the sketch, simavr runs it against a modelled IR sensor during a scripted trigger
+# pull, vil's trigger-log parser and two-point calibration read what it prints; broken copies of the
+# sketch must fail. Its apt packages: hardware/install_firmware_deps.sh (.ci/run calls it).
+firmware-check: $(STAMP)  ## build the trigger firmware for a Nano, run it in simavr, check its stream with vil's parser + calibration; broken builds must fail
+	$(BIN)/python hardware/check_firmware.py
 
 lint: $(STAMP)  ## ruff lint + format check
 	$(BIN)/ruff check vil tests experiments
