@@ -584,7 +584,7 @@ def check_capture(cap: Capture, work: Path) -> Result:
     res.say(
         f"             the two-point map itself (a line in the reading; the sensor is 1/(d + {SENSOR_D0_CM:.3f} cm)) "
         f"is off the scripted width by up to {nonlin[j]:.1f} mm mid-stroke ({w_line[j]:.1f} for {w_script[j]:.1f} "
-        f"mm at {t_sample[j]:.3f} s): the model's nonlinearity, not the firmware's"
+        f"mm scripted, at {t_sample[j]:.3f} s): the model's nonlinearity, not the firmware's"
     )
     if not good:
         res.fail(
@@ -692,7 +692,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     b = board()
     build = args.build_dir.resolve()
-    print(f"== firmware check: {_rel(SKETCH)} on an {b.mcu} (Arduino {BOARD}, {b.f_cpu / 1e6:g} MHz) ==")
+    print(f"== firmware check: {_rel(SKETCH)} on an {b.mcu} (Arduino Nano, {b.f_cpu / 1e6:g} MHz) ==")
     print(
         f"toolchain: avr-gcc {tl['avr-gcc version']}, Arduino AVR core {tl['core version']} ({AVR_CORE}), "
         f"libsimavr {tl['simavr version']}"

@@ -10,8 +10,9 @@
 //
 // Board: any Arduino-compatible microcontroller with an ADC (tested design: Arduino Nano / RP2040).
 // Build: Arduino IDE or `arduino-cli compile --fqbn arduino:avr:nano hardware/firmware/trigger_stream`.
-// NOTE: this firmware is not compiled or run in the project's CI (no toolchain or board there); the
-// host-side parser (vil/hardware/trigger_log.py) is tested against exactly the line format above.
+// CI: `make firmware-check` (hardware/check_firmware.py) builds it for the Nano with Debian's avr-gcc and
+// Arduino AVR core (-Werror), runs it in simavr against a modelled sensor and checks its output with the
+// host-side parser (vil/hardware/trigger_log.py) and calibration. Only the AVR (10-bit) branch is built.
 
 const int SENSOR_PIN = A0;
 const unsigned long PERIOD_US = 25000;  // 40 Hz (the issue asks for >= 30 Hz)
