@@ -30,3 +30,15 @@ def test_only_vil_config_reads_the_projects_configs():
     assert yaml_readers() == {}
     # the detector sees a reader where there is one
     assert "vil.config" in yaml_readers(allowed=())
+
+
+def test_module_sizes_and_function_level_imports_are_read_from_the_source(tmp_path):
+    from vil.codeshape import local_imports, module_lines
+
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("import os\n\n\ndef f():\n    import json\n    from os import path\n    return json, path\n")
+    (pkg / "b.py").write_text("x = 1\n")
+    assert module_lines(pkg) == {"pkg.a": 7, "pkg.b": 1, "pkg": 0}
+    assert local_imports(pkg) == {"pkg.a": 2}  # the module-level `import os` is not counted

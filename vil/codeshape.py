@@ -8,6 +8,8 @@
 - `layer_violations()`: imports that go up the layers of `LAYERS` (README, *Architecture*).
 - `functions()`: every function with its length in lines.
 - `yaml_readers()`: files under `vil/` that open one of the project's config files by path.
+- `module_lines()`: every module's length in lines; `local_imports()`: imports inside functions, per
+  module (each one a dependency the module's header does not show).
 """
 
 from __future__ import annotations
@@ -160,6 +162,26 @@ def functions(root: Path = PACKAGE) -> list[Function]:
     return sorted(out, key=lambda f: (-f.lines, f.module, f.name))
 
 
+def module_lines(root: Path = PACKAGE) -> dict[str, int]:
+    """module -> its length in lines, longest first."""
+    sizes = {m: len(p.read_text().splitlines()) for m, p in _sources(root).items()}
+    return dict(sorted(sizes.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
+def local_imports(root: Path = PACKAGE) -> dict[str, int]:
+    """module -> how many import statements sit inside its functions (not at module level)."""
+    out: dict[str, int] = {}
+    for module, path in _sources(root).items():
+        tree = ast.parse(path.read_text(), filename=str(path))
+        n = 0
+        for fn in ast.walk(tree):
+            if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n += sum(isinstance(x, (ast.Import, ast.ImportFrom)) for x in ast.walk(fn))
+        if n:
+            out[module] = n
+    return dict(sorted(out.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
 def yaml_readers(root: Path = PACKAGE, allowed: tuple[str, ...] = ("vil.config",)) -> dict[str, list[int]]:
     """Modules that read one of the project's own config files by path: a call to a YAML loader
     (`OmegaConf.load`, `yaml.safe_load`, ...) in a module that also names `CONF_DIR` or a `conf/`
@@ -203,7 +225,19 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--top", type=int, default=10, help="how many of the longest functions to list")
     ap.add_argument("--long", type=int, default=80, help="a function longer than this counts as long")
+    ap.add_argument("--module-limit", type=int, default=600, help="a module longer than this counts as large")
     args = ap.parse_args(argv)
+    sizes = module_lines()
+    big = [(m, n) for m, n in sizes.items() if n > args.module_limit]
+    largest = next(iter(sizes.items()))
+    print(f"modules: {len(sizes)}; largest: {largest[0]} ({largest[1]} lines); over {args.module_limit} lines: {len(big)}")
+    for m, n in big:
+        print(f"  {n:5d}  {m}")
+    nested = local_imports()
+    print(f"function-level imports: {sum(nested.values())} in {len(nested)} modules")
+    readme = PACKAGE.parent / "README.md"
+    if readme.is_file():
+        print(f"README lines: {len(readme.read_text().splitlines())}")
     fs = functions()
     graph = import_graph()
     circles = cycles(graph)
