@@ -10,8 +10,14 @@ re-initialises.
 
 The model is built from a config file inside the sam2 package with our own OmegaConf (the package's
 `build_sam2` composes through a global Hydra that clashes with vil's), then loads `checkpoint`, a
-local file (nothing is downloaded here). `checkpoint=None` leaves random weights: masks are then
-meaningless and only the plumbing is exercised.
+local file (nothing is downloaded here; the release's `{"model": state_dict}` or a bare state dict).
+`checkpoint=None` leaves random weights: masks are then meaningless and only the plumbing is
+exercised (`make test` does that on simulated frames, tests/align/test_sam2.py).
+
+Importing the sam2 package initialises Hydra's global instance with sam2's own configs when none is
+running (its `__init__`); vil's `compose` would then compose through it and not find `train` (or,
+worse, read `+preprocess=inpaint_sim` as a plain string). `import_sam2` clears that instance again;
+inside a running Hydra app (vil.train, vil.eval) sam2 leaves the app's Hydra alone.
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ import numpy as np
 
 from vil.align.segment import SegmentationFailed
 
-__all__ = ["Sam2Segmenter", "build_sam2_model"]
+__all__ = ["Sam2Segmenter", "build_sam2_model", "import_sam2"]
 
 POSTPROCESSING = {  # the package's own defaults for image prediction (build_sam2 apply_postprocessing)
     "dynamic_multimask_via_stability": True,
@@ -33,11 +39,26 @@ POSTPROCESSING = {  # the package's own defaults for image prediction (build_sam
 }
 
 
-def build_sam2_model(config: str, checkpoint: str | None, device: str = "cpu"):
+def import_sam2():
+    """The sam2 package, with the global Hydra its import starts (search path `pkg://sam2`) cleared:
+    whether this import or an earlier one (a user's, pytest's) started it, vil's configs must not be
+    composed through it. A Hydra that was running before (an app's) is not sam2's and stays."""
     try:
         import sam2
     except ImportError as e:
         raise ImportError("the SAM2 segmenter needs the optional extra: pip install -e '.[sam2]'") from e
+    from hydra.core.global_hydra import GlobalHydra
+
+    gh = GlobalHydra.instance()
+    if gh.is_initialized():
+        path = gh.config_loader().get_search_path().get_path()
+        if any(p.provider == "main" and p.path == "pkg://sam2" for p in path):
+            gh.clear()
+    return sam2
+
+
+def build_sam2_model(config: str, checkpoint: str | None, device: str = "cpu"):
+    sam2 = import_sam2()
     import torch
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
@@ -51,17 +72,20 @@ def build_sam2_model(config: str, checkpoint: str | None, device: str = "cpu"):
     extra = cfg.model.get("sam_mask_decoder_extra_args") or {}
     cfg.model.sam_mask_decoder_extra_args = {**extra, **POSTPROCESSING}
     OmegaConf.resolve(cfg)
+    # a missing file is named before the model is built (seconds)
+    if checkpoint is not None and not Path(checkpoint).is_file():
+        raise FileNotFoundError(
+            f"SAM2 checkpoint {checkpoint!r} not found: download sam2.1_hiera_tiny.pt from the SAM2 "
+            "release, point segmenter.checkpoint (or VIL_SAM2_CHECKPOINT) at it, or set "
+            "segmenter.checkpoint=null for random weights (plumbing only)"
+        )
     model = instantiate(cfg.model, _recursive_=True)
     if checkpoint is not None:
         p = Path(checkpoint)
-        if not p.is_file():
-            raise FileNotFoundError(
-                f"SAM2 checkpoint {checkpoint!r} not found: download sam2.1_hiera_tiny.pt from the SAM2 "
-                "release, point segmenter.checkpoint (or VIL_SAM2_CHECKPOINT) at it, or set "
-                "segmenter.checkpoint=null for random weights (plumbing only)"
-            )
         sd = torch.load(p, map_location="cpu", weights_only=True)
-        missing, unexpected = model.load_state_dict(sd.get("model", sd))
+        # strict=False: torch's strict load would raise its own error before the one below could
+        # name the file and the config (a tensor of another shape still raises torch's)
+        missing, unexpected = model.load_state_dict(sd.get("model", sd), strict=False)
         if missing or unexpected:
             raise RuntimeError(
                 f"{p}: checkpoint does not match {config} (missing {missing[:3]}, unexpected {unexpected[:3]})"
