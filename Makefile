@@ -29,10 +29,15 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q --upgrade pip
 	# torch first, alone: the pair lies on this machine's disk and must not be re-resolved.
 	$(BIN)/python -m pip install -q torch==2.14.1 torchvision==0.29.1
-	$(BIN)/python -m pip install -q -e '.[dev]'
+	# vil with its dev tools and the `sam2` extra (tests/align/test_sam2.py runs SAM2's model code). sam2
+	# is an sdist whose setup.py imports torch: built against the torch above, without its CUDA extension
+	# and without build isolation (which would install a torch of its own to build it), so the build
+	# tools vil and sam2 declare come first. Nothing here re-resolves torch: vil pins it, sam2 wants >=2.5.1.
+	$(BIN)/python -m pip install -q 'setuptools>=77' wheel
+	SAM2_BUILD_CUDA=0 $(BIN)/python -m pip install -q --no-build-isolation -e '.[dev,sam2]'
 	@touch $(STAMP)
 
-install: $(STAMP)  ## create .venv and install vil with its dev tools
+install: $(STAMP)  ## create .venv and install vil with its dev tools and the sam2 extra
 
 test: $(STAMP)  ## run the test suite CI runs (everything not marked slow/gpu/hardware)
 	$(BIN)/python -m pytest -m "not slow and not gpu and not hardware" -q --durations=15 $(PYTEST_JOBS)

@@ -117,7 +117,7 @@ def test_every_part_option_builds_its_kind_from_its_target_or_from_kind_alone(gr
         legacy = {k: v for k, v in opt.items() if k != "_target_"}
         assert opt["kind"] == kind and kind in cls.kinds
         assert option_class(f"preprocess/{group}", legacy, key="kind") is cls
-        if kind != "sam2":  # SAM2 needs the optional extra (its own test below)
+        if kind != "sam2":  # seconds to build: tests/align/test_sam2.py builds it from its option
             built, old = build_part(group, opt), build_part(group, legacy)
             assert type(built) is cls and type(old) is cls and built.name == old.name == kind
 
@@ -268,30 +268,6 @@ def test_detector_finetuning_lowers_its_loss(streams):
     boxes = [boxes_from_mask(r["classes"] == SEG_CLASSES["arm"]) for r in recs]
     losses = finetune_detector(ArmDetector(), [r["frame"] for r in recs], boxes, steps=40, progress=False)
     assert np.mean(losses[-5:]) < 0.75 * np.mean(losses[:5])
-
-
-@pytest.mark.slow
-def test_sam2_plumbing_reinitialises_every_2_5_s_and_tracks_between(streams):
-    """Plumbing check, not a quality check: SAM2 (Hiera-T config) with random weights (no checkpoint
-    can be downloaded here), prompted by the simulation's oracle boxes. ~8 s per frame on this CPU."""
-    pytest.importorskip("sam2")
-    from vil.align.detector import SimBoxDetector
-    from vil.align.sam2 import Sam2Segmenter
-
-    seg = Sam2Segmenter(checkpoint=None, detector=SimBoxDetector())
-    al = Aligner(seg, build_part("inpainter", {"kind": "telea"}), max_fraction=1.0)
-    recs = streams[0][:4]
-    for i, rec in enumerate(recs):  # t = 0, 1.2, 2.4, 3.6 s: init, track, track, re-init
-        out = al(rec["frame"], {"t": 1.2 * i, "classes": rec["classes"]})
-        assert out.shape == rec["frame"].shape
-    assert seg.events == {"init": 2, "track": 2, "no_detection": 0, "lost": 0}
-    assert al.stats["frames"] == 4
-    # no arm in view: the detector finds nothing, the frame passes through, counted
-    blank = np.zeros_like(recs[0]["classes"])
-    assert al(recs[0]["frame"], {"t": 10.0, "classes": blank}) is recs[0]["frame"]
-    assert al.stats["bypass_failed"] == 1 and seg.events["no_detection"] == 1
-    with pytest.raises(FileNotFoundError, match="plumbing only"):
-        Sam2Segmenter(checkpoint="missing.pt", detector=SimBoxDetector())
 
 
 @pytest.mark.slow  # ~45 s alone, ~90 s on a busy machine (`make test-all`); align's CLI path stays in make test
