@@ -72,6 +72,12 @@ def _cells() -> dict[str, Cell]:
                 s,
             ),  # fmt: skip
             Cell(
+                f"e4_none{sfx}",
+                "E4 act, frozen, quick budget, raw trunk features (added after the dead-channel diagnostic)",
+                ("experiment=act", "encoder.feature_stats=none"),
+                s,
+            ),
+            Cell(
                 f"e1{sfx}",
                 "E1 act, frozen, LeRobot budget",
                 ("experiment=act", "train_recipe=lerobot_budget", *LEROBOT_DATA),
