@@ -20,4 +20,7 @@ cpus_per_task: 8            # data loading + rendering for the evaluation
 mem_gb: 12
 timeout_min: 720            # paper preset: 20k steps at 480x640 plus 3 x 20 rollouts
 array_parallelism: 32       # cells running at once
-submitit_folder: ${hydra.sweep.dir}/.submitit/%j
+# every job's files in one folder, named by job id (`<id>_0_log.out`, ...), as conf/hydra/launcher/local.yaml:
+# with the plugin's `.submitit/%j` the launcher creates a job's folder only after sbatch has returned,
+# and a job that starts first cannot open its log there (SLURM ends it FAILED, exit 0:53, no output)
+submitit_folder: ${hydra.sweep.dir}/.submitit
