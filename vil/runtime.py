@@ -35,6 +35,7 @@ __all__ = [
     "provenance",
     "default_device",
     "git_state",
+    "slurm_job_id",
     "die_with_parent",
     "watch_parent",
     "module_device",
@@ -190,6 +191,16 @@ def provenance(caps: DeviceCaps | None = None) -> dict[str, Any]:
     d = asdict(caps)
     d["cpu_flags"] = sorted(f for f in caps.cpu_flags if f.startswith(("avx", "amx")))
     return {"device": d, "versions": versions, "git": git_state()}
+
+
+def slurm_job_id() -> str | None:
+    """The SLURM job this process runs in, as squeue, sacct and scancel name it (`<array job>_<task>`
+    for a job array's task, as submitit submits a sweep's cells), else None."""
+    import os
+
+    if os.environ.get("SLURM_ARRAY_TASK_ID") and os.environ.get("SLURM_ARRAY_JOB_ID"):
+        return f"{os.environ['SLURM_ARRAY_JOB_ID']}_{os.environ['SLURM_ARRAY_TASK_ID']}"
+    return os.environ.get("SLURM_JOB_ID")
 
 
 @lru_cache(maxsize=1)

@@ -118,6 +118,7 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
     from vil.config import job_progress, set_verbosity
     from vil.eval import run_eval
     from vil.runs import run_fingerprint, supersede
+    from vil.runtime import slurm_job_id
     from vil.train import train
 
     _end_with_launcher()
@@ -150,6 +151,7 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
         "protocol": protocol,
         "config_fingerprint": fingerprint,
         "recipe": recipe,
+        "slurm_job_id": slurm_job_id(),  # None off SLURM; the job's log: <sweep>/.submitit/<id>_0_log.*
     }
     quiet = not bool(cfg.get("verbose", False))
     log_file = cell / "cell.log"  # what train and eval print goes here (verbose=true: to the console)

@@ -33,7 +33,7 @@ from vil.config import CONF_DIR, to_dict
 from vil.io import atomic_torch_save, atomic_write_json, atomic_write_text
 from vil.models.policy_io import build_policy
 from vil.runs import finished, resolve_run, supersede
-from vil.runtime import provenance
+from vil.runtime import provenance, slurm_job_id
 from vil.validate import startup
 
 __all__ = ["train"]
@@ -291,6 +291,7 @@ def _write_results(cfg, run_dir, resolved, caps, trainer, lit, policy, normalize
         "setup_seconds": setup_s,
         "samples_per_second": (trainer.global_step - start) * int(cfg.trainer.batch_size) / max(fit_s, 1e-9),
         "world_size": trainer.world_size,
+        **_launch(trainer),
         "skipped_episodes": list(dm.skipped_episodes),
         **({"ddp_weights_in_sync": in_sync} if trainer.world_size > 1 else {}),
         "weights": resolved["weights"],
@@ -316,6 +317,19 @@ def _clock(trainer) -> dict[str, Any]:
     return (
         {} if clock is None else {"fit_seconds_all_attempts": clock.seconds(), "fit_attempts": clock.attempts}
     )
+
+
+def _launch(trainer) -> dict[str, Any]:
+    """How the processes were started: the cluster environment Lightning detected (`SLURMEnvironment`
+    inside a SLURM job step, e.g. srun under hydra/launcher=slurm*; `LightningEnvironment` off SLURM;
+    a one-device strategy has none of its own, so the trainer's connector says) and the SLURM job."""
+    env = getattr(trainer.strategy, "cluster_environment", None) or getattr(
+        getattr(trainer, "_accelerator_connector", None), "cluster_environment", None
+    )
+    return {
+        "cluster_environment": None if env is None else type(env).__name__,
+        "slurm_job_id": slurm_job_id(),
+    }
 
 
 def _write_failed(run_dir: Path, fingerprint: str, err: Exception, ckpt_dir: Path) -> None:
