@@ -19,7 +19,7 @@ TEST_JOBS ?= 2
 PYTEST_JOBS := $(if $(filter-out 0 1,$(TEST_JOBS)),-n $(TEST_JOBS) --dist loadfile,)
 
 .DEFAULT_GOAL := help
-.PHONY: help install test test-all coverage lint collect train eval bench reproduce-table robustness pretrained clean gpu-wheels gpu-check lerobot-venv lerobot-check firmware-check
+.PHONY: help install test test-all coverage lint collect train eval bench reproduce-table robustness pretrained clean gpu-wheels gpu-check lerobot-venv lerobot-check firmware-check slurm-up slurm-down slurm-check
 
 help:  ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  \033[36m%-16s\033[0m %s\n", $$1, $$2}'
@@ -114,6 +114,22 @@ lerobot-check: $(STAMP) $(LEROBOT_STAMP)  ## lerobot 0.4.4 reads vil's exports f
 # sketch must fail. Its apt packages: hardware/install_firmware_deps.sh (.ci/run calls it).
 firmware-check: $(STAMP)  ## build the trigger firmware for a Nano, run it in simavr, check its stream with vil's parser + calibration; broken builds must fail
 	$(BIN)/python hardware/check_firmware.py
+
+# A real one-node SLURM cluster on this Debian 12 host (experiments/slurm/cluster.sh): Debian's SLURM 22.05
+# and munge, slurmdbd on a private MariaDB (submitit reads job states with sacct), the node as `slurmd -C`
+# describes this host; installs the packages when missing (root); state, pid files and logs in
+# $(SLURM_DIR) (git-ignored). `make slurm-check` submits vil's sweeps to it (experiments/slurm/check.py),
+# starting it when it is not up and stopping it afterwards; .ci/run runs it after the firmware check.
+SLURM_DIR ?= outputs/slurm
+SLURM_CHECK_RECORD ?= experiments/slurm/check.json
+slurm-up:  ## start a one-node SLURM cluster of this host (Debian's slurm + munge installed when missing; state in outputs/slurm/)
+	SLURM_DIR=$(SLURM_DIR) experiments/slurm/cluster.sh up
+
+slurm-down:  ## cancel the cluster's jobs and stop the daemons slurm-up started (pid files)
+	SLURM_DIR=$(SLURM_DIR) experiments/slurm/cluster.sh down
+
+slurm-check: $(STAMP)  ## sweeps as SLURM jobs: Table I cells, scancel + resume (bit-identical), a failed cell, 2-task DDP under srun -> experiments/slurm/check.json
+	SLURM_DIR=$(SLURM_DIR) $(BIN)/python experiments/slurm/check.py --json $(SLURM_CHECK_RECORD)
 
 lint: $(STAMP)  ## ruff lint + format check
 	$(BIN)/ruff check vil tests experiments
