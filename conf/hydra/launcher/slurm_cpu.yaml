@@ -12,7 +12,7 @@ gpus_per_node: null         # no --gpus-per-node: a CPU node has none to give
 # tasks on gloo, as slurm.yaml's GPU jobs), each with the cores its torch threads use
 cpus_per_task: ${threads}
 # host memory per job: a quick act cell held 1.7 GB resident while training and 1.3 GB while evaluating
-# (ps, on a 2-core CPU machine), a smoke cell peaked at 0.8-1.3 GB (sacct MaxRSS, make slurm-check):
+# (ps, on a 2-core CPU machine), smoke cells peaked at 0.6-1.3 GB (sacct MaxRSS, make slurm-check):
 # 4 GB leaves room (a job's whole: DDP on N tasks, hydra.launcher.mem_gb=$((4 * N))). 480x640 images:
 # conf/hydra/launcher/slurm.yaml's 12 a process (experiments/bench/memory.json)
 mem_gb: 4
