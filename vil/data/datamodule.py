@@ -874,7 +874,7 @@ class EpisodeDataModule(L.LightningDataModule):
         self.feature_stats = (
             dict(feature_stats)
             if feature_stats is not None
-            else {s: FeatureStats(backbones[s].trunk_channels, pool=s) for s in self.slots}
+            else {s: FeatureStats(backbones[s].trunk_channels, pool=s) for s in self.slots if s in backbones}
         )
         self.epoch_mode, self.seed, self.progress = epoch_mode, seed, progress
         # validation: the training view only (view 0 of a multi-view slot) unless told otherwise
@@ -975,7 +975,10 @@ class EpisodeDataModule(L.LightningDataModule):
         for s in self.slots:
             pools.setdefault(self.feature_stats[s].pool or s, []).append(s)
         for slots in pools.values():
-            x = torch.cat([self._raw_sample(s) for s in slots], 1)
+            parts = [self._raw_sample(s) for s in slots]
+            # one slot: its features as sampled, not a copy (a contiguous copy sums in another order, and
+            # one trunk per camera must keep the version-1 statistics bit for bit)
+            x = parts[0] if len(parts) == 1 else torch.cat(parts, 1)
             mean, std = x.mean(1), x.std(1).clamp_min(1e-3)
             for s in slots:
                 self.feature_stats[s].set(mean, std)
