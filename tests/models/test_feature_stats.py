@@ -11,9 +11,18 @@ from vil.runs import resolve_run
 from vil.train import _data_module
 
 
+_BUILT: dict[tuple[str, ...], tuple] = {}  # overrides -> (policy, data module): read-only, built once a process
+
+
 def _policy_and_data(train_cfg, *overrides):
     """What vil.train builds before fitting: the policy, and its data module after `setup` (the feature
     statistics fitted), frozen trunks with cached features, every training frame in the statistics."""
+    if overrides not in _BUILT:
+        _BUILT[overrides] = _build(train_cfg, *overrides)
+    return _BUILT[overrides]
+
+
+def _build(train_cfg, *overrides):
     cfg = train_cfg(
         "experiment=act", "freeze_backbones=true", "loader.feature_stat_frames=100000", *overrides
     )
@@ -91,7 +100,7 @@ def test_ablating_a_camera_of_a_shared_trunk_gives_that_cameras_own_training_mea
 
 @pytest.mark.parametrize("mode", ["slot", "pooled", "none"])
 def test_every_mode_keeps_each_cameras_training_mean_for_ablation(train_cfg, mode):
-    policy, dm = _policy_and_data(train_cfg, f"encoder.feature_stats={mode}")
+    policy, dm = _policy_and_data(train_cfg, *([] if mode == "slot" else [f"encoder.feature_stats={mode}"]))
     st = {c: policy.encoder.stats[c] for c in policy.encoder.cameras}
     assert all(bool(s.fitted) for s in st.values())
     # `none` passes the raw features through (LeRobot's ACT has no such standardisation)
