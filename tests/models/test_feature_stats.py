@@ -10,8 +10,9 @@ from vil.models.policy_io import build_policy
 from vil.runs import resolve_run
 from vil.train import _data_module
 
-
-_BUILT: dict[tuple[str, ...], tuple] = {}  # overrides -> (policy, data module): read-only, built once a process
+_BUILT: dict[
+    tuple[str, ...], tuple
+] = {}  # overrides -> (policy, data module): read-only, built once a process
 
 
 def _policy_and_data(train_cfg, *overrides):
