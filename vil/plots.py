@@ -8,7 +8,7 @@ from typing import Any
 
 from vil.io import atomic_path
 
-__all__ = ["plot_grid", "plot_table"]
+__all__ = ["plot_grid", "plot_table", "save_figure"]
 
 
 def _plt():
@@ -20,9 +20,14 @@ def _plt():
     return plt
 
 
-def _save(fig, path: Path) -> None:
+def save_figure(fig, path: Path) -> None:
+    """`fig` to `path` atomically (a reader never sees half a PNG), then closed."""
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120, bbox_inches="tight")
+    _plt().close(fig)
+
+
+_save = save_figure
 
 
 def plot_grid(series: Mapping[str, tuple[dict[str, Any], Mapping[str, dict[str, Any]]]], path: Path) -> None:

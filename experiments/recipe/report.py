@@ -9,7 +9,6 @@ every trial's outcome: the report regenerates without `outputs/`.
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Any
 from vil.evaluate.metrics import wilson
 from vil.evaluate.stats import compare_cells
 from vil.io import atomic_write_json, atomic_write_text
+from vil.plots import save_figure
 
 VIEWS = ("same", "symmetric", "novel")
 SHIFTED = ("symmetric", "novel")
@@ -246,10 +246,7 @@ def _plot(cells: dict[str, dict], path: Path) -> None:
     ax.legend(fontsize=8, ncol=3)
     ax.set_title("transfer_cube, 50 trials per view and training seed")
     fig.tight_layout()
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    os.replace(tmp, path)
+    save_figure(fig, path)
 
 
 def write_report(outputs: Path, results: Path) -> dict[str, Any]:
