@@ -17,7 +17,7 @@ import argparse
 import os
 import subprocess
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -42,7 +42,6 @@ class Cell:
     seed: int = 0
     lerobot: str | None = None
     blind: bool = False  # also run the exocentric-blind probe (E0)
-    tags: tuple[str, ...] = field(default=())
 
     @property
     def run_dir(self) -> Path:

@@ -251,8 +251,6 @@ def build_encoder(
     cameras = [*egocentric, *([exocentric] if use_exo else [])]
     shared = bool(cfg.get("shared", False))
     stats = str(cfg.get("feature_stats") or "slot")  # a run saved before the key: what it trained with
-    if stats not in FEATURE_STATS:
-        raise ValueError(f"encoder.feature_stats={stats!r}; valid: {list(FEATURE_STATS)}")
     if shared:
         if use_exo and exo_cfg["name"] != ego_cfg["name"]:
             raise ValueError(
