@@ -1,5 +1,5 @@
-"""Every `python -m vil.<entry> ...` line of the README composes (each cell of a multirun too), and the
-top-level `weights=` switch reaches every backbone of every Table I column."""
+"""Every `python -m vil.<entry> ...` line of the README and of docs/ composes (each cell of a multirun
+too), and the top-level `weights=` switch reaches every backbone of every Table I column."""
 
 from __future__ import annotations
 
@@ -13,7 +13,9 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 
 from tests.conftest import compose_config
 
-README = Path(__file__).resolve().parent.parent / "README.md"
+ROOT = Path(__file__).resolve().parent.parent
+README = ROOT / "README.md"
+DOCS = sorted((ROOT / "docs").glob("*.md"))
 # entry point -> its root config (conf/<name>.yaml); a sweep's cells compose the training config
 HYDRA_ENTRIES = {
     "train": "train",
@@ -30,15 +32,24 @@ OTHER_ENTRIES = {
 }
 
 
-def readme_commands() -> list[tuple[str, list[str]]]:
+def page_commands(page: Path) -> list[tuple[str, list[str]]]:
+    """The `python -m vil.<entry> ...` lines of a page's indented code blocks: (entry, its arguments)."""
     out = []
-    for line in README.read_text().splitlines():
+    for line in page.read_text().splitlines():
         m = re.match(r"^\s{4}python -m vil\.(\w+)\s*(.*)$", line)
         if not m:
             continue
         args = shlex.split(m.group(2).split("  #")[0].split(" # ")[0])
         out.append((m.group(1), [a for a in args if a != "-m"]))
     return out
+
+
+def readme_commands() -> list[tuple[str, list[str]]]:
+    """The commands of the README and of every page of docs/, each once."""
+    seen: dict[tuple[str, tuple[str, ...]], tuple[str, list[str]]] = {}
+    for entry, args in (c for page in (README, *DOCS) for c in page_commands(page)):
+        seen.setdefault((entry, tuple(args)), (entry, args))
+    return list(seen.values())
 
 
 def expand(overrides: list[str]) -> list[list[str]]:
@@ -58,8 +69,9 @@ def _compose(entry: str, overrides: list[str], tmp: Path):
 
 
 def test_the_readme_has_commands_of_every_entry():
+    assert {"train", "collect", "eval"} <= {e for e, _ in page_commands(README)}
+    assert len(DOCS) >= 6, DOCS  # a moved docs/ would leave its commands untested
     entries = {e for e, _ in readme_commands()}
-    assert {"train", "collect", "eval"} <= entries
     assert entries <= set(HYDRA_ENTRIES) | set(OTHER_ENTRIES), entries
 
 
@@ -123,3 +135,4 @@ def test_a_side_can_still_set_its_own_weights(tmp_path):
     assert enc["egocentric"]["weights"] is None and enc["exocentric"]["weights"] == "imagenet"
     quick = encoder_config(_compose("train", ["experiment=act"], tmp_path))  # quick preset: random init
     assert quick["egocentric"]["weights"] is None and quick["exocentric"]["weights"] is None
+
