@@ -1,5 +1,7 @@
 """Every `python -m vil.<entry> ...` line of the README and of docs/ composes (each cell of a multirun
-too), and the top-level `weights=` switch reaches every backbone of every Table I column."""
+too), the top-level `weights=` switch reaches every backbone of every Table I column, and the pages
+hold together: the README's test command is what CI runs, its links and docs/'s resolve, every study
+is linked from it, and docs/configs.md names every option of the config groups it tables."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ import pytest
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
 from tests.conftest import compose_config
+from vil.config import CONF_DIR, group_options
 
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
@@ -136,3 +139,55 @@ def test_a_side_can_still_set_its_own_weights(tmp_path):
     quick = encoder_config(_compose("train", ["experiment=act"], tmp_path))  # quick preset: random init
     assert quick["egocentric"]["weights"] is None and quick["exocentric"]["weights"] is None
 
+
+def test_the_readme_test_command_is_what_ci_runs():
+    """CI (.ci/run) runs the README's test command: one `make test` block, and .ci/run runs exactly it."""
+    blocks = [ln.strip() for ln in README.read_text().splitlines() if re.match(r"^\s{4}make test\b", ln)]
+    assert blocks == ["make test"], blocks
+    ci = [ln.strip() for ln in (ROOT / ".ci" / "run").read_text().splitlines()]
+    assert "make test" in ci
+    assert re.search(r"^test: .*## ", (ROOT / "Makefile").read_text(), re.M)
+
+
+def test_the_readme_is_short_and_links_every_study():
+    lines = README.read_text().splitlines()
+    assert len(lines) < 150, f"README.md has {len(lines)} lines; move detail into docs/"
+    linked = set(re.findall(r"\]\((experiments/\w+/README\.md)\)", README.read_text()))
+    studies = {p.relative_to(ROOT).as_posix() for p in ROOT.glob("experiments/*/README.md")}
+    assert studies and studies <= linked, sorted(studies - linked)
+    assert {f"docs/{p.name}" for p in DOCS} <= set(re.findall(r"\]\((docs/[\w.]+\.md)\)", README.read_text()))
+
+
+def _anchor(heading: str) -> str:
+    """GitHub's anchor of a Markdown heading: lower case, punctuation dropped, spaces to hyphens."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+@pytest.mark.parametrize("page", [README, *DOCS], ids=lambda p: p.relative_to(ROOT).as_posix())
+def test_the_pages_links_resolve(page):
+    """Every relative link of the page names a file that exists, and an anchor a heading it has."""
+    bad = []
+    for target in re.findall(r"\]\(([^)\s]+)\)", page.read_text()):
+        if re.match(r"^[a-z]+://", target):
+            continue
+        path, _, anchor = target.partition("#")
+        dest = (page.parent / path).resolve() if path else page
+        if not dest.exists():
+            bad.append(target)
+        elif anchor and dest.suffix == ".md":
+            headings = re.findall(r"^#+ (.+)$", dest.read_text(), re.M)
+            if anchor not in {_anchor(h) for h in headings}:
+                bad.append(target)
+    assert not bad, f"{page.name}: links to nothing: {bad}"
+
+
+CONFIG_GROUPS = [p.relative_to(CONF_DIR).as_posix() for p in sorted(CONF_DIR.rglob("*")) if p.is_dir()]
+
+
+@pytest.mark.parametrize("group", [g for g in CONFIG_GROUPS if g not in ("hydra",)])
+def test_the_configs_page_names_every_option(group):
+    """docs/configs.md's table of config groups lists each option file of each group, so a new option
+    is documented the day it is added."""
+    page = (ROOT / "docs" / "configs.md").read_text()
+    missing = [o for o in group_options(group) if f"`{o}`" not in page]
+    assert not missing, f"docs/configs.md does not name {group} options {missing}"
