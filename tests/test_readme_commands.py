@@ -1,5 +1,7 @@
-"""Every `python -m vil.<entry> ...` line of the README composes (each cell of a multirun too), and the
-top-level `weights=` switch reaches every backbone of every Table I column."""
+"""Every `python -m vil.<entry> ...` line of the README and of docs/ composes (each cell of a multirun
+too), the top-level `weights=` switch reaches every backbone of every Table I column, and the pages
+hold together: the README's test command is what CI runs, its links and docs/'s resolve, every study
+is linked from it, and docs/configs.md names every option of the config groups it tables."""
 
 from __future__ import annotations
 
@@ -12,8 +14,11 @@ import pytest
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
 from tests.conftest import compose_config
+from vil.config import CONF_DIR, group_options
 
-README = Path(__file__).resolve().parent.parent / "README.md"
+ROOT = Path(__file__).resolve().parent.parent
+README = ROOT / "README.md"
+DOCS = sorted((ROOT / "docs").glob("*.md"))
 # entry point -> its root config (conf/<name>.yaml); a sweep's cells compose the training config
 HYDRA_ENTRIES = {
     "train": "train",
@@ -30,15 +35,24 @@ OTHER_ENTRIES = {
 }
 
 
-def readme_commands() -> list[tuple[str, list[str]]]:
+def page_commands(page: Path) -> list[tuple[str, list[str]]]:
+    """The `python -m vil.<entry> ...` lines of a page's indented code blocks: (entry, its arguments)."""
     out = []
-    for line in README.read_text().splitlines():
+    for line in page.read_text().splitlines():
         m = re.match(r"^\s{4}python -m vil\.(\w+)\s*(.*)$", line)
         if not m:
             continue
         args = shlex.split(m.group(2).split("  #")[0].split(" # ")[0])
         out.append((m.group(1), [a for a in args if a != "-m"]))
     return out
+
+
+def readme_commands() -> list[tuple[str, list[str]]]:
+    """The commands of the README and of every page of docs/, each once."""
+    seen: dict[tuple[str, tuple[str, ...]], tuple[str, list[str]]] = {}
+    for entry, args in (c for page in (README, *DOCS) for c in page_commands(page)):
+        seen.setdefault((entry, tuple(args)), (entry, args))
+    return list(seen.values())
 
 
 def expand(overrides: list[str]) -> list[list[str]]:
@@ -58,8 +72,9 @@ def _compose(entry: str, overrides: list[str], tmp: Path):
 
 
 def test_the_readme_has_commands_of_every_entry():
+    assert {"train", "collect", "eval"} <= {e for e, _ in page_commands(README)}
+    assert len(DOCS) >= 6, DOCS  # a moved docs/ would leave its commands untested
     entries = {e for e, _ in readme_commands()}
-    assert {"train", "collect", "eval"} <= entries
     assert entries <= set(HYDRA_ENTRIES) | set(OTHER_ENTRIES), entries
 
 
@@ -123,3 +138,56 @@ def test_a_side_can_still_set_its_own_weights(tmp_path):
     assert enc["egocentric"]["weights"] is None and enc["exocentric"]["weights"] == "imagenet"
     quick = encoder_config(_compose("train", ["experiment=act"], tmp_path))  # quick preset: random init
     assert quick["egocentric"]["weights"] is None and quick["exocentric"]["weights"] is None
+
+
+def test_the_readme_test_command_is_what_ci_runs():
+    """CI (.ci/run) runs the README's test command: one `make test` block, and .ci/run runs exactly it."""
+    blocks = [ln.strip() for ln in README.read_text().splitlines() if re.match(r"^\s{4}make test\b", ln)]
+    assert blocks == ["make test"], blocks
+    ci = [ln.strip() for ln in (ROOT / ".ci" / "run").read_text().splitlines()]
+    assert "make test" in ci
+    assert re.search(r"^test: .*## ", (ROOT / "Makefile").read_text(), re.M)
+
+
+def test_the_readme_is_short_and_links_every_study():
+    lines = README.read_text().splitlines()
+    assert len(lines) < 150, f"README.md has {len(lines)} lines; move detail into docs/"
+    linked = set(re.findall(r"\]\((experiments/\w+/README\.md)\)", README.read_text()))
+    studies = {p.relative_to(ROOT).as_posix() for p in ROOT.glob("experiments/*/README.md")}
+    assert studies and studies <= linked, sorted(studies - linked)
+    assert {f"docs/{p.name}" for p in DOCS} <= set(re.findall(r"\]\((docs/[\w.]+\.md)\)", README.read_text()))
+
+
+def _anchor(heading: str) -> str:
+    """GitHub's anchor of a Markdown heading: lower case, punctuation dropped, spaces to hyphens."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+@pytest.mark.parametrize("page", [README, *DOCS], ids=lambda p: p.relative_to(ROOT).as_posix())
+def test_the_pages_links_resolve(page):
+    """Every relative link of the page names a file that exists, and an anchor a heading it has."""
+    bad = []
+    for target in re.findall(r"\]\(([^)\s]+)\)", page.read_text()):
+        if re.match(r"^[a-z]+://", target):
+            continue
+        path, _, anchor = target.partition("#")
+        dest = (page.parent / path).resolve() if path else page
+        if not dest.exists():
+            bad.append(target)
+        elif anchor and dest.suffix == ".md":
+            headings = re.findall(r"^#+ (.+)$", dest.read_text(), re.M)
+            if anchor not in {_anchor(h) for h in headings}:
+                bad.append(target)
+    assert not bad, f"{page.name}: links to nothing: {bad}"
+
+
+CONFIG_GROUPS = [p.relative_to(CONF_DIR).as_posix() for p in sorted(CONF_DIR.rglob("*")) if p.is_dir()]
+
+
+@pytest.mark.parametrize("group", [g for g in CONFIG_GROUPS if g not in ("hydra",)])
+def test_the_configs_page_names_every_option(group):
+    """docs/configs.md's table of config groups lists each option file of each group, so a new option
+    is documented the day it is added."""
+    page = (ROOT / "docs" / "configs.md").read_text()
+    missing = [o for o in group_options(group) if f"`{o}`" not in page]
+    assert not missing, f"docs/configs.md does not name {group} options {missing}"
