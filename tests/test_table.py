@@ -343,7 +343,7 @@ def test_a_seed_that_kept_only_counts_is_left_out_of_the_comparison_and_named(tm
 
 
 def test_the_caption_states_a_methods_own_budget_where_it_differs():
-    from vil.table import _budget_text
+    from vil.table.caption import _budget_text
 
     act = [{"experiment": m, "max_steps": 2000, "lr": 2e-4} for m in ("act", "vil", "act_all_swin")]
     dp = [{"experiment": "dp", "max_steps": 10000, "lr": 1e-3}]

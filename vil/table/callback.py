@@ -1,0 +1,21 @@
+"""The Hydra callback (conf/sweep/table1.yaml) that writes a sweep folder's table when its multirun ends."""
+
+from __future__ import annotations
+
+from hydra.experimental.callback import Callback
+
+from vil.table.build import build_table
+from vil.table.layout import LAYOUTS
+
+
+class TableCallback(Callback):
+    """Hydra callback (conf/sweep/table1.yaml): the table of the sweep folder when a multirun ends."""
+
+    def __init__(self, layout: str = "table1") -> None:
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout {layout!r} is not one of {sorted(LAYOUTS)}")
+        self.layout = layout
+
+    def on_multirun_end(self, config, **kwargs) -> None:
+        res = build_table(config.hydra.sweep.dir, layout=self.layout)
+        print(f"table of {res['n_cells']} cells -> {res['out']}/{res['stem']}.md")
