@@ -18,7 +18,7 @@ from vil.report.pooled import (
     pooled,
     update_archive,
 )
-from vil.table import MECHANISMS
+from vil.table import table_layout
 
 
 def _p(task: str = "transfer_cube", trials: int = 60, **methods: tuple[int, int, int]) -> dict:
@@ -116,7 +116,11 @@ def test_r1_counts_only_zero_shot_mechanisms_and_r2_compares_groups():
     # on the cube, so R1 does not wait for it (every other mechanism counts)
     assert "act+multiview" not in ZERO_SHOT and "act+view_stable_objects" not in ZERO_SHOT
     # hires is a variable (R13's image size), not one of the issue's zero-shot mechanisms
-    assert "act+hires" not in ZERO_SHOT and len(ZERO_SHOT) == len(MECHANISMS) - 3
+    assert "act+hires" not in ZERO_SHOT
+    mechanisms = [m for m in table_layout("robustness").rows if "+" in m]  # the study's table's rows
+    assert (
+        len(mechanisms) == 11 and len(ZERO_SHOT) == len(mechanisms) - 3 and set(ZERO_SHOT) < set(mechanisms)
+    )
     v = _v(_p(act=(60, 27, 0), act__multiview=(60, 60, 60), act__plucker=(60, 47, 60)))
     assert v["R1"]["verdict"] == "supported so far" and f"1 of {len(ZERO_SHOT)}" in v["R1"]["evidence"]
     assert v["R2"]["verdict"] == "supported"  # multiview (diversity) beats plucker

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from vil.table import METHODS, TASKS, VIEWS, build_table
+from vil.table import TASKS, VIEWS, build_table, table_layout
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -50,7 +50,7 @@ def test_full_smoke_sweep_on_joblib_fills_table_one(sweep_root):
     _cli("hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "threads=1", root=sweep_root)
     sweep = sweep_root / "outputs" / "sweeps" / "table1_smoke"
     rows = _table(sweep_root)["rows"]
-    assert len(rows) == len(METHODS) * len(TASKS) * len(VIEWS) == 42
+    assert len(rows) == len(table_layout("table1").rows) * len(TASKS) * len(VIEWS) == 42
     status = {(r["task"], r["method"], r["view"]): r["status"] for r in rows}
     for (task, m, v), s in status.items():
         want = "n/a" if m == "act_ego_only" and v != "same" else "ok"

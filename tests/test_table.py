@@ -356,17 +356,20 @@ def test_table_columns_are_the_experiments_the_sweep_sweeps():
     """Table I's columns come from conf/sweep/table1.yaml (its swept experiments, its labels): an
     experiment overlay that exists but is not swept (the pretrained study's) is not a column."""
     from vil.config import compose, group_options, sweep_columns
-    from vil.table import METHODS, PAPER
+    from vil.table import PAPER, table_layout
 
     swept = compose("train", ["+sweep=table1"]).sweep.labels
+    methods = table_layout("table1").rows
     assert (
-        list(METHODS)
+        list(methods)
         == list(swept)
         == ["act", "dp", "act_res18_res50", "act_res_vit", "act_all_swin", "vil", "act_ego_only"]
     )
-    assert METHODS["vil"] == "VIL res&swin" and METHODS["act_res18_res50"] == "ACT res18&50"
-    assert "vil_effnet_imagenet" in group_options("experiment") and "vil_effnet_imagenet" not in METHODS
-    assert set(PAPER[("transfer_cube", "same")]) == set(METHODS)  # every column has the paper's number
+    assert (
+        table_layout("table1").label("vil") == "VIL res&swin" and table_layout("table1").label("dp") == "DP"
+    )
+    assert "vil_effnet_imagenet" in group_options("experiment") and "vil_effnet_imagenet" not in methods
+    assert set(PAPER[("transfer_cube", "same")]) == set(methods)  # every column has the paper's number
     assert paper_value("insertion", "act_ego_only", "novel") is None  # n/a in the paper
     assert paper_value("transfer_cube", "vil", "novel") == 93.3
     with pytest.raises(ValueError, match=r"unknown sweep 'tabel1'; valid sweep options: \['dp_budget'"):
@@ -403,3 +406,46 @@ def test_the_caption_names_the_methods_with_fewer_seeds_than_the_table(tmp_path)
     _cell(tmp_path / "s", "vil", "insertion", 0, [1.0, 0.0, 0.0])
     t = build_table(tmp_path / "s", tmp_path / "out2")
     assert "(seeds [0] only: vil on insertion) of each" in t["caption"]
+
+
+def test_a_studys_rows_labels_and_comparisons_are_its_sweep_configs():
+    """Every sweep config is a layout (`--layout`, the callback's `layout`), read as Hydra composes it:
+    a study's rows and labels are in conf/sweep/<study>.yaml beside Table I's, which they extend."""
+    from vil.config import compose, group_options
+    from vil.table import TableCallback, layouts, table_layout
+
+    assert layouts() == group_options("sweep") and {"table1", "robustness", "pretrained"} <= set(layouts())
+    for name in layouts():
+        lay, cfg = table_layout(name), compose("train", [f"+sweep={name}"]).sweep
+        assert (lay.stem, lay.title) == (cfg.table.stem, cfg.table.title)
+        if cfg.table.rows is not None:
+            assert list(lay.rows) == list(cfg.table.rows)
+    rob = table_layout("robustness")
+    assert rob.rows[:3] == ("act", "vil", "act+augment") and rob.tasks is None and rob.comparisons == ()
+    # a study's own labels beside the ones it inherits from Table I's config
+    assert (rob.label("act"), rob.label("act+plucker"), rob.label("act+new")) == (
+        "ACT",
+        "ACT + plucker",
+        "act+new",
+    )
+    assert rob.shows("vil_effnet_imagenet+plucker") and not rob.shows("dp")  # any mechanism overlay
+    pre = table_layout("pretrained")
+    assert pre.label("vil_effnet_random") == "VIL res&effnet-lite0 (exo random init, frozen)"
+    assert pre.shows("all_effnet_imagenet") and not pre.shows("act_all_swin") and not pre.compute
+    t1 = table_layout("table1")
+    assert t1.compute and t1.tasks == ("transfer_cube", "insertion") and t1.shows("anything")
+    assert t1.comparisons[-1] == ("vil", "act_all_swin") and ("dp", "act") in t1.comparisons
+    assert len(t1.comparisons) == len(t1.rows)  # each method against act, and vil against act_all_swin
+    with pytest.raises(ValueError, match=r"unknown layout 'robustnes'; valid layouts \(conf/sweep/\): \["):
+        table_layout("robustnes")
+    with pytest.raises(ValueError, match="unknown layout 'tabel1'"):
+        TableCallback("tabel1")
+
+
+def test_a_latex_column_is_headed_by_its_rows_label(tmp_path):
+    _cell(tmp_path, "vil_effnet_random", "transfer_cube", 0, [1.0, 0.0, 0.0])
+    build_table(tmp_path, tmp_path / "out", layout="pretrained")
+    head = (tmp_path / "out" / "pretrained.tex").read_text().splitlines()[3]
+    assert head.startswith(
+        "task & view & ACT & VIL res\\&swin & VIL res\\&effnet-lite0 (exo random init, frozen)"
+    )

@@ -14,6 +14,17 @@ sweep:
   name: pretrained
   n_trials: ${oc.select:preset_eval.n_trials,50}   # the study: 50 trials per view (seeds 1000-1049)
   horizons: null   # its protocol is the task's own episode length (Table I's 700-step insertion extra is not)
+  labels:          # beside Table I's (act, vil)
+    vil_effnet_random: VIL res&effnet-lite0 (exo random init, frozen)
+    vil_effnet_imagenet: VIL res&effnet-lite0 (exo ImageNet, frozen)
+  table:
+    stem: pretrained
+    title: Frozen ImageNet features on the exocentric camera (experiments/pretrained/)
+    rows: [act, vil, vil_effnet_random, vil_effnet_imagenet]   # the random-init baselines, the core pair
+    others: ["*effnet*"]   # every EfficientNet experiment and its overlays (all_effnet_imagenet too)
+    tasks: null            # the tasks the folders hold
+    comparisons: []        # the study's verdicts: python -m experiments.pretrained.report
+    compute: false
 
 hydra:
   sweeper:

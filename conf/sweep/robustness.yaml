@@ -20,6 +20,30 @@ defaults:
 sweep:
   name: robustness
   horizons: null   # its protocol is the task's own episode length (Table I's 700-step insertion extra is not)
+  labels:          # beside Table I's (act, vil)
+    act+augment: ACT + augment
+    act+plucker: ACT + plucker
+    act+view_stable: ACT + view_stable
+    act+pretrain: ACT + pretrain
+    act+pretrain_wide: ACT + pretrain_wide
+    act+pretrain_appearance: ACT + pretrain_appearance
+    act+pretrain_wide_appearance: ACT + pretrain_wide_appearance
+    act+multiview: ACT + multiview
+    act+arm_removal: ACT + arm_removal
+    act+view_stable_objects: ACT + view_stable_objects
+    act+hires: ACT + hires
+  table:
+    stem: robustness
+    title: Viewpoint robustness without ImageNet weights (experiments/robustness/)
+    # the random-init baselines, then each mechanism on `act` in the order of the pre-registration;
+    # arm removal, view_stable_objects and hires (added post hoc) last
+    rows: [act, vil, act+augment, act+plucker, act+view_stable, act+pretrain, act+pretrain_wide,
+           act+pretrain_appearance, act+pretrain_wide_appearance, act+multiview, act+arm_removal,
+           act+view_stable_objects, act+hires]
+    others: ["*+*"]   # any other method with a mechanism overlay (merged folders hold Table I's methods too)
+    tasks: null       # the tasks the folders hold (the cube; insertion for the best mechanism)
+    comparisons: []   # the study's verdicts: python -m experiments.robustness.report
+    compute: false
 
 hydra:
   sweeper:

@@ -18,9 +18,8 @@ sweep:
   eval_workers: 0       # vil.eval's `workers`: simulations stepped in parallel processes (outcomes unchanged)
   horizons:             # also evaluated at these episode lengths, per task (<cell>/eval/steps<N>/, result.json
     insertion: [700]    # `eval_at`): the authors evaluate insertion for 700 steps; the table's figure stays eval_len's
-  # the table's columns: the experiments hydra.sweeper.params sweeps below, in its order (vil.table
-  # reads them from this file's composition), labelled as the paper labels them; a swept experiment
-  # without a label keeps its name
+  # the methods' labels in tables, as the paper labels them (a sweep that extends this one adds its
+  # own rows' labels); a method without a label keeps its name
   labels:
     act: ACT
     dp: DP
@@ -29,6 +28,23 @@ sweep:
     act_all_swin: ACT all-swin
     vil: VIL res&swin
     act_ego_only: ACT ego-only
+  # the table of a folder of this sweep (vil.table reads it from this file's composition: the callback
+  # below, `python -m vil.table --layout table1`): <stem>.md / .csv / .tex / .json / .png
+  table:
+    stem: table1
+    title: Table I (reproduction)
+    rows: null           # null: the experiments hydra.sweeper.params sweeps below, in its order
+    others: ["*"]        # other methods the folders hold that are rows too (fnmatch patterns): all
+    tasks: [transfer_cube, insertion]   # null: the tasks the folders hold
+    comparisons:         # paired, a vs b: the pre-registered ones (experiments/table1/README.md)
+      - [dp, act]
+      - [act_res18_res50, act]
+      - [act_res_vit, act]
+      - [act_all_swin, act]
+      - [vil, act]
+      - [act_ego_only, act]
+      - [vil, act_all_swin]
+    compute: true        # a section with each cell's own record of its compute
 
 run_dir: ${hydra:sweep.dir}/${hydra:sweep.subdir}
 

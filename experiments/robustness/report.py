@@ -49,16 +49,20 @@ from vil.report.pooled import (
     shifted_mean,
     update_archive,
 )
-from vil.table import MECHANISMS, build_table, load_cells, method_of
+from vil.table import build_table, load_cells, method_of, table_layout
 
 DEFAULT_SWEEPS = ("outputs/sweeps/robustness_quick", "outputs/sweeps/table1_quick")
 # every cell measured so far (and its ablation rows), kept because the sweep folders of the machines
 # that trained them are gone; a fresh clone's report starts from it (`--update-archive` refreshes it)
 ARCHIVE = Path(__file__).parent / "archive" / "robustness_cells.json"
 PROTOCOL_TRIALS = 60  # 3 training seeds x 20 trials per view
-# multiview sees more views; view_stable_objects is view_stable pixel for pixel on the cube (one object);
-# hires is a variable (image size, R13), not a mechanism of the issue
-ZERO_SHOT = tuple(f"act+{m}" for m in MECHANISMS if m not in ("multiview", "view_stable_objects", "hires"))
+# every mechanism row of the study's table (conf/sweep/robustness.yaml) but three: multiview sees more
+# views; view_stable_objects is view_stable pixel for pixel on the cube (one object); hires is a
+# variable (image size, R13), not a mechanism of the issue
+NOT_ZERO_SHOT = ("act+multiview", "act+view_stable_objects", "act+hires")
+ZERO_SHOT = tuple(
+    m for m in table_layout("robustness").rows if m.startswith("act+") and m not in NOT_ZERO_SHOT
+)
 DIVERSITY = (
     "act+multiview",
     "act+pretrain",

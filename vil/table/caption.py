@@ -110,3 +110,17 @@ def _budget_text(done: Sequence[dict[str, Any]]) -> str:
         if n != base
     ]
     return f"{base} training steps" + (f" ({'; '.join(own)})" if own else "")
+
+
+def aside_text(aside: Sequence[dict[str, Any]]) -> str:
+    """The caption's sentence on the cells set aside (another recipe than their row's: a changed budget,
+    lr, image size, ...): shown apart, never averaged in."""
+    if not aside:
+        return ""
+    return (
+        " Not mixed in (trained with another recipe than their row's): "
+        + "; ".join(
+            f"{method_of(c)} {c['task']} seed {c['seed']} ({c.get('max_steps', '?')} steps)" for c in aside
+        )
+        + "."
+    )

@@ -164,6 +164,8 @@ def load_cells(sweep_dir: Path | Sequence[Path]) -> list[dict[str, Any]]:
 
 
 def load_cells_and_aside(sweep_dir: Path | Sequence[Path]) -> tuple[list[dict], list[dict]]:
+    """(kept, set aside) cells of the sources (see `merge_sources`); a folder's cells are named
+    `<folder>/<cell>` when there are several sources."""
     dirs = list(sweep_dir) if isinstance(sweep_dir, (list, tuple)) else [sweep_dir]
     per_source = []
     for d in map(Path, dirs):

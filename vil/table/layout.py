@@ -1,11 +1,20 @@
-"""What a table shows: the grid (Table I's tasks and viewpoints), the paper's Table I numbers, and the
-layouts (which methods are rows, on which tasks, into which files under which title)."""
+"""What a table shows. The grid (tasks, viewpoints) and the paper's Table I numbers are fixed here; which
+methods are rows, with which labels, on which tasks, with which paired comparisons and into which files
+is the sweep config's (`conf/sweep/<layout>.yaml`: `sweep.table`, `sweep.labels`), composed by Hydra
+(`vil.config.compose`) and read by `table_layout`. A study's rows live in its sweep config, so a new
+study or a new row changes a YAML file, not this package.
+"""
 
 from __future__ import annotations
 
-from typing import Any
+import functools
+from collections.abc import Mapping
+from dataclasses import dataclass
+from fnmatch import fnmatchcase
 
-from vil.config import sweep_columns
+from omegaconf import OmegaConf
+
+from vil.config import compose, group_options, sweep_columns
 
 TASKS = ("transfer_cube", "insertion")
 VIEWS = ("same", "symmetric", "novel")
@@ -29,46 +38,54 @@ def paper_value(task: str, method: str, view: str) -> float | None:
     return PAPER.get((task, view), {}).get(method)
 
 
-# Robustness layout (experiments/robustness/): baselines first, then each mechanism on `act`, in
-# the order of the pre-registration; arm removal, view_stable_objects and hires (added post hoc) last.
-MECHANISMS = ("augment", "plucker", "view_stable", "pretrain", "pretrain_wide", "pretrain_appearance",
-              "pretrain_wide_appearance", "multiview", "arm_removal", "view_stable_objects", "hires")  # fmt: skip
-ROBUSTNESS: dict[str, str] = {
-    "act": "ACT (random init)",
-    "vil": "VIL res&swin (random init)",
-    **{f"act+{m}": f"ACT + {m}" for m in MECHANISMS},
-}
-# The pretrained-trunk study (experiments/pretrained/): the core pair beside the random-init baselines
-PRETRAINED: dict[str, str] = {
-    "act": "ACT (ResNet18, random init)",
-    "vil": "VIL res&swin (random init)",
-    "vil_effnet_random": "VIL res&effnet-lite0 (exo random init, frozen)",
-    "vil_effnet_imagenet": "VIL res&effnet-lite0 (exo ImageNet, frozen)",
-}
-LAYOUTS: dict[str, dict[str, Any]] = {
-    "table1": {"methods": None, "tasks": TASKS, "stem": "table1", "title": "Table I (reproduction)"},
-    "pretrained": {
-        "methods": PRETRAINED,
-        "tasks": None,
-        "stem": "pretrained",
-        "title": "Frozen ImageNet features on the exocentric camera (experiments/pretrained/)",
-    },
-    "robustness": {
-        "methods": ROBUSTNESS,
-        "tasks": None,  # the tasks the folders hold (the cube; insertion for the best mechanism)
-        "stem": "robustness",
-        "title": "Viewpoint robustness without ImageNet weights (experiments/robustness/)",
-    },
-}
+@dataclass(frozen=True)
+class Layout:
+    """One sweep config's table (`sweep.table` of `conf/sweep/<name>.yaml`)."""
+
+    name: str
+    stem: str  # the files: <stem>.md / .csv / .tex / .json / .png
+    title: str
+    rows: tuple[str, ...]  # the methods shown whether measured or not, in the table's order
+    others: tuple[str, ...]  # fnmatch patterns: further methods shown where the folders hold them
+    tasks: tuple[str, ...] | None  # None: the tasks the folders hold
+    labels: Mapping[str, str]  # method -> its label (`sweep.labels`); a method without one: its name
+    comparisons: tuple[tuple[str, str], ...]  # paired comparisons, (a, b)
+    compute: bool  # the per-cell compute section
+
+    def shows(self, method: str) -> bool:
+        """Is the method a row of this table (one of `rows`, or matched by `others`)?"""
+        return method in self.rows or any(fnmatchcase(method, p) for p in self.others)
+
+    def label(self, method: str) -> str:
+        return self.labels.get(method, method)
 
 
-def table1_methods() -> dict[str, str]:
-    """Table I's columns: the experiments `conf/sweep/table1.yaml` sweeps -> their `sweep.labels`."""
-    return sweep_columns("table1")
+def layouts() -> list[str]:
+    """The layouts there are: the sweep configs (each one extends Table I's, so each has a table)."""
+    return group_options("sweep")
 
 
-def table1_comparisons() -> list[tuple[str, str]]:
-    """The pre-registered comparisons (experiments/table1/README.md): each method against `act`, and
-    `vil` against `act_all_swin`."""
-    methods = table1_methods()
-    return [(m, "act") for m in methods if m != "act"] + [("vil", "act_all_swin")]
+@functools.cache
+def table_layout(name: str) -> Layout:
+    """The table of `conf/sweep/<name>.yaml` as Hydra composes it. Rows left null are the experiments
+    the sweep sweeps (`vil.config.sweep_columns`), as Table I's are."""
+    if name not in layouts():
+        raise ValueError(f"unknown layout {name!r}; valid layouts (conf/sweep/): {layouts()}")
+    sweep = compose("train", [f"+sweep={name}"], with_hydra=True).sweep
+    if sweep.get("table") is None:
+        raise ValueError(
+            f"conf/sweep/{name}.yaml has no `sweep.table` (stem, title, rows, ...): see table1.yaml"
+        )
+    t = OmegaConf.to_container(sweep.table, resolve=True)
+    rows = t.get("rows")
+    return Layout(
+        name=name,
+        stem=str(t["stem"]),
+        title=str(t["title"]),
+        rows=tuple(sweep_columns(name) if rows is None else map(str, rows)),
+        others=tuple(map(str, t.get("others") or ())),
+        tasks=None if t.get("tasks") is None else tuple(map(str, t["tasks"])),
+        labels={str(k): str(v) for k, v in (OmegaConf.to_container(sweep.get("labels") or {})).items()},
+        comparisons=tuple((str(a), str(b)) for a, b in t.get("comparisons") or ()),
+        compute=bool(t.get("compute")),
+    )

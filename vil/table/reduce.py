@@ -9,90 +9,86 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from vil.config import sweep_columns
 from vil.evaluate.metrics import wilson
 from vil.evaluate.stats import compare_cells
 from vil.sweep import train_seconds
 from vil.table.cells import archived_hours, load_cells, method_of
-from vil.table.layout import PRETRAINED, ROBUSTNESS, TASKS, VIEWS, paper_value, table1_comparisons
+from vil.table.layout import TASKS, VIEWS, paper_value, table_layout
 
 
 def reduce(
     cells: Sequence[dict[str, Any]],
-    methods: Sequence[str] | None = None,
-    tasks: Sequence[str] | None = None,
+    methods: Sequence[str],
+    tasks: Sequence[str] = TASKS,
     views: Sequence[str] = VIEWS,
+    labels: Mapping[str, str] | None = None,
 ) -> list[dict[str, Any]]:
-    """One row per (task, method, view) of the expected grid, plus any other method found."""
-    methods = list(methods or sweep_columns("table1"))
-    methods += sorted({method_of(c) for c in cells} - set(methods))
-    tasks = list(tasks or TASKS)
+    """One row per (task, method, view) of the expected grid, plus any other method found; each row
+    labelled by `labels` (a method without a label: its name)."""
+    methods = list(methods) + sorted({method_of(c) for c in cells} - set(methods))
     rows = []
-    for task in tasks:
+    for task in tasks or TASKS:
         for m in methods:
             mine = [c for c in cells if c["task"] == task and method_of(c) == m]
-            done = [c for c in mine if c["status"] == "done"]
-            for v in views:
-                row: dict[str, Any] = {
-                    "task": task,
-                    "method": m,
-                    "label": sweep_columns("table1").get(m) or ROBUSTNESS.get(m) or PRETRAINED.get(m, m),
-                    "view": v,
-                    "paper": paper_value(task, m, v),
-                    "seeds": sorted(c["seed"] for c in done if v in c["eval"]),
-                }
-                per_seed = [c["eval"][v] for c in done if v in c["eval"]]
-                if per_seed:
-                    rates = [100 * e["success_rate"] for e in per_seed]
-                    k, n = sum(e["successes"] for e in per_seed), sum(e["n"] for e in per_seed)
-                    mean = sum(rates) / len(rates)
-                    std = (
-                        math.sqrt(sum((r - mean) ** 2 for r in rates) / (len(rates) - 1))
-                        if len(rates) > 1
-                        else None
-                    )
-                    lo, hi = wilson(k, n)
-                    row.update(
-                        status="ok",
-                        mean=mean,
-                        std=std,
-                        successes=k,
-                        trials=n,
-                        wilson95=[100 * lo, 100 * hi],
-                        per_seed=rates,
-                        stage_rates={
-                            s: 100 * sum(e["stage_rates"][s] * e["n"] for e in per_seed) / n
-                            for s in per_seed[0]["stage_rates"]
-                        },
-                    )
-                elif (
-                    done
-                    and v != "same"
-                    and all(c.get("protocol", {}).get("conditions") == ["same"] for c in done)
-                ):
-                    row["status"] = "n/a"  # no exocentric camera
-                elif any(c["status"] == "failed" for c in mine):
-                    row["status"] = "failed"
-                    row["error"] = next(c.get("error") for c in mine if c["status"] == "failed")
-                elif any(c["status"] == "running" for c in mine):
-                    row["status"] = "running"
-                else:
-                    row["status"] = "missing"
-                rows.append(row)
+            rows += [_row(task, m, v, mine, (labels or {}).get(m, m)) for v in views]
     return rows
 
 
+def _row(task: str, method: str, view: str, mine: Sequence[dict[str, Any]], label: str) -> dict[str, Any]:
+    """The row of one (task, method, view) from the method's cells of that task (`mine`)."""
+    done = [c for c in mine if c["status"] == "done"]
+    row: dict[str, Any] = {
+        "task": task,
+        "method": method,
+        "label": label,
+        "view": view,
+        "paper": paper_value(task, method, view),
+        "seeds": sorted(c["seed"] for c in done if view in c["eval"]),
+    }
+    per_seed = [c["eval"][view] for c in done if view in c["eval"]]
+    if per_seed:
+        row.update(status="ok", **_pooled(per_seed))
+    elif done and view != "same" and all(c.get("protocol", {}).get("conditions") == ["same"] for c in done):
+        row["status"] = "n/a"  # no exocentric camera
+    elif any(c["status"] == "failed" for c in mine):
+        row["status"] = "failed"
+        row["error"] = next(c.get("error") for c in mine if c["status"] == "failed")
+    elif any(c["status"] == "running" for c in mine):
+        row["status"] = "running"
+    else:
+        row["status"] = "missing"
+    return row
+
+
+def _pooled(per_seed: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Mean ± std over seeds of each seed's success (%), the trials pooled with their Wilson 95 %
+    interval, and the pooled reward stages (%)."""
+    rates = [100 * e["success_rate"] for e in per_seed]
+    k, n = sum(e["successes"] for e in per_seed), sum(e["n"] for e in per_seed)
+    mean = sum(rates) / len(rates)
+    std = math.sqrt(sum((r - mean) ** 2 for r in rates) / (len(rates) - 1)) if len(rates) > 1 else None
+    lo, hi = wilson(k, n)
+    return {
+        "mean": mean,
+        "std": std,
+        "successes": k,
+        "trials": n,
+        "wilson95": [100 * lo, 100 * hi],
+        "per_seed": rates,
+        "stage_rates": {
+            s: 100 * sum(e["stage_rates"][s] * e["n"] for e in per_seed) / n
+            for s in per_seed[0]["stage_rates"]
+        },
+    }
+
+
 def comparisons(
-    cells: Sequence[dict[str, Any]], pairs: Sequence[tuple[str, str]] | None = None, views=VIEWS
+    cells: Sequence[dict[str, Any]], pairs: Sequence[tuple[str, str]], views: Sequence[str] = VIEWS
 ) -> list[dict[str, Any]]:
-    """Exact McNemar of method a against b per task and view over every paired trial (same training
-    seed and evaluation seed), with the smallest difference the design detects at 80 % power. A
-    training seed whose cells cannot pair (an archived cell kept only counts) is left out and named
-    (`unpaired_seeds`), never estimated.
-    `pairs` default: the pre-registered comparisons of Table I (experiments/table1/README.md): each
-    method against `act`, and `vil` against `act_all_swin`."""
-    if pairs is None:
-        pairs = table1_comparisons()
+    """Exact McNemar of method a against b, for each (a, b) of `pairs` (a layout's `comparisons`), per
+    task and view over every paired trial (same training seed and evaluation seed), with the smallest
+    difference the design detects at 80 % power. A training seed whose cells cannot pair (an archived
+    cell kept only counts) is left out and named (`unpaired_seeds`), never estimated."""
     done = [c for c in cells if c["status"] == "done"]
     out = []
     for task in dict.fromkeys(c["task"] for c in done):
@@ -133,11 +129,13 @@ def cell_cost(c: Mapping[str, Any]) -> dict[str, Any]:
     return row
 
 
-def cost_summary(sweep: Path | list[Path]) -> dict:
+def cost_summary(sweep: Path | list[Path], layout: str = "table1") -> dict:
     """What a sweep's cells recorded of their own compute (training, data set-up / feature caches,
     evaluation), per cell and summed: the sweep's wall time on a serial launcher. Untimed cells
-    (restored from a table JSON without timings) are listed and left out of the sums; missing Table I
-    cells are listed, not estimated (`make bench`: experiments/bench/sweep.json)."""
+    (restored from a table JSON without timings) are listed and left out of the sums; missing cells
+    of the layout's rows (default Table I's) are listed, not estimated (`make bench`:
+    experiments/bench/sweep.json)."""
+    lay = table_layout(layout)
     sources = sweep if isinstance(sweep, list) else [sweep]
     cells = load_cells(sources[0] if len(sources) == 1 else sources)
     rows, total = [], {"train": 0.0, "setup": 0.0, "eval": 0.0}
@@ -151,7 +149,7 @@ def cost_summary(sweep: Path | list[Path]) -> dict:
             total[k] += row[f"{k}_s"]
         rows.append(row)
     seeds = sorted({c["seed"] for c in cells}) or [0]
-    expected = {(m, t, s) for m in sweep_columns("table1") for t in TASKS for s in seeds}
+    expected = {(m, t, s) for m in lay.rows for t in lay.tasks or TASKS for s in seeds}
     have = {(r["experiment"], r["task"], r["seed"]) for r in rows if r["status"] == "done"}
     missing = sorted(expected - have)
     untimed = [
@@ -180,7 +178,9 @@ def cost_summary(sweep: Path | list[Path]) -> dict:
     }
 
 
-def horizon_rows(cells: Sequence[dict[str, Any]], methods: Sequence[str]) -> dict[str, list[dict[str, Any]]]:
+def horizon_rows(
+    cells: Sequence[dict[str, Any]], methods: Sequence[str], labels: Mapping[str, str] | None = None
+) -> dict[str, list[dict[str, Any]]]:
     """Rows of the cells' evaluations at extra episode lengths (result.json `eval_at`, from
     `sweep.horizons`): {steps: rows of the tasks and methods measured at that length}."""
     out: dict[str, list[dict[str, Any]]] = {}
@@ -192,5 +192,5 @@ def horizon_rows(cells: Sequence[dict[str, Any]], methods: Sequence[str]) -> dic
         ]
         tasks = [t for t in TASKS if any(c["task"] == t for c in at)]
         found = [m for m in methods if any(method_of(c) == m for c in at)]
-        out[h] = reduce(at, methods=found, tasks=tasks)  # `at` holds no method outside `found`
+        out[h] = reduce(at, found, tasks, labels=labels)  # `at` holds no method outside `found`
     return out

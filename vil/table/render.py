@@ -8,9 +8,8 @@ import io
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from vil.config import sweep_columns
 from vil.table.cells import method_of
-from vil.table.layout import ROBUSTNESS, TASKS, VIEWS
+from vil.table.layout import TASKS, VIEWS
 from vil.table.reduce import cell_cost
 
 
@@ -199,22 +198,18 @@ def to_csv(rows) -> str:
 
 def to_latex(rows, cap: str) -> str:
     tasks = list(dict.fromkeys(r["task"] for r in rows))
-    methods = list(dict.fromkeys(r["method"] for r in rows))
+    labels = {r["method"]: r["label"] for r in rows}  # the methods in the rows' order
     lines = [
         "\\begin{table}[t]\\centering\\small",
-        "\\begin{tabular}{ll" + "c" * len(methods) + "}",
+        "\\begin{tabular}{ll" + "c" * len(labels) + "}",
         "\\toprule",
-        "task & view & "
-        + " & ".join(
-            (sweep_columns("table1").get(m) or ROBUSTNESS.get(m, m)).replace("&", "\\&") for m in methods
-        )
-        + " \\\\",
+        "task & view & " + " & ".join(label.replace("&", "\\&") for label in labels.values()) + " \\\\",
         "\\midrule",
     ]
     for task in tasks:
         for v in VIEWS:
             cells = []
-            for m in methods:
+            for m in labels:
                 r = next((r for r in rows if r["task"] == task and r["method"] == m and r["view"] == v), None)
                 if r is None:
                     cells.append("")
