@@ -1,0 +1,42 @@
+"""`python -m vil.table <sweep dir | table.json>... [--out DIR] [--layout SWEEP]`: a sweep's table.
+
+A pure function of one or more sweep folders, or of table JSON files written earlier: reads every
+cell's `result.json` (see vil.sweep; `cells`), reduces over training seeds (`reduce`) and writes
+<stem>.md / .csv / .tex / .png and <stem>.json with every number into the sweep folder or `--out`
+(`build`, `render`). Per (task, method, view): mean ± std over seeds of the per-seed success rate
+over its trials, the Wilson 95 % interval of all trials pooled, and the paper's number (the VIL
+paper, Table I), the rule the caption states (`caption`). Missing cells print as `missing`, failed
+ones as `failed`; ego-only cells under symmetric / novel print `n/a` as in the paper. A layout is a
+sweep config's `sweep.table` (conf/sweep/<layout>.yaml; `layout`): its rows and their labels, its
+tasks, its paired comparisons, whether it lists each cell's compute; Table I's rows are the
+experiments its sweep sweeps. A method is the experiment plus its mechanism tag (`act+plucker`).
+A table's JSON keeps every cell's record, so it is itself an archive: pass it where a sweep folder
+goes. The Hydra callback that writes the table when a multirun ends: `TableCallback`.
+"""
+
+from __future__ import annotations
+
+from vil.table.build import build_table
+from vil.table.callback import TableCallback
+from vil.table.caption import caption
+from vil.table.cells import (
+    RECIPE_FIELDS,
+    archived_hours,
+    load_cells,
+    load_cells_and_aside,
+    merge_sources,
+    method_of,
+    predates_feature_stats_fix,
+    same_recipe,
+)
+from vil.table.layout import PAPER, TASKS, VIEWS, Layout, layouts, paper_value, table_layout
+from vil.table.reduce import cell_cost, comparisons, cost_summary, horizon_rows, reduce
+from vil.table.render import comparisons_markdown, compute_markdown, to_csv, to_latex, to_markdown
+
+__all__ = [
+    "PAPER", "RECIPE_FIELDS", "TASKS", "VIEWS", "Layout", "TableCallback", "archived_hours", "build_table",
+    "caption", "cell_cost", "comparisons", "comparisons_markdown", "compute_markdown", "cost_summary",
+    "horizon_rows", "layouts", "load_cells", "load_cells_and_aside", "merge_sources", "method_of",
+    "paper_value", "predates_feature_stats_fix", "reduce", "same_recipe", "table_layout", "to_csv",
+    "to_latex", "to_markdown",
+]  # fmt: skip
