@@ -24,10 +24,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from vil.config import CONF_DIR, group_options
+from vil.config import group_options
+from vil.errors import hydra_entry
 
 __all__ = ["run_calibrate", "check_inputs", "CalibrateInputs", "STANDARD_BAUDS", "RIG_NAME"]
 
@@ -194,7 +194,7 @@ def run_calibrate(cfg: DictConfig) -> Path:
     return a.out
 
 
-@hydra.main(config_path=str(CONF_DIR), config_name="calibrate", version_base="1.3")
+@hydra_entry("calibrate")
 def main(cfg: DictConfig) -> None:
     run_calibrate(cfg)
 

@@ -24,7 +24,8 @@ PACKAGE = Path(__file__).resolve().parent
 # Layers, lowest first: a module may import its own layer and the layers below it, never above.
 # (Matched by the longest prefix; `vil.codeshape` itself imports nothing of `vil`.)
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("vil.io", "vil.config", "vil.runtime", "vil.codeshape"),  # foundations: files, configs, devices
+    # foundations: files, configs, expected errors (one line at every entry point), devices
+    ("vil.io", "vil.config", "vil.errors", "vil.runtime", "vil.codeshape"),
     ("vil.sim", "vil.validate"),  # the simulated world and its cameras; input checks
     (
         "vil.data",

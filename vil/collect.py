@@ -8,10 +8,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import hydra
 from omegaconf import DictConfig
 
-from vil.config import CONF_DIR, ensure_render_backend, to_dict
+from vil.config import ensure_render_backend, to_dict
+from vil.errors import hydra_entry
 from vil.validate import startup
 
 
@@ -93,7 +93,7 @@ def _check_cameras(spec) -> None:
         env.close()
 
 
-@hydra.main(config_path=str(CONF_DIR), config_name="collect", version_base="1.3")
+@hydra_entry("collect")
 def main(cfg: DictConfig) -> None:
     run_collect(cfg)
 

@@ -22,10 +22,10 @@ import json
 from pathlib import Path
 from typing import Any
 
-import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from vil.config import CONF_DIR, ensure_render_backend, to_dict
+from vil.config import ensure_render_backend, to_dict
+from vil.errors import hydra_entry
 from vil.validate import startup
 
 __all__ = ["run_eval", "eval_dir", "served_dir"]
@@ -308,7 +308,7 @@ def _grid_report(results: dict[str, Any], run_cfg: dict[str, Any], gdir: Path, n
     )
 
 
-@hydra.main(config_path=str(CONF_DIR), config_name="eval", version_base="1.3")
+@hydra_entry("eval")
 def main(cfg: DictConfig) -> None:
     run_eval(cfg)
 

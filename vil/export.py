@@ -12,9 +12,9 @@ from __future__ import annotations
 
 from typing import Any
 
-import hydra
 from omegaconf import DictConfig
 
+from vil.errors import hydra_entry
 from vil.validate import startup
 
 
@@ -29,7 +29,7 @@ def run_export(cfg: DictConfig) -> dict[str, Any]:
     return result
 
 
-@hydra.main(config_path="../conf", config_name="export", version_base="1.3")
+@hydra_entry("export")
 def main(cfg: DictConfig) -> None:
     run_export(cfg)
 

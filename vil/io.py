@@ -1,10 +1,13 @@
-"""Files written whole or not at all, and torch files read without running code.
+"""Files written whole or not at all, and files read so that a failure names the file and the fix.
 
 Every writer goes through `atomic_path`: the content goes to a temporary name beside the target
 (`<name>.partial-<pid><suffix>`, so the writer of a format that looks at the suffix still sees it) and
 is renamed onto the target only once complete. A reader never sees half a file, and an interrupted
 writer leaves at most a `.partial-*` file that the next run removes or overwrites. A folder of files
-(a LeRobotDataset) goes through `atomic_dir` the same way.
+(a LeRobotDataset) goes through `atomic_dir` the same way. Every reader of a JSON, parquet or torch
+file goes through `read_json`, `read_parquet` or `load_blob`: a missing file raises `MissingFileError`,
+one that cannot be read (truncated, corrupt, of another kind) `BadFileError`, and a torch file that
+needs unpickling `UnsafeFileError`; each message names the file and what to do (vil.errors: one line).
 """
 
 from __future__ import annotations
@@ -12,11 +15,16 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import pickle
 import re
 import shutil
+import warnings
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from vil.errors import BadFileError, MissingFileError, UserError
 
 __all__ = [
     "atomic_path",
@@ -25,9 +33,16 @@ __all__ = [
     "atomic_write_json",
     "atomic_torch_save",
     "atomic_savez",
+    "read_json",
+    "read_parquet",
     "load_blob",
+    "torch_load",
     "UnsafeFileError",
+    "REWRITE",
 ]
+
+# what to do about a file that cannot be read, where the reader knows no more specific fix
+REWRITE = "delete it and rerun the command that wrote it"
 
 
 @contextlib.contextmanager
@@ -111,23 +126,80 @@ def atomic_savez(path: str | Path, **arrays: Any) -> None:
         np.savez(tmp, **arrays)
 
 
-class UnsafeFileError(ValueError):
+def read_json(path: str | Path, fix: str = REWRITE) -> Any:
+    """The JSON value in `path`. Missing: MissingFileError; not JSON (a truncated or hand-edited file):
+    BadFileError; both name `path` and `fix`, what to do."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise MissingFileError(f"no such file {path}, {fix}") from None
+    except UnicodeDecodeError:
+        raise BadFileError(f"truncated or corrupt JSON file {path} (not text), {fix}") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise BadFileError(
+            f"truncated or corrupt JSON file {path} ({e.msg}: line {e.lineno} column {e.colno}), {fix}"
+        ) from None
+
+
+def read_parquet(
+    path: str | Path, columns: list[str] | None = None, fix: str = REWRITE, schema: bool = False
+):
+    """The parquet table in `path` (a pyarrow Table; `schema=True`: only its schema, nothing read).
+    Missing: MissingFileError; not a readable parquet file: BadFileError; both name `path` and `fix`."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    if not path.is_file():
+        raise MissingFileError(f"no such file {path}, {fix}")
+    try:
+        return pq.read_schema(path) if schema else pq.read_table(path, columns=columns)
+    except (pa.ArrowException, OSError) as e:
+        detail = str(e).split(". ")[0].replace(f"'{path}'", "").strip()
+        raise BadFileError(f"truncated or corrupt parquet file {path} ({detail}), {fix}") from None
+
+
+class UnsafeFileError(UserError, ValueError):
     """A policy/checkpoint file holds more than tensors and plain containers: loading it needs pickle."""
 
 
-def load_blob(path: str | Path, trust_pickle: bool = False) -> Any:
-    """A torch file read onto the CPU without running code: `torch.load(weights_only=True)` admits
-    tensors and plain containers/primitives only. A file that needs more (an old or foreign pickle)
-    is refused unless `trust_pickle`, since unpickling it can run any code the file holds."""
-    import pickle
+def _is_pickle(path: Path) -> bool:
+    """A torch zip archive, or a raw pickle (its PROTO opcode first): a file torch wrote, not noise."""
+    with open(path, "rb") as f:
+        head = f.read(2)
+    return zipfile.is_zipfile(path) or (len(head) == 2 and head[0] == 0x80 and head[1] <= 5)
 
+
+def torch_load(path: str | Path, weights_only: bool = True) -> Any:
+    """`torch.load` onto the CPU, without torch's console note on a file's pickle protocol: the file is
+    either read or refused with an error that names it, and the note is noise above that one line."""
     import torch
 
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Detected pickle protocol", category=UserWarning)
+        return torch.load(path, map_location="cpu", weights_only=weights_only)
+
+
+def load_blob(path: str | Path, trust_pickle: bool = False, fix: str = REWRITE) -> Any:
+    """A torch file read onto the CPU without running code: `torch.load(weights_only=True)` admits
+    tensors and plain containers/primitives only. A file that needs more (an old or foreign pickle)
+    is refused unless `trust_pickle`, since unpickling it can run any code the file holds. A missing
+    file raises MissingFileError, a truncated or corrupt one BadFileError, both naming `path` and `fix`."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingFileError(f"no such file {path}, {fix}")
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
+        return torch_load(path)
     except pickle.UnpicklingError as e:
+        if not _is_pickle(path):
+            raise BadFileError(
+                f"truncated or corrupt torch file {path} (not a torch archive), {fix}"
+            ) from None
         if trust_pickle:
-            return torch.load(path, map_location="cpu", weights_only=False)
+            return torch_load(path, weights_only=False)
         m = re.search(r"WeightsUnpickler error: ([^.\n]*)", str(e))
         detail = m.group(1).strip() if m else str(e).strip().splitlines()[0]
         raise UnsafeFileError(
@@ -136,3 +208,6 @@ def load_blob(path: str | Path, trust_pickle: bool = False) -> Any:
             "you trust where it came from: `trust_pickle=true` (python -m vil.eval ... trust_pickle=true; "
             "load_policy(..., trust_pickle=True))"
         ) from None
+    except (RuntimeError, OSError, EOFError, KeyError, ValueError, IndexError) as e:  # torch on damage
+        detail = f"{type(e).__name__}: {str(e).split('. ')[0].strip()}"
+        raise BadFileError(f"truncated or corrupt torch file {path} ({detail}), {fix}") from None

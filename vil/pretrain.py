@@ -31,11 +31,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-import hydra
 import numpy as np
 from omegaconf import DictConfig
 
-from vil.config import CONF_DIR, ensure_render_backend, stated_trunk, to_dict, trunk_file, trunk_mechanisms
+from vil.config import ensure_render_backend, stated_trunk, to_dict, trunk_file, trunk_mechanisms
+from vil.errors import hydra_entry
 from vil.io import atomic_savez, atomic_torch_save, atomic_write_json
 from vil.validate import startup
 
@@ -444,7 +444,7 @@ def _plot(losses, chance: float, path: Path) -> None:
     plt.close(fig)
 
 
-@hydra.main(config_path=str(CONF_DIR), config_name="pretrain", version_base="1.3")
+@hydra_entry("pretrain")
 def main(cfg: DictConfig) -> None:
     pretrain(cfg)
 

@@ -13,6 +13,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from vil.config import drop_builtin_targets, loader_key_before, stated_trunk, to_dict
+from vil.io import read_json
 from vil.models.policy_io import describe_weights, encoder_config
 from vil.runtime import precision_for, provenance
 
@@ -67,11 +68,7 @@ def run_fingerprint(run_dir: Path) -> str | None:
     for name, key in (("config.yaml", "config_fingerprint"), ("metrics.json", "config_fingerprint")):
         f = Path(run_dir) / name
         if f.exists():
-            d = (
-                OmegaConf.to_container(OmegaConf.load(f))
-                if name.endswith("yaml")
-                else json.loads(f.read_text())
-            )
+            d = OmegaConf.to_container(OmegaConf.load(f)) if name.endswith("yaml") else read_json(f)
             if d.get(key):
                 return str(d[key])
     return None
@@ -217,5 +214,5 @@ def finished(run_dir: Path, config_fingerprint: str) -> dict[str, Any] | None:
     f = run_dir / "metrics.json"
     if not (f.exists() and (run_dir / "policy.pt").exists()):
         return None
-    m = json.loads(f.read_text())
+    m = read_json(f, "delete it and rerun the training: it is written again when the run ends")
     return m if m.get("status") == "done" and m.get("config_fingerprint") == config_fingerprint else None

@@ -22,10 +22,10 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from vil.config import CONF_DIR, to_dict
+from vil.config import to_dict
+from vil.errors import ConfigError, hydra_entry
 from vil.evaluate.protocol import EvalProtocol
 from vil.io import atomic_write_json
 
@@ -288,12 +288,12 @@ def _captured(log_file: Path, quiet: bool):
         yield
 
 
-@hydra.main(config_path=str(CONF_DIR), config_name="train", version_base="1.3")
+@hydra_entry("train")
 def main(cfg: DictConfig) -> None:
     if not cfg.get("sweep"):
         from vil.config import group_options
 
-        raise ValueError(
+        raise ConfigError(
             f"python -m vil.sweep runs the cells of a sweep config: add +sweep=<one of "
             f"{group_options('sweep')}> (to train without evaluating: python -m vil.train)"
         )

@@ -39,6 +39,7 @@ from typing import Any
 from hydra.experimental.callback import Callback
 
 from vil.config import sweep_columns
+from vil.errors import cli
 from vil.evaluate.metrics import wilson
 from vil.io import atomic_write_text
 from vil.runs import SUPERSEDED
@@ -880,6 +881,7 @@ class TableCallback(Callback):
         print(f"table of {res['n_cells']} cells -> {res['out']}/{res['stem']}.md")
 
 
+@cli
 def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(prog="python -m vil.table", description=__doc__.splitlines()[0])
     ap.add_argument("sweep_dir", nargs="+", help="sweep folders or table JSON files; several are merged")

@@ -26,10 +26,10 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from vil.config import CONF_DIR, to_dict
+from vil.config import to_dict
+from vil.errors import ConfigError, hydra_entry
 from vil.io import atomic_torch_save, atomic_write_json, atomic_write_text
 from vil.models.policy_io import build_policy
 from vil.runs import finished, resolve_run, supersede
@@ -438,10 +438,10 @@ def _wandb_key_configured() -> bool:
         return False
 
 
-@hydra.main(config_path=str(CONF_DIR), config_name="train", version_base="1.3")
+@hydra_entry("train")
 def main(cfg: DictConfig) -> None:
     if cfg.get("sweep"):
-        raise ValueError(
+        raise ConfigError(
             f"+sweep={cfg.sweep.get('name')}: a sweep trains *and evaluates* each cell; run it with "
             f"`python -m vil.sweep -m +sweep={cfg.sweep.get('name')} ...` (vil.train trains only)"
         )

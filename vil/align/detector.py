@@ -16,13 +16,13 @@ as the paper).
 from __future__ import annotations
 
 import argparse
-import json
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from vil.io import atomic_torch_save
+from vil.errors import MissingFileError, cli
+from vil.io import atomic_torch_save, load_blob, read_json
 
 __all__ = ["ArmDetector", "SimBoxDetector", "boxes_from_mask", "finetune_detector"]
 
@@ -44,7 +44,6 @@ class ArmDetector:
         score_threshold: float = 0.5,
         device: str = "cpu",
     ):
-        import torch
         import torchvision.models.detection as det
 
         if not hasattr(det, arch) or not callable(getattr(det, arch)):
@@ -57,11 +56,11 @@ class ArmDetector:
         if weights is not None:
             p = Path(weights)
             if not p.is_file():
-                raise FileNotFoundError(
+                raise MissingFileError(
                     f"detector weights {weights!r} not found: fine-tune one with `python -m vil.align.detector` "
                     "or set segmenter.detector.weights=null (random weights: plumbing only)"
                 )
-            self.model.load_state_dict(torch.load(p, map_location="cpu", weights_only=True))
+            self.model.load_state_dict(load_blob(p, fix="fine-tune it again (python -m vil.align.detector)"))
         self.arch, self.score_threshold, self.device = arch, float(score_threshold), device
         self.model.to(device).eval()
 
@@ -140,7 +139,7 @@ def _sim_labels(root: Path, n_frames: int, camera: str, seed: int):
     from vil.align.replay import replay_segmentation
     from vil.data.episode import EpisodeReader
 
-    manifest = json.loads((root / "manifest.json").read_text())
+    manifest = read_json(root / "manifest.json")
     files = [e["file"] for e in manifest["episodes"]]
     per_ep = max(1, n_frames // len(files))
     rng = np.random.default_rng(seed)
@@ -158,6 +157,7 @@ def _sim_labels(root: Path, n_frames: int, camera: str, seed: int):
     return frames[:n_frames], boxes[:n_frames]
 
 
+@cli
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", type=Path, required=True)
@@ -176,7 +176,7 @@ def main(argv=None) -> None:
     if a.labels is None:
         frames, boxes = _sim_labels(a.data, a.frames, a.camera, 0)
     else:
-        labels = json.loads(a.labels.read_text())
+        labels = read_json(a.labels, "fix the labels file (JSON: episode file -> boxes)")
         frames, boxes = [], []
         for f, per in labels.items():
             with EpisodeReader(a.data / f) as r:

@@ -21,7 +21,7 @@ from vil.align.pipeline import Aligner, build_aligner
 from vil.align.replay import ReplayDiverged, replay_segmentation
 from vil.config import drop_builtin_targets
 from vil.data.episode import EpisodeReader, is_complete, write_episode
-from vil.io import atomic_write_json
+from vil.io import atomic_write_json, read_json
 
 __all__ = ["aligned_dir", "aligned_dataset", "preprocess_dataset", "replay_segmentation", "ReplayDiverged"]
 
@@ -77,12 +77,12 @@ def preprocess_dataset(
 ) -> Path:
     """Align `cameras` of every episode of the dataset at `root`; returns the aligned folder."""
     root = Path(root)
-    manifest = json.loads((root / "manifest.json").read_text())
+    manifest = read_json(root / "manifest.json")
     out = aligned_dir(root, cfg, cameras)
     out.mkdir(parents=True, exist_ok=True)
     for stale in out.glob("*.partial-*"):
         stale.unlink()
-    ident = json.loads((root / "dataset.json").read_text()) if (root / "dataset.json").exists() else {}
+    ident = read_json(root / "dataset.json") if (root / "dataset.json").exists() else {}
     atomic_write_json(
         out / "dataset.json", {**ident, "preprocess": _identity(cfg), "aligned_cameras": list(cameras)}
     )

@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 
 from vil.align.segment import SegmentationFailed
+from vil.errors import MissingFileError
+from vil.io import load_blob
 
 __all__ = ["Sam2Segmenter", "build_sam2_model", "import_sam2"]
 
@@ -59,7 +61,6 @@ def import_sam2():
 
 def build_sam2_model(config: str, checkpoint: str | None, device: str = "cpu"):
     sam2 = import_sam2()
-    import torch
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
@@ -74,7 +75,7 @@ def build_sam2_model(config: str, checkpoint: str | None, device: str = "cpu"):
     OmegaConf.resolve(cfg)
     # a missing file is named before the model is built (seconds)
     if checkpoint is not None and not Path(checkpoint).is_file():
-        raise FileNotFoundError(
+        raise MissingFileError(
             f"SAM2 checkpoint {checkpoint!r} not found: download sam2.1_hiera_tiny.pt from the SAM2 "
             "release, point segmenter.checkpoint (or VIL_SAM2_CHECKPOINT) at it, or set "
             "segmenter.checkpoint=null for random weights (plumbing only)"
@@ -82,7 +83,7 @@ def build_sam2_model(config: str, checkpoint: str | None, device: str = "cpu"):
     model = instantiate(cfg.model, _recursive_=True)
     if checkpoint is not None:
         p = Path(checkpoint)
-        sd = torch.load(p, map_location="cpu", weights_only=True)
+        sd = load_blob(p, fix="download sam2.1_hiera_tiny.pt from the SAM2 release again")
         # strict=False: torch's strict load would raise its own error before the one below could
         # name the file and the config (a tensor of another shape still raises torch's)
         missing, unexpected = model.load_state_dict(sd.get("model", sd), strict=False)

@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from vil.io import atomic_write_json
+from vil.errors import ConfigError
+from vil.io import atomic_write_json, read_json
 
 from .episode import CODECS, EpisodeReader, is_complete, write_episode
 
@@ -68,7 +69,7 @@ def episodes_held(out_dir: Path) -> int:
     m = out / "manifest.json"
     if m.is_file():
         try:
-            man = json.loads(m.read_text())
+            man = read_json(m)
             n = max(int(man.get("num_episodes", 0)), len(man.get("episodes") or []))
         except (ValueError, TypeError):
             pass
@@ -182,14 +183,14 @@ def collect(
     A rerun never lists fewer episodes than the folder holds (on disk or in its manifest) unless
     `shrink` (data.shrink=true): then the manifest lists the first `num_episodes`, the files stay."""
     if spec.codec not in CODECS:
-        raise ValueError(f"unknown image codec {spec.codec!r}; valid codecs: {list(CODECS)}")
+        raise ConfigError(f"unknown image codec {spec.codec!r}; valid codecs: {list(CODECS)}")
     if int(spec.num_episodes) < 1:
-        raise ValueError(f"data.num_episodes={spec.num_episodes} is out of range: valid values are >= 1")
+        raise ConfigError(f"data.num_episodes={spec.num_episodes} is out of range: valid values are >= 1")
     out = Path(out_dir)
     if not shrink:
         held = episodes_held(out)
         if held > spec.num_episodes:
-            raise ValueError(
+            raise ConfigError(
                 f"{out} holds {held} episodes (manifest.json / episode files) but data.num_episodes="
                 f"{spec.num_episodes}: the manifest would list fewer episodes than exist. Ask for "
                 f"data.num_episodes>={held}, or pass data.shrink=true to list only the first "
@@ -198,13 +199,15 @@ def collect(
     out.mkdir(parents=True, exist_ok=True)
     ident_path = out / "dataset.json"
     if ident_path.exists():
-        old = json.loads(ident_path.read_text())
+        old = read_json(ident_path, "delete it and rerun: it is written again from the settings")
         diff = {
             k: (old.get(k), v) for k, v in spec.identity().items() if old.get(k) != json.loads(json.dumps(v))
         }
         if diff:
             lines = "; ".join(f"{k}: folder has {a!r}, asked {b!r}" for k, (a, b) in diff.items())
-            raise ValueError(f"{out} holds a different dataset ({lines}); choose another data.name or folder")
+            raise ConfigError(
+                f"{out} holds a different dataset ({lines}); choose another data.name or folder"
+            )
     else:
         atomic_write_json(ident_path, spec.identity())
     for stale in out.glob("*.partial-*"):

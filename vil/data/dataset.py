@@ -4,15 +4,25 @@ the seeded episode split every training run uses."""
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from vil.data.episode import EpisodeReader
+from vil.errors import MissingFileError
+from vil.io import read_json
 
 __all__ = ["DatasetInfo", "load_dataset_info", "split_episodes"]
+
+# what to do about a dataset's manifest or identity file that cannot be read
+REWRITE_MANIFEST = (
+    "rerun the command that recorded the dataset with its settings (python -m vil.collect ... writes "
+    "the manifest again from the episode files)"
+)
+REWRITE_IDENTITY = (
+    "delete it and rerun python -m vil.collect with the dataset's settings (it writes it again)"
+)
 
 
 @dataclass
@@ -30,10 +40,10 @@ def load_dataset_info(root: str | Path) -> DatasetInfo:
     root = Path(root)
     mpath = root / "manifest.json"
     if not mpath.is_file():
-        raise FileNotFoundError(
+        raise MissingFileError(
             f"{root}: no manifest.json; record the dataset first (python -m vil.collect ...)"
         )
-    m = json.loads(mpath.read_text())
+    m = read_json(mpath, REWRITE_MANIFEST)
     eps = [root / e["file"] for e in m.get("episodes") or []]
     if not eps:
         raise ValueError(
@@ -52,7 +62,7 @@ def load_dataset_info(root: str | Path) -> DatasetInfo:
         raise ValueError(
             f"{root}: unknown action frame {aspec['frame']!r}; valid: ['absolute', 'relative_to_current']"
         )
-    ident = json.loads((root / "dataset.json").read_text()) if (root / "dataset.json").exists() else {}
+    ident = read_json(root / "dataset.json", REWRITE_IDENTITY) if (root / "dataset.json").exists() else {}
     return DatasetInfo(root, eps, cams, aspec, P, A, ident)
 
 

@@ -22,13 +22,19 @@ from typing import Any
 import h5py
 import numpy as np
 
+from vil.errors import UserError
+
 __all__ = ["EpisodeError", "NonFiniteError", "EpisodeReader", "write_episode", "CODECS", "is_complete"]
 
 CODECS = ("gzip", "lzf", "jpeg")
 
 
-class EpisodeError(RuntimeError):
-    """An episode file that is missing, truncated, corrupt or incomplete."""
+class EpisodeError(UserError, RuntimeError):
+    """An episode file that is missing, truncated, corrupt or incomplete (an expected error: vil.errors)."""
+
+
+# what to do about an episode file that cannot be read
+RERECORD = "delete it and record it again (python -m vil.collect records the episodes a dataset lacks)"
 
 
 class NonFiniteError(EpisodeError):
@@ -163,7 +169,9 @@ class _Images:
             raw = self.ds[t][: self.lens[t]]
             return cv2.imdecode(raw, cv2.IMREAD_COLOR)[..., ::-1].copy()
         except (OSError, cv2_error()) as e:
-            raise EpisodeError(f"{self.path}: frame {t} of {self.ds.name} is corrupt ({e})") from e
+            raise EpisodeError(
+                f"{self.path}: frame {t} of {self.ds.name} is corrupt ({e}), {RERECORD}"
+            ) from e
 
     def all(self) -> np.ndarray:
         if self.lens is None:
@@ -185,11 +193,13 @@ class EpisodeReader:
         self.verify = verify
         self.path = Path(path)
         if not self.path.is_file():
-            raise EpisodeError(f"{self.path}: no such episode file")
+            raise EpisodeError(f"{self.path}: no such episode file, record it (python -m vil.collect)")
         try:
             self.f = h5py.File(self.path, "r")
         except OSError as e:
-            raise EpisodeError(f"{self.path}: not a readable HDF5 file (truncated or corrupt): {e}") from e
+            raise EpisodeError(
+                f"{self.path}: not a readable HDF5 file (truncated or corrupt: {e}), {RERECORD}"
+            ) from e
         try:
             self._validate()
         except EpisodeError:
@@ -199,19 +209,21 @@ class EpisodeReader:
     def _validate(self) -> None:
         f, p = self.f, self.path
         if not f.attrs.get("complete", False):
-            raise EpisodeError(f"{p}: incomplete episode (no 'complete' flag; the writer was interrupted)")
+            raise EpisodeError(
+                f"{p}: incomplete episode (no 'complete' flag; the writer was interrupted), {RERECORD}"
+            )
         for k in REQUIRED:
             if k not in f:
-                raise EpisodeError(f"{p}: missing dataset /{k}")
+                raise EpisodeError(f"{p}: missing dataset /{k}, {RERECORD}")
         try:
             T = f["action"].shape[0]
             for k in ("observations/qpos", "observations/qvel"):
                 if f[k].shape[0] != T:
-                    raise EpisodeError(f"{p}: /{k} has {f[k].shape[0]} steps, /action has {T}")
+                    raise EpisodeError(f"{p}: /{k} has {f[k].shape[0]} steps, /action has {T}, {RERECORD}")
             for cam in self.cameras:
                 n = f["observations/images"][cam].shape[0]
                 if n != T:
-                    raise EpisodeError(f"{p}: images/{cam} has {n} frames, /action has {T}")
+                    raise EpisodeError(f"{p}: images/{cam} has {n} frames, /action has {T}, {RERECORD}")
             # read the numeric arrays and the last frame of each camera: catches truncated chunks
             for k in ("action", "observations/qpos", "observations/qvel"):
                 f[k][()]
@@ -222,7 +234,7 @@ class EpisodeReader:
         except EpisodeError:
             raise
         except Exception as e:  # h5py raises OSError/KeyError/ValueError on damaged data
-            raise EpisodeError(f"{p}: corrupt data ({type(e).__name__}: {e})") from e
+            raise EpisodeError(f"{p}: corrupt data ({type(e).__name__}: {e}), {RERECORD}") from e
 
     def check_finite(self) -> None:
         """Raise NonFiniteError naming the file, the field and the first bad (step, dim) if /action,

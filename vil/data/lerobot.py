@@ -49,7 +49,7 @@ import numpy as np
 
 from vil.data.dataset import load_dataset_info
 from vil.data.episode import CODECS, EpisodeReader, write_episode
-from vil.io import atomic_dir
+from vil.io import atomic_dir, read_json, read_parquet
 
 __all__ = [
     "CODEBASE_VERSION",
@@ -355,7 +355,7 @@ def _source(root: Path) -> _Source:
     if not root.is_dir():
         raise FileNotFoundError(f"{root}: no such vil dataset folder (record one: python -m vil.collect ...)")
     info = load_dataset_info(root)
-    manifest = json.loads((root / "manifest.json").read_text())
+    manifest = read_json(root / "manifest.json")
     with EpisodeReader(info.episodes[0]) as r:
         attrs = r.attrs
         qpos_dim, act_dim = r.qpos.shape[1], r.action.shape[1]
@@ -442,7 +442,7 @@ def export_lerobot(
 def _done_before(out: Path, identity: dict[str, Any]) -> dict[str, Any]:
     """The summary of an export `out` already holds with this identity; any other content is refused."""
     try:
-        info = json.loads((out / "meta" / "info.json").read_text())
+        info = read_json(out / "meta" / "info.json")
         old = info.get("vil", {}).get("export")
     except (OSError, ValueError):
         info, old = {}, None
@@ -687,8 +687,6 @@ class LeRobotFolder:
 
     @classmethod
     def open(cls, root: str | Path) -> LeRobotFolder:
-        import pandas as pd
-        import pyarrow.parquet as pq
 
         root = Path(root)
         ipath = root / "meta" / "info.json"
@@ -698,7 +696,9 @@ class LeRobotFolder:
                 f"{root}: not a LeRobotDataset folder ({what}); a LeRobotDataset root holds "
                 "meta/info.json, meta/episodes/, data/ and videos/ (format.source)"
             )
-        info = json.loads(ipath.read_text())
+        info = read_json(
+            ipath, "the folder is damaged: fetch or export the LeRobotDataset again (format.source)"
+        )
         version = info.get("codebase_version")
         if version != CODEBASE_VERSION:
             raise ValueError(
@@ -710,10 +710,12 @@ class LeRobotFolder:
             raise FileNotFoundError(f"{root}: no episodes table (meta/episodes/chunk-*/file-*.parquet)")
         episodes = []
         for f in files:  # without the stats columns, which vil does not use
-            names = [n for n in pq.read_schema(f).names if not n.startswith("stats/")]
-            episodes += pq.read_table(f, columns=names).to_pylist()
+            names = [n for n in read_parquet(f, schema=True).names if not n.startswith("stats/")]
+            episodes += read_parquet(f, names).to_pylist()
         episodes.sort(key=lambda e: e["episode_index"])
-        tasks = pd.read_parquet(root / "meta" / "tasks.parquet").sort_values("task_index").index.tolist()
+        tasks = (
+            read_parquet(root / "meta" / "tasks.parquet").to_pandas().sort_values("task_index").index.tolist()
+        )
         return cls(root, info, episodes, [str(t) for t in tasks])
 
     @property
@@ -791,8 +793,8 @@ def _digest(path: Path) -> str:
 
 def _imported_before(out: Path, identity: dict[str, Any]) -> dict[str, Any]:
     try:
-        old = json.loads((out / "dataset.json").read_text()).get("lerobot_import")
-        manifest = json.loads((out / "manifest.json").read_text())
+        old = read_json(out / "dataset.json").get("lerobot_import")
+        manifest = read_json(out / "manifest.json")
     except (OSError, ValueError):
         old = manifest = None
     if old == identity:
@@ -866,12 +868,11 @@ class _VilWriter:
         """The episode's frames from its data file, in frame order: feature -> (T, ...) values."""
         import pyarrow as pa
         import pyarrow.compute as pc
-        import pyarrow.parquet as pq
 
         at = (int(ep["data/chunk_index"]), int(ep["data/file_index"]))
         if self._data is None or self._data[0] != at:
             rel = (self.lr.info.get("data_path") or DATA_PATH).format(chunk_index=at[0], file_index=at[1])
-            self._data = (at, pq.read_table(self.lr.root / rel))
+            self._data = (at, read_parquet(self.lr.root / rel))
         table = self._data[1]
         e, T = int(ep["episode_index"]), int(ep["length"])
         rows = table.filter(pc.equal(table["episode_index"], e))

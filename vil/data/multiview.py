@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from vil.errors import ConfigError
+
 __all__ = ["extra_views", "axis_separation_deg", "check_separation", "camera_name"]
 
 _LABEL = re.compile(r"^(?:(az|el)([+-]\d+(?:\.\d+)?)|dist(\d+(?:\.\d+)?))$")
@@ -32,7 +34,7 @@ def extra_views(train_view: Mapping[str, Any], labels: Sequence[str]) -> dict[st
     for label in labels:
         m = _LABEL.match(str(label))
         if not m:
-            raise ValueError(
+            raise ConfigError(
                 f"bad training-view offset {label!r}; use az<+|-deg>, el<+|-deg> or dist<scale>, "
                 "e.g. az-45, el+15, dist1.2"
             )
@@ -68,7 +70,7 @@ def check_separation(
         seps[name] = {t: axis_separation_deg(vp, tv) for t, tv in tests.items()}
         close = {t: round(d, 1) for t, d in seps[name].items() if d < min_deg}
         if close:
-            raise ValueError(
+            raise ConfigError(
                 f"training view {name!r} is within {min_deg:g} deg of test view(s) {close} (deg); "
                 "multi-view training must not see the test views: choose offsets away from them"
             )

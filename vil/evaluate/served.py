@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from vil.errors import MissingFileError
 from vil.evaluate import policy_server as wire
 
 __all__ = ["ServerError", "PolicyServer", "ServedRunner", "ServedPolicy", "serve_policy", "served_world",
@@ -229,7 +230,7 @@ def server_command(cfg: Mapping[str, Any], threads: int) -> list[str]:
         raise ValueError(f"unknown policy_server.policy {policy!r}; valid: {list(POLICIES)}")
     python = Path(str(cfg["python"]))
     if not (python.is_file() and os.access(python, os.X_OK)):
-        raise FileNotFoundError(
+        raise MissingFileError(
             f"policy_server.python={python}: no such interpreter; the environment that serves the policy "
             "(LeRobot's: make lerobot-venv)"
         )

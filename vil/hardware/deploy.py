@@ -33,8 +33,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from vil.errors import MissingFileError
 from vil.hardware.actions import limit_speed, vec_to_pose
 from vil.hardware.calibration import RigCalibration, load_calibration
+from vil.io import read_json
 
 __all__ = [
     "Robot",
@@ -198,18 +200,16 @@ def dataset_fps(root: str | Path) -> float:
     """Frame rate (Hz) of a dataset: the manifest's `fps` (handheld data, vil.hardware.recorder), else
     1 / the first episode's `dt` attribute (simulated episodes, vil.data.collect), else 1 / the median
     interval of its `frame_times` attribute (handheld episodes written before the manifest kept it)."""
-    import json
-
     from vil.data.episode import EpisodeReader
 
     root = Path(root)
     mpath = root / "manifest.json"
     if not mpath.is_file():
-        raise FileNotFoundError(
+        raise MissingFileError(
             f"{root}: no manifest.json, so the training data's frame rate is unknown; pass the rate the "
             "demonstrations were recorded at as LoopConfig(fps=...)"
         )
-    m = json.loads(mpath.read_text())
+    m = read_json(mpath)
     if m.get("fps") is not None:
         return _num(m["fps"], "fps", f"> 0 Hz (from {mpath})")
     eps = m.get("episodes") or []
@@ -235,7 +235,7 @@ def run_fps(run_dir: str | Path) -> float:
 
     f = Path(run_dir) / "config.yaml"
     if not f.is_file():
-        raise FileNotFoundError(f"{run_dir}: no config.yaml (is this a vil.train run folder?)")
+        raise MissingFileError(f"{run_dir}: no config.yaml (is this a vil.train run folder?)")
     d = (OmegaConf.to_container(OmegaConf.load(f)) or {}).get("dataset") or {}
     if not d.get("dir"):
         raise ValueError(f"{f}: no dataset.dir, so the training data's frame rate is unknown")

@@ -33,6 +33,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from vil.errors import MissingFileError, UserError
+from vil.io import torch_load
+
 __all__ = [
     "Backbone",
     "build_backbone",
@@ -101,7 +104,7 @@ def _first_sentence(e: Exception, limit: int = 120) -> str:
     return text.split(". ")[0][:limit]
 
 
-class WeightsFileError(ValueError):
+class WeightsFileError(UserError, ValueError):
     """A backbone's weights file that cannot be read (vil.models.encoder adds the config key)."""
 
 
@@ -218,14 +221,14 @@ class Backbone(nn.Module):
         """A local weights file → its state dict (name → tensor); no code runs while reading it."""
         p = Path(path)
         if not p.is_file():
-            raise FileNotFoundError(f"backbone {self.name!r}: weights file {p} does not exist")
+            raise MissingFileError(f"backbone {self.name!r}: weights file {p} does not exist")
         try:
             if p.suffix == ".safetensors":
                 from safetensors.torch import load_file
 
                 state = load_file(p)
             else:  # tensors and plain containers only: a shared file cannot run code when read
-                state = torch.load(p, map_location="cpu", weights_only=True)
+                state = torch_load(p)
         except Exception as e:
             raise WeightsFileError(
                 f"backbone {self.name!r}: weights file {p} is not a state dict this project can read "
@@ -500,7 +503,7 @@ def weights_in_folder(folder: Path, name: str) -> Path:
         if (folder / f"{name}{suffix}").is_file():
             return folder / f"{name}{suffix}"
     have = sorted(p.name for p in folder.iterdir() if p.suffix in WEIGHT_SUFFIXES)
-    raise FileNotFoundError(
+    raise MissingFileError(
         f"backbone {name!r}: weights folder {folder} has no {name}{{{','.join(WEIGHT_SUFFIXES)}}}; it holds {have}"
     )
 

@@ -10,9 +10,17 @@ from typing import Any
 from omegaconf import DictConfig
 
 from vil.config import to_dict
+from vil.errors import BadFileError, ConfigError, MissingFileError
 from vil.io import load_blob
 
-__all__ = ["encoder_config", "describe_weights", "policy_class", "build_policy", "load_policy"]
+__all__ = [
+    "encoder_config",
+    "describe_weights",
+    "policy_class",
+    "build_policy",
+    "load_policy",
+    "read_checkpoint",
+]
 
 
 def encoder_config(cfg: DictConfig) -> dict[str, Any]:
@@ -87,6 +95,22 @@ def describe_weights(enc: dict) -> str:
     return ", ".join(parts)
 
 
+def read_checkpoint(path: Path, keys: tuple[str, ...], trust_pickle: bool = False) -> dict[str, Any]:
+    """A run's policy.pt or Lightning checkpoint, read without running code (`load_blob`); a file that
+    is truncated, corrupt or lacks `keys` raises BadFileError naming it and what to do."""
+    what = "policy.pt" if path.name == "policy.pt" else "checkpoint"
+    fix = (
+        f"copy the run folder again if it came from elsewhere, else delete the {what} and rerun the "
+        "training command (python -m vil.train ... resumes from checkpoints/last.ckpt)"
+    )
+    blob = load_blob(path, trust_pickle, fix=fix)
+    lack = [k for k in keys if k not in blob] if isinstance(blob, dict) else list(keys)
+    if lack:
+        held = sorted(map(str, blob))[:8] if isinstance(blob, dict) else type(blob).__name__
+        raise BadFileError(f"not a vil {what}: {path} lacks {lack} (it holds {held}), {fix}")
+    return blob
+
+
 def load_policy(
     run_dir: str | Path, checkpoint: str = "final", device: str | None = None, trust_pickle: bool = False
 ):
@@ -100,8 +124,8 @@ def load_policy(
     run_dir = Path(run_dir)
     f = run_dir / "policy.pt"
     if not f.is_file():
-        raise FileNotFoundError(f"{run_dir}: no policy.pt (is this a finished vil.train run folder?)")
-    blob = load_blob(f, trust_pickle)
+        raise MissingFileError(f"{run_dir}: no policy.pt (is this a finished vil.train run folder?)")
+    blob = read_checkpoint(f, ("config", "state_dict", "normalizer"), trust_pickle)
     cfg = blob["config"]
     policy, norm = build_policy(cfg, cfg["dataset"]["state_dim"], cfg["dataset"]["action_dim"])
     from vil.models.frozen import fill_frozen, frozen_keys
@@ -114,8 +138,8 @@ def load_policy(
         f = run_dir / "checkpoints" / (checkpoint if checkpoint.endswith(".ckpt") else f"{checkpoint}.ckpt")
         if not f.is_file():
             valid = ["final", *sorted(p.stem for p in (run_dir / "checkpoints").glob("*.ckpt"))]
-            raise ValueError(f"unknown checkpoint {checkpoint!r} in {run_dir}; valid: {valid}")
-        ck = load_blob(f, trust_pickle)
+            raise ConfigError(f"unknown checkpoint {checkpoint!r} in {run_dir}; valid: {valid}")
+        ck = read_checkpoint(f, ("state_dict",), trust_pickle)
         # a checkpoint's frozen-trunk digest is over the LightningModule's names ("policy." + key)
         rebuilt = {f"policy.{k}": v for k, v in policy.state_dict().items()}
         sd = fill_frozen(ck["state_dict"], rebuilt, [f"policy.{k}" for k in keys], ck.get("frozen"))

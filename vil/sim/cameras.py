@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from vil.errors import ConfigError
+
 __all__ = [
     "Viewpoint",
     "CameraPath",
@@ -271,5 +273,5 @@ def make_path(base: Viewpoint, motion: dict[str, Any] | None) -> CameraPath:
     motion = dict(motion)
     kind = motion.pop("kind", "static")
     if kind not in PATHS:
-        raise ValueError(f"unknown camera motion kind {kind!r}; valid: {sorted(PATHS)}")
+        raise ConfigError(f"unknown camera motion kind {kind!r}; valid: {sorted(PATHS)}")
     return PATHS[kind](base, **motion)

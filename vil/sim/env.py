@@ -19,6 +19,8 @@ from collections.abc import Iterable, Mapping, Sequence
 import mujoco
 import numpy as np
 
+from vil.errors import ConfigError, UserError
+
 from .assets import WRIST_CAMERAS, build_model
 from .cameras import CameraPath, StaticPath, Viewpoint, named_viewpoints, project
 from .constants import (
@@ -46,7 +48,7 @@ def seg_values(names: Sequence[str], what: str = "classes") -> list[int]:
     classes); an unknown name is refused with the valid ones."""
     bad = [n for n in names if n not in SEG_CLASSES and n not in SEG_GROUPS]
     if bad:
-        raise ValueError(f"{what}={list(names)}: unknown {bad}; valid: {[*SEG_CLASSES, *SEG_GROUPS]}")
+        raise ConfigError(f"{what}={list(names)}: unknown {bad}; valid: {[*SEG_CLASSES, *SEG_GROUPS]}")
     return [SEG_CLASSES[c] for n in names for c in SEG_GROUPS.get(n, (n,))]
 
 
@@ -67,8 +69,8 @@ APPEARANCES: dict[str, dict[str, tuple[float, float, float, float]] | None] = {
 }
 
 
-class ViewpointError(ValueError):
-    """A camera that cannot see the table."""
+class ViewpointError(UserError, ValueError):
+    """A camera that cannot see the table (an expected error: vil.errors)."""
 
 
 _LIVE_ENVS: weakref.WeakSet = weakref.WeakSet()
@@ -124,7 +126,7 @@ class AlohaEnv:
     ):
         self.task = task if isinstance(task, Task) else get_task(task)
         if control not in ("joint", "ee"):
-            raise ValueError(f"unknown control {control!r}; valid: ['ee', 'joint']")
+            raise ConfigError(f"unknown control {control!r}; valid: ['ee', 'joint']")
         self.control = control
         self.gripper = gripper or sim_gripper_calibration()  # default: the `sim` rig (conf/calibration)
         self.height, self.width = int(height), int(width)
@@ -163,7 +165,7 @@ class AlohaEnv:
         every step of a moving path's episode."""
         path = viewpoint if isinstance(viewpoint, CameraPath) else StaticPath(viewpoint)
         if name not in self.paths and name not in named_viewpoints() and self._cam_id(name) is None:
-            raise ValueError(f"unknown camera {name!r}; exocentric cameras: {sorted(self.paths)}")
+            raise ConfigError(f"unknown camera {name!r}; exocentric cameras: {sorted(self.paths)}")
         steps = [0] if not path.dynamic else range(0, max(self.task.eval_len, self.task.episode_len) + 1, 10)
         for t in steps:
             self.check_visible(path.at(t), what=f"camera {name!r} at step {t}")
@@ -343,7 +345,7 @@ class AlohaEnv:
         valid = set(self.cameras)
         for c in cams:
             if c not in valid:
-                raise ValueError(f"unknown camera {c!r}; valid cameras: {sorted(valid)}")
+                raise ConfigError(f"unknown camera {c!r}; valid cameras: {sorted(valid)}")
         return cams
 
     def render(
@@ -378,7 +380,7 @@ class AlohaEnv:
 
     def _apply_appearance(self, appearance: str) -> str:
         if appearance not in APPEARANCES:
-            raise ValueError(f"unknown appearance {appearance!r}; valid: {list(APPEARANCES)}")
+            raise ConfigError(f"unknown appearance {appearance!r}; valid: {list(APPEARANCES)}")
         look = APPEARANCES[appearance]
         if look:
             m = self.model
@@ -399,7 +401,7 @@ class AlohaEnv:
         """Segmentation of the current state per camera: `level="class"` gives (H, W) uint8 with
         `SEG_CLASSES` values; `level="geom"` gives (H, W) int32 geom ids (-1 = nothing)."""
         if level not in ("class", "geom"):
-            raise ValueError(f"unknown segmentation level {level!r}; valid: ['class', 'geom']")
+            raise ConfigError(f"unknown segmentation level {level!r}; valid: ['class', 'geom']")
         r = self._renderer(height or self.height, width or self.width)
         out = {}
         r.enable_segmentation_rendering()

@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from vil.errors import ConfigError
+
 __all__ = ["Task", "TASKS", "get_task"]
 
 
@@ -116,7 +118,7 @@ TASKS: dict[str, Task] = {
 
 def get_task(name: str) -> Task:
     if name not in TASKS:
-        raise ValueError(f"unknown task {name!r}; valid tasks: {sorted(TASKS)}")
+        raise ConfigError(f"unknown task {name!r}; valid tasks: {sorted(TASKS)}")
     return TASKS[name]
 
 

@@ -15,6 +15,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from vil.errors import ConfigError
+
 from .cameras import CameraPath, Viewpoint, make_path
 
 KEYS = {
@@ -37,26 +39,26 @@ def viewpoint_from_config(cfg: Mapping[str, Any]) -> Viewpoint:
     cfg = dict(cfg)
     bad = set(cfg) - KEYS
     if bad:
-        raise ValueError(f"viewpoint config has unknown keys {sorted(bad)}; valid keys: {sorted(KEYS)}")
+        raise ConfigError(f"viewpoint config has unknown keys {sorted(bad)}; valid keys: {sorted(KEYS)}")
     name = cfg.get("name")
     if not name:
-        raise ValueError("viewpoint config needs a 'name'")
+        raise ConfigError("viewpoint config needs a 'name'")
     if cfg.get("real"):
-        raise ValueError(f"viewpoint {name!r} is a real camera (real: true): it has no simulated pose")
+        raise ConfigError(f"viewpoint {name!r} is a real camera (real: true): it has no simulated pose")
     target = tuple(float(v) for v in (cfg.get("target") or (0.0, 0.6, 0.0)))
     fovy, roll = float(cfg.get("fovy", 78.0)), float(cfg.get("roll", 0.0))
     if not 1.0 <= fovy <= 170.0:
-        raise ValueError(f"viewpoint {name!r}: fovy={fovy} is outside [1, 170] degrees")
+        raise ConfigError(f"viewpoint {name!r}: fovy={fovy} is outside [1, 170] degrees")
     if cfg.get("position") is not None:
         vp = Viewpoint.from_position(name, cfg["position"], target, fovy, roll)
     else:
         missing = [k for k in ("azimuth", "elevation", "distance") if cfg.get(k) is None]
         if missing:
-            raise ValueError(
+            raise ConfigError(
                 f"viewpoint {name!r} needs 'position' or all of azimuth/elevation/distance; missing {missing}"
             )
         if float(cfg["distance"]) <= 0:
-            raise ValueError(f"viewpoint {name!r}: distance must be > 0, got {cfg['distance']}")
+            raise ConfigError(f"viewpoint {name!r}: distance must be > 0, got {cfg['distance']}")
         vp = Viewpoint(
             name, target, float(cfg["azimuth"]), float(cfg["elevation"]), float(cfg["distance"]), fovy, roll
         )
