@@ -62,3 +62,40 @@ def test_a_folder_appears_whole_and_a_dead_writers_partial_is_swept(tmp_path):
             pass
     atomic_write_text(tmp_path / "ds" / "README", "kept")
     assert (tmp_path / "ds" / "README").read_text() == "kept"
+
+
+def test_an_unreadable_file_names_itself_and_the_fix(tmp_path):
+    """JSON, parquet and torch reads (vil.io): a missing, truncated or foreign file raises the expected
+    error type (vil.errors: one line at the command line) with the file and what to do."""
+    import pickle
+
+    import torch
+
+    from vil.errors import BadFileError, MissingFileError
+    from vil.io import UnsafeFileError, load_blob, read_json, read_parquet
+
+    (tmp_path / "m.json").write_text('{"episodes": [{"file": "episode_0.hdf5"}, ')
+    with pytest.raises(
+        BadFileError, match=r"truncated or corrupt JSON file .*m\.json \(.* line 1 column 43\), rerun"
+    ):
+        read_json(tmp_path / "m.json", "rerun it")
+    with pytest.raises(MissingFileError, match=r"no such file .*gone\.json, delete it and rerun the command"):
+        read_json(tmp_path / "gone.json")  # the default fix
+    (tmp_path / "t.parquet").write_bytes(b"PAR1 cut short")
+    with pytest.raises(BadFileError, match=r"truncated or corrupt parquet file .*t\.parquet \(.*magic bytes"):
+        read_parquet(tmp_path / "t.parquet", schema=True)
+    torch.save({"w": torch.zeros(1000)}, tmp_path / "p.pt")
+    whole = (tmp_path / "p.pt").read_bytes()
+    for cut in (
+        100,
+        len(whole) // 2,
+    ):  # torch says "central directory" for one, "Invalid argument" for the other
+        (tmp_path / "p.pt").write_bytes(whole[:cut])
+        with pytest.raises(BadFileError, match=r"truncated or corrupt torch file .*p\.pt \(.*\), copy it"):
+            load_blob(tmp_path / "p.pt", fix="copy it again")
+    (tmp_path / "noise.pt").write_bytes(bytes(range(1, 256)) * 8)
+    with pytest.raises(BadFileError, match="not a torch archive"):
+        load_blob(tmp_path / "noise.pt")
+    (tmp_path / "old.pt").write_bytes(pickle.dumps({"w": os.path.join}))  # a pickle: refused, not "corrupt"
+    with pytest.raises(UnsafeFileError, match="trust_pickle"):
+        load_blob(tmp_path / "old.pt")
