@@ -7,10 +7,12 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import vil.table
+from vil.errors import cli
 from vil.table.build import build_table
 from vil.table.layout import layouts
 
 
+@cli
 def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(prog="python -m vil.table", description=vil.table.__doc__.splitlines()[0])
     ap.add_argument("sweep_dir", nargs="+", help="sweep folders or table JSON files; several are merged")
