@@ -38,8 +38,9 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "vil.hardware.recorder",
         "vil.hardware.session",
     ),  # fmt: skip
-    ("vil.models", "vil.data.datamodule", "vil.runs"),  # backbones, encoders, policies, their training
-    # module, data module (it computes the frozen trunks' features) and I/O; a run folder's identity
+    ("vil.models", "vil.runs"),  # backbones, encoders, policies, their training module and I/O,
+    # the normaliser; a run folder's identity
+    ("vil.training",),  # training data that needs the models: feature caches, the store, the data module
     ("vil.evaluate", "vil.hardware.deploy", "vil.hardware.calibrate", "vil.plots"),
     ("vil.collect", "vil.pretrain", "vil.train", "vil.eval", "vil.calibrate", "vil.export"),  # entry points
     ("vil.sweep", "vil.table", "vil.report"),  # sweeps over entry points, their tables and reports

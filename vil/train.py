@@ -6,7 +6,7 @@ Trains a policy on a recorded dataset and writes a self-contained run folder:
     normalizer.json, checkpoints/{last,best}.ckpt, logs/metrics.csv, metrics.json
 Rerunning the same command resumes an interrupted run from its last checkpoint (`resume=true`), and
 ends with the weights an uninterrupted run has, bit for bit: the batch stream continues at the
-checkpoint's step (vil/data/datamodule.py) and the training steps' random stream (global RNG states,
+checkpoint's step (vil/training/datamodule.py) and the training steps' random stream (global RNG states,
 kept between steps and saved in the checkpoint) continues where it stopped (vil/models/lit.py). A
 non-finite loss or weights stop the run: metrics.json says `failed` and why, no policy.pt is written
 and checkpoints/last.ckpt keeps the last finite weights. A folder holding a run of another
@@ -108,9 +108,9 @@ def aligned_dataset(cfg: DictConfig, info, resolved: dict[str, Any]):
 
 
 def _data_module(cfg: DictConfig, info, policy, normalizer, caps):
-    from vil.data.datamodule import EpisodeDataModule
     from vil.data.multiview import training_slots
     from vil.models.augment import is_active as augment_active
+    from vil.training.datamodule import EpisodeDataModule
 
     enc, tr, ld = policy.encoder, cfg.trainer, cfg.loader
     slots, val_slots = training_slots(

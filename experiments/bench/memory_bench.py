@@ -134,7 +134,7 @@ class TreeSampler:
 
 
 def _legacy_module():
-    """vil.data.datamodule as of commit LEGACY (every frame in RAM), imported under another name."""
+    """vil.data.datamodule (now vil.training.datamodule) as of commit LEGACY (every frame in RAM), imported under another name."""
     import importlib.util
 
     src = subprocess.run(
@@ -143,6 +143,10 @@ def _legacy_module():
     ).stdout  # fmt: skip
     path = Path(tempfile.mkdtemp()) / "legacy_datamodule.py"
     path.write_text(src)
+    import vil.models.normalizer
+
+    # the legacy module imports the normaliser from where it was then
+    sys.modules.setdefault("vil.data.normalizer", vil.models.normalizer)
     spec = importlib.util.spec_from_file_location("legacy_datamodule", path)
     mod = importlib.util.module_from_spec(spec)
     sys.modules["legacy_datamodule"] = mod  # dataclasses look their module up
@@ -155,14 +159,16 @@ def child(a: argparse.Namespace) -> None:
     import torch
 
     torch.set_num_threads(a.threads)
-    from vil.data.normalizer import Normalizer
     from vil.models.backbones import build_backbone
+    from vil.models.normalizer import Normalizer
 
     if a.legacy:
         dmmod = _legacy_module()
+        load_dataset_info = dmmod.load_dataset_info
     else:
-        import vil.data.datamodule as dmmod
-    info = dmmod.load_dataset_info(a.child)
+        import vil.training.datamodule as dmmod
+        from vil.data.dataset import load_dataset_info
+    info = load_dataset_info(a.child)
     slots = {c: c for c in info.cameras}
     bbs = {c: build_backbone("resnet18", freeze=False, init_seed=i) for i, c in enumerate(slots)}  # trainable
     kw = dict(

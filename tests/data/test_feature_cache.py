@@ -9,9 +9,11 @@ import threading
 
 import numpy as np
 
-from vil.data.datamodule import build_lock, feature_cache, feature_cache_path, load_dataset_info
+from vil.data.dataset import load_dataset_info
 from vil.data.episode import EpisodeReader
+from vil.data.frames import build_lock
 from vil.models.backbones import build_backbone
+from vil.training.features import feature_cache, feature_cache_path
 
 
 def test_a_cache_being_built_elsewhere_is_waited_for_and_loaded_not_recomputed(train_cfg):

@@ -47,8 +47,9 @@ def test_non_finite_arrays_name_file_field_and_index(smoke_data_root, tmp_path, 
 
 
 def _datamodule(root: Path, **kw):
-    from vil.data.datamodule import EpisodeDataModule, load_dataset_info
-    from vil.data.normalizer import Normalizer
+    from vil.data.dataset import load_dataset_info
+    from vil.models.normalizer import Normalizer
+    from vil.training.datamodule import EpisodeDataModule
 
     info = load_dataset_info(root / DATASET)
     return EpisodeDataModule(
@@ -76,7 +77,7 @@ def test_bad_episodes_stop_training_or_are_skipped_on_request(smoke_data_root, t
 
 
 def test_an_empty_manifest_names_itself(smoke_data_root, tmp_path):
-    from vil.data.datamodule import load_dataset_info
+    from vil.data.dataset import load_dataset_info
 
     root = copy_smoke_root(smoke_data_root, tmp_path)
     m = root / DATASET / "manifest.json"

@@ -33,9 +33,10 @@ def test_views_near_a_test_view_are_refused(compose_cfg):
 
 
 def test_multiview_data_trains_on_every_view(compose_cfg):
-    from vil.data.datamodule import EpisodeDataModule, load_dataset_info
+    from vil.data.dataset import load_dataset_info
     from vil.models.policy_io import load_policy
     from vil.train import train
+    from vil.training.datamodule import EpisodeDataModule
 
     run_collect(compose_cfg("collect", "data=multiview", "data.train_views=[az-30]", "data.num_episodes=1"))
     cfg = compose_cfg("train", "experiment=vil", "data=multiview", "data.train_views=[az-30]",

@@ -10,21 +10,14 @@ import numpy as np
 import pytest
 import torch
 
-from vil.data.datamodule import (
-    EpisodeDataModule,
-    EpisodeRows,
-    RandomFrames,
-    RowReader,
-    SlotFrames,
-    _build_feature_cache,
-    feature_cache,
-    feature_cache_path,
-    frame_cache,
-    load_dataset_info,
-)
+from vil.data.dataset import load_dataset_info
 from vil.data.episode import EpisodeReader
-from vil.data.normalizer import Normalizer
+from vil.data.frames import EpisodeRows, RowReader, SlotFrames, frame_cache
 from vil.models.backbones import build_backbone
+from vil.models.normalizer import Normalizer
+from vil.training.datamodule import EpisodeDataModule
+from vil.training.features import _build_feature_cache, feature_cache, feature_cache_path
+from vil.training.store import RandomFrames
 
 CHUNK = 20
 

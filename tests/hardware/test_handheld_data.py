@@ -26,10 +26,11 @@ def _demo(rng, n=120, hw=(48, 64)):
 
 
 def test_handheld_episodes_train_with_relative_actions(compose_cfg, tmp_path):
-    from vil.data.datamodule import EpisodeStore, load_dataset_info
-    from vil.data.normalizer import Normalizer
+    from vil.data.dataset import load_dataset_info
+    from vil.models.normalizer import Normalizer
     from vil.models.policy_io import load_policy
     from vil.train import train
+    from vil.training.store import EpisodeStore
 
     rng = np.random.default_rng(0)
     demos = [

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from vil.data.datamodule import EpisodeDataModule, load_dataset_info
+from vil.data.dataset import load_dataset_info
 from vil.evaluate.rollout import GripperFilter
 from vil.models.policy_io import load_policy
 from vil.train import train
+from vil.training.datamodule import EpisodeDataModule
 
 FAST = (
     "experiment=dp",

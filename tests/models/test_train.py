@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from vil.data.datamodule import EpisodeDataModule, load_dataset_info
+from vil.data.dataset import load_dataset_info
 from vil.eval import run_eval
 from vil.models.policy_io import build_policy, load_policy
 from vil.train import train
+from vil.training.datamodule import EpisodeDataModule
 
 
 def test_overfits_two_episodes(train_cfg):

@@ -1,6 +1,7 @@
 """A recorded dataset's shape, read from its manifest and first episode (no frames loaded):
-`load_dataset_info(root)` -> `DatasetInfo` (episodes, cameras, state/action sizes, action spec), and
-the seeded episode split every training run uses."""
+`load_dataset_info(root)` -> `DatasetInfo` (episodes, cameras, state/action sizes, action spec), the
+seeded episode split every training run uses, and `file_id`, what names an episode file in the keys of
+the caches and exports made from it."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import numpy as np
 
 from vil.data.episode import EpisodeReader
 
-__all__ = ["DatasetInfo", "load_dataset_info", "split_episodes"]
+__all__ = ["DatasetInfo", "file_id", "load_dataset_info", "split_episodes"]
 
 
 @dataclass
@@ -61,3 +62,9 @@ def split_episodes(n: int, train_frac: float, seed: int) -> tuple[list[int], lis
     k = max(1, int(round(train_frac * n)))
     train, val = sorted(perm[:k]), sorted(perm[k:])
     return train, (val or train)  # with every episode in training, validate on them
+
+
+def file_id(p: Path) -> list:
+    """[name, size, modification time (s)] of a file: a re-recorded episode gets another id."""
+    st = p.stat()
+    return [p.name, st.st_size, int(st.st_mtime)]

@@ -4,7 +4,8 @@ Relative pose actions: for the current end-effector pose T_t (4x4, base frame) t
 future poses expressed in the current end-effector frame, A_k = T_t^-1 T_{t+k}; execution inverts it,
 T_{t+k} = T_t A_k, so the policy never sees the base frame a demonstration was recorded in. A pose
 is flattened as xyz + the first two columns of its rotation (the continuous 6-D representation);
-with the gripper command an action is 10-D.
+with the gripper command an action is 10-D. `pose_to_vec` / `vec_to_pose` take numpy arrays or
+torch tensors: the training store (vil.training.store) serves its relative chunks with them.
 
 Gripper speed limit (the paper's appendix A.2, "temporal smoothing with forward rescaling"): a
 handheld demonstrator closes the jaws faster than the Robotiq 2F-85's 0.1 m/s. `limit_speed` makes a
@@ -16,9 +17,14 @@ limit, and still completes every motion that the chunk leaves time for.
 
 from __future__ import annotations
 
+import sys
+from typing import TypeVar
+
 import numpy as np
 
 __all__ = ["relative_actions", "absolute_poses", "pose_to_vec", "vec_to_pose", "limit_speed"]
+
+Array = TypeVar("Array")  # a numpy array or a torch tensor; the result is of the same kind
 
 
 def _inv(T: np.ndarray) -> np.ndarray:
@@ -39,20 +45,31 @@ def absolute_poses(current: np.ndarray, relative: np.ndarray) -> np.ndarray:
     return current[None] @ relative
 
 
-def pose_to_vec(T: np.ndarray) -> np.ndarray:
-    """(..., 4, 4) → (..., 9): position and the rotation's first two columns."""
-    return np.concatenate([T[..., :3, 3], T[..., :3, 0], T[..., :3, 1]], -1)
+def _namespace(x: object):
+    """torch for a torch tensor (the data module's float32 chunks), numpy for anything else. torch is
+    not imported here: a tensor exists only where its maker imported it."""
+    torch = sys.modules.get("torch")
+    return torch if torch is not None and isinstance(x, torch.Tensor) else np
 
 
-def vec_to_pose(v: np.ndarray) -> np.ndarray:
-    """Inverse of pose_to_vec, re-orthonormalising the two columns (Gram-Schmidt)."""
-    v = np.asarray(v, float)
+def pose_to_vec(T: Array) -> Array:
+    """(..., 4, 4) → (..., 9): position and the rotation's first two columns (numpy or torch)."""
+    xp = _namespace(T)
+    return xp.concatenate([T[..., :3, 3], T[..., :3, 0], T[..., :3, 1]], -1)
+
+
+def vec_to_pose(v: Array) -> Array:
+    """Inverse of pose_to_vec, re-orthonormalising the two columns (Gram-Schmidt). A torch tensor is
+    computed by torch in its own dtype; anything else as a float64 numpy array."""
+    xp = _namespace(v)
+    if xp is np:
+        v = np.asarray(v, float)
     a, b = v[..., 3:6], v[..., 6:9]
-    x = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    x = a / xp.linalg.norm(a, axis=-1, keepdims=True)
     b = b - (x * b).sum(-1, keepdims=True) * x
-    y = b / np.linalg.norm(b, axis=-1, keepdims=True)
-    z = np.cross(x, y)
-    T = np.zeros((*v.shape[:-1], 4, 4))
+    y = b / xp.linalg.norm(b, axis=-1, keepdims=True)
+    z = xp.linalg.cross(x, y)
+    T = xp.zeros((*v.shape[:-1], 4, 4), dtype=v.dtype)
     T[..., :3, 0], T[..., :3, 1], T[..., :3, 2], T[..., :3, 3] = x, y, z, v[..., :3]
     T[..., 3, 3] = 1
     return T

@@ -42,7 +42,7 @@ def sine_position_embedding(h: int, w: int, dim: int, temperature: float = 10000
 
 class FeatureStats(nn.Module):
     """Per-channel mean/std of one camera slot's raw trunk features over the training split (fitted by
-    vil.data.datamodule; `pool` names the slots fitted together). `forward` standardises with them, or
+    vil.training.datamodule; `pool` names the slots fitted together). `forward` standardises with them, or
     passes the features through when `standardise` is false; `mean` is the slot's training mean for
     feature ablation either way. `fitted`: the statistics are this slot's own (false in a policy saved
     before per-slot statistics, for every camera of a shared trunk but the first)."""

@@ -58,8 +58,8 @@ def build_policy(cfg: dict[str, Any], state_dim: int, action_dim: int):
     (the rest of `policy` is the training recipe: optimiser, schedule, evaluation cadence)."""
     import inspect
 
-    from vil.data.normalizer import Normalizer
     from vil.models.encoder import build_encoder
+    from vil.models.normalizer import Normalizer
 
     p = cfg["policy"]
     cls = policy_class(p)
