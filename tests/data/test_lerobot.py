@@ -378,12 +378,12 @@ def test_reruns_find_the_work_done_and_other_settings_are_refused(tmp_path):
 
 def test_an_interrupted_export_leaves_no_folder(tmp_path, monkeypatch):
     src = make_scripted(tmp_path / "src")
-    from vil.data import lerobot
+    from vil.data.lerobot import writer
 
     def boom(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(lerobot._LeRobotWriter, "_tasks", boom)
+    monkeypatch.setattr(writer._LeRobotWriter, "_tasks", boom)
     with pytest.raises(KeyboardInterrupt):
         _export(src, tmp_path / "lr")
     assert not (tmp_path / "lr").exists() and not list(tmp_path.glob("lr.partial-*"))
