@@ -55,8 +55,7 @@ def main() -> None:
     ensure_render_backend()
     import torch
 
-    from vil.sim.gym_env import load_viewpoint
-    from vil.sim.viewpoints import path_from_config
+    from vil.sim.viewpoints import load_viewpoint, path_from_config
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--run", default=None, help="a trained run folder (default: an untrained quick act)")

@@ -8,8 +8,7 @@ import torch
 
 from vil.collect import run_collect
 from vil.data.multiview import axis_separation_deg, check_separation, extra_views
-from vil.sim.gym_env import load_viewpoint
-from vil.sim.viewpoints import viewpoint_from_config
+from vil.sim.viewpoints import load_viewpoint, viewpoint_from_config
 
 LEFT = load_viewpoint("same")
 

@@ -15,8 +15,7 @@ import pytest
 
 from tests.conftest import compose_config
 from vil.evaluate.conditions import expand_conditions, parse_grid_point
-from vil.sim.gym_env import load_viewpoint
-from vil.sim.viewpoints import path_from_config, viewpoint_from_config
+from vil.sim.viewpoints import load_viewpoint, path_from_config, viewpoint_from_config
 
 LEFT = load_viewpoint("same")  # the training view `left`: position (-0.2, 0, 0.6), target (0, 0.6, 0)
 ADHOC = (

@@ -10,8 +10,7 @@ import pytest
 import torch
 
 from vil.evaluate.rollout import evaluate_policy
-from vil.sim.gym_env import load_viewpoint
-from vil.sim.viewpoints import path_from_config
+from vil.sim.viewpoints import load_viewpoint, path_from_config
 
 SAME = load_viewpoint("same")
 

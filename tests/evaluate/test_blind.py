@@ -10,8 +10,7 @@ import pytest
 from vil.evaluate.protocol import BLIND_SEED_OFFSET, EvalProtocol, resolve_blind
 from vil.evaluate.rollout import evaluate_runner
 from vil.sim import AlohaEnv
-from vil.sim.gym_env import load_viewpoint
-from vil.sim.viewpoints import path_from_config
+from vil.sim.viewpoints import load_viewpoint, path_from_config
 
 SAME = load_viewpoint("same")
 RUN = {"task": {"name": "transfer_cube"}, "data": {"height": 48, "width": 64, "multisample": 0},

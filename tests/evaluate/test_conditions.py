@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 
 from vil.evaluate.conditions import expand_conditions, grid_points, grid_summary
-from vil.sim.gym_env import load_viewpoint
-from vil.sim.viewpoints import viewpoint_from_config
+from vil.sim.viewpoints import load_viewpoint, viewpoint_from_config
 
 LEFT = load_viewpoint("same")
 

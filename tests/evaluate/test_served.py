@@ -27,7 +27,7 @@ from vil.evaluate import policy_server as wire
 from vil.evaluate.served import ServerError, serve_policy, served_world
 from vil.io import atomic_write_json
 from vil.sim.constants import START_ARM_POSE
-from vil.sim.gym_env import load_viewpoint
+from vil.sim.viewpoints import load_viewpoint
 
 ROOT = Path(__file__).resolve().parents[2]
 HW = (24, 32)

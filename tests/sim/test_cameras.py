@@ -9,8 +9,7 @@ from vil.sim import NAMED_VIEWPOINTS, SEG_CLASSES, AlohaEnv, OrbitPath, Viewpoin
 from vil.sim.assets import assets_dir
 from vil.sim.cameras import project
 from vil.sim.constants import ARM_BASE_LEFT, ARM_BASE_RIGHT
-from vil.sim.gym_env import load_viewpoint
-from vil.sim.viewpoints import path_from_config, viewpoint_from_config
+from vil.sim.viewpoints import load_viewpoint, path_from_config, viewpoint_from_config
 
 AUTHORS = {"left": (-0.2, 0.0, 0.6), "right": (0.2, 0.0, 0.6), "top": (0.0, 0.6, 0.8)}
 

@@ -60,8 +60,7 @@ def check_separation(
     views: Mapping[str, Mapping[str, Any]], test_views: Sequence[str], min_deg: float = 15.0
 ) -> dict[str, dict[str, float]]:
     """Refuse any training view within `min_deg` of a test view; returns every separation (deg)."""
-    from vil.sim.gym_env import load_viewpoint
-    from vil.sim.viewpoints import viewpoint_from_config
+    from vil.sim.viewpoints import load_viewpoint, viewpoint_from_config
 
     tests = {t: viewpoint_from_config(load_viewpoint(t)) for t in test_views}
     seps: dict[str, dict[str, float]] = {}

@@ -184,7 +184,7 @@ def expand_conditions(
     """Conditions from their names (module docstring). `adhoc` is the view `parametric` stands for
     (vil.eval passes its config's `viewpoint` node); None: conf/viewpoint/parametric.yaml as written."""
     from vil.config import group_options
-    from vil.sim.gym_env import load_viewpoint
+    from vil.sim.viewpoints import load_viewpoint
 
     points = {c.label: c for c in grid_points(train_view, grid)}
     out: list[Condition] = []

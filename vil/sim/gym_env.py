@@ -17,16 +17,7 @@ from gymnasium import spaces
 
 from .env import AlohaEnv
 from .tasks import get_task
-from .viewpoints import path_from_config
-
-
-def load_viewpoint(viewpoint: str | dict) -> dict:
-    """A viewpoint config: a mapping as it is, or the name of a `conf/viewpoint/` option."""
-    if isinstance(viewpoint, dict):
-        return viewpoint
-    from vil.config import group_option
-
-    return group_option("viewpoint", viewpoint)
+from .viewpoints import load_viewpoint, path_from_config
 
 
 class AlohaGymEnv(gym.Env):

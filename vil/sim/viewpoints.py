@@ -1,4 +1,5 @@
-"""Viewpoints from config: the `conf/viewpoint/*.yaml` schema → `CameraPath`.
+"""Viewpoints from config: a `conf/viewpoint/` option or its dict (`load_viewpoint`), checked against
+the schema below and converted to the camera's `Viewpoint` or its `CameraPath` (`path_from_config`).
 
 Schema (one of `position` or the spherical triple must be given):
     name: str                 camera name (dataset key, table label)
@@ -15,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from vil.config import group_option
 from vil.errors import ConfigError
 
 from .cameras import CameraPath, Viewpoint, make_path
@@ -33,6 +35,13 @@ KEYS = {
     "description",
     "real",
 }
+
+
+def load_viewpoint(viewpoint: str | dict[str, Any]) -> dict[str, Any]:
+    """A viewpoint config: a dict as it is, or the name of a `conf/viewpoint/` option."""
+    if isinstance(viewpoint, dict):
+        return viewpoint
+    return group_option("viewpoint", viewpoint)
 
 
 def viewpoint_from_config(cfg: Mapping[str, Any]) -> Viewpoint:
