@@ -9,10 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vil.config import group_options
 from vil.evaluate.conditions import expand_conditions, grid_points, grid_summary
-from vil.sim.viewpoints import load_viewpoint, viewpoint_from_config
+from vil.sim.viewpoints import load_viewpoint, path_from_config, viewpoint_from_config
 
 LEFT = load_viewpoint("same")
+SIMULATED = [o for o in group_options("viewpoint") if not load_viewpoint(o).get("real")]
 
 
 def test_grid_points_are_offsets_of_the_training_view():
@@ -44,6 +46,20 @@ def test_expand_conditions_and_clear_errors():
         expand_conditions(["same", "same"], LEFT)
     with pytest.raises(ValueError, match="unknown grid axes \\['roll'\\]"):
         grid_points(LEFT, {"roll": [10]})
+
+
+@pytest.mark.parametrize("name", [*SIMULATED, "grid/az+20", "grid/el-10", "grid/dist1.2"])
+def test_a_condition_carries_the_camera_path_its_viewpoint_config_describes(name):
+    (cond,) = expand_conditions([name], LEFT)
+    assert cond.path == path_from_config(cond.viewpoint)  # resolved once, where the condition is built
+    assert cond.camera == cond.viewpoint["name"] and cond.path.dynamic == (cond.group == "dynamic")
+
+
+def test_a_real_camera_is_refused_when_the_conditions_are_built():
+    real = [o for o in group_options("viewpoint") if load_viewpoint(o).get("real")]
+    assert real  # the handheld rig's exocentric camera
+    with pytest.raises(ValueError, match="is a real camera"):
+        expand_conditions(["same", real[0]], LEFT)
 
 
 def test_grid_summary_area_and_first_offset_below_half():

@@ -221,7 +221,8 @@ def test_a_checkpoints_identity_holds_its_digests_step_and_training_dataset(tmp_
 
 # ------------------------------------------------------------------------------ through the evaluator
 def test_a_replayed_policy_runs_every_condition_and_writes_vils_metrics(tmp_path, export, actions):
-    from vil.eval import run_eval, served_dir
+    from vil.eval import run_eval
+    from vil.evaluate.evaluator import served_dir
 
     cfg = _cfg(tmp_path, "policy_server.policy=replay", f"policy_server.checkpoint={actions}",
                f"policy_server.dataset={export}", "policy_server.name=replay", "viewpoints=[same,symmetric]")  # fmt: skip

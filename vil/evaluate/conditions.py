@@ -1,5 +1,6 @@
 """Evaluation conditions: the paper's three views, a viewpoint grid around the training view, moving
-cameras and an ad-hoc parametric view, each resolved to a viewpoint config (`vil.sim.viewpoints` schema).
+cameras and an ad-hoc parametric view, each resolved once, where it is built, to its viewpoint config
+(`vil.sim.viewpoints` schema) and the camera path rendered from it (`Condition.path`).
 
 A condition name is one of
     an option of `conf/viewpoint/` (same, symmetric, novel, orbit, wobble, ...): used as written;
@@ -21,8 +22,11 @@ import copy
 import math
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
+
+from vil.sim import CameraPath
+from vil.sim.viewpoints import load_viewpoint, path_from_config
 
 __all__ = [
     "Condition",
@@ -61,11 +65,17 @@ _PREFIX = {"az": "azimuth", "el": "elevation", "dist": "distance", **{a: a for a
 @dataclass
 class Condition:
     label: str  # output folder and table label: "same", "grid/az+15", "orbit"
-    viewpoint: dict[str, Any]  # a conf/viewpoint-style dict
+    viewpoint: dict[str, Any]  # a conf/viewpoint-style dict, as configured (metrics.json's viewpoint_config)
+    path: CameraPath  # the camera rendered: `viewpoint` resolved (path_from_config), named `camera`
     group: str = "view"  # "view" | "grid" | "dynamic"
     axis: str | None = None  # grid axis
     offset: float | None = None  # grid offset (deg, or fraction of the distance)
     meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def camera(self) -> str:
+        """The evaluated camera's name in the simulation (a MuJoCo identifier)."""
+        return self.path.base.name
 
 
 def _label(axis: str, v: float) -> str:
@@ -101,7 +111,7 @@ def grid_point(train_view: Mapping[str, Any], axis: str, v: float) -> Condition:
     else:
         off[axis] = off.get(axis, 0.0) + v
     vp.update(name=_camera_name(f"grid/{label}"), offset=off)
-    return Condition(f"grid/{label}", vp, "grid", axis, v)
+    return Condition(f"grid/{label}", vp, path_from_config(vp), "grid", axis, v)
 
 
 def grid_points(
@@ -156,10 +166,9 @@ def parametric_condition(view: Mapping[str, Any]) -> Condition:
     the schema's defaults (vil.sim.viewpoints: fovy 78, roll 0, target the table centre (0, 0.6, 0)),
     and _<kind> for a moving camera. The pose is resolved as the episode will use it (position or
     azimuth/elevation/distance, then `offset`), so a bad view fails here with the schema's error."""
-    from vil.sim.viewpoints import viewpoint_from_config
-
     view = copy.deepcopy(dict(view))
-    vp = viewpoint_from_config({**view, "name": view.get("name") or PARAMETRIC})
+    path = path_from_config({**view, "name": view.get("name") or PARAMETRIC})
+    vp = path.base
     parts = [PARAMETRIC, f"az{_num(vp.azimuth)}", f"el{_num(vp.elevation)}", f"d{_num(vp.distance)}"]
     if vp.fovy != 78.0:
         parts.append(f"fov{_num(vp.fovy)}")
@@ -172,7 +181,8 @@ def parametric_condition(view: Mapping[str, Any]) -> Condition:
         parts.append(str(dict(motion).get("kind", "static")))
     label = "_".join(parts)
     view["name"] = _camera_name(label)
-    return Condition(label, view, "dynamic" if motion else "view", meta={"pose": vp.to_dict()})
+    path = replace(path, base=replace(vp, name=view["name"]))  # the camera named by its pose
+    return Condition(label, view, path, "dynamic" if motion else "view", meta={"pose": vp.to_dict()})
 
 
 def expand_conditions(
@@ -182,9 +192,9 @@ def expand_conditions(
     adhoc: Mapping[str, Any] | None = None,
 ) -> list[Condition]:
     """Conditions from their names (module docstring). `adhoc` is the view `parametric` stands for
-    (vil.eval passes its config's `viewpoint` node); None: conf/viewpoint/parametric.yaml as written."""
+    (the evaluator's `adhoc`, the eval config's `viewpoint` node); None: conf/viewpoint/parametric.yaml
+    as written."""
     from vil.config import group_options
-    from vil.sim.viewpoints import load_viewpoint
 
     points = {c.label: c for c in grid_points(train_view, grid)}
     out: list[Condition] = []
@@ -200,7 +210,7 @@ def expand_conditions(
             out.append(parametric_condition(load_viewpoint(PARAMETRIC) if adhoc is None else adhoc))
         elif name in group_options("viewpoint"):
             vp = load_viewpoint(name)
-            out.append(Condition(name, vp, "dynamic" if vp.get("motion") else "view"))
+            out.append(Condition(name, vp, path_from_config(vp), "dynamic" if vp.get("motion") else "view"))
         else:
             raise ValueError(
                 f"unknown evaluation condition {name!r}; valid: {group_options('viewpoint')} "

@@ -1,7 +1,7 @@
 """The evaluation protocol, resolved once: which trials (seeds), how long, how the policy is queried,
-how the scene looks. One object shared by the evaluator (`evaluate_policy`), the evaluator's
-skip-if-done check (`vil.eval`) and the sweep's cell record (`result.json`), so the three can never
-disagree on a default (before, each computed `query_every` and `max_steps` on its own).
+how the scene looks. One object shared by the rollouts (`evaluate_runner`), the evaluator's
+skip-if-done check (`vil.evaluate.evaluator`) and the sweep's cell record (`result.json`), so the three
+can never disagree on a default (before, each computed `query_every` and `max_steps` on its own).
 
     p = EvalProtocol.from_config(cfg)             # vil.eval's config (or a sweep's `sweep` section)
     r = p.resolve(run_cfg)                         # with the run's task / policy: concrete numbers

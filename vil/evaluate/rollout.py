@@ -8,16 +8,20 @@ current step with weights exp(-m·i), i = 0 the oldest. Frames are rendered only
 Each episode's sampling noise (Diffusion Policy) comes from a generator seeded with the episode's seed,
 so its rollout does not depend on the episodes before it. `evaluate_policy(workers=N)` steps N envs in
 worker processes and queries the policy once per step for all of them (`vil.evaluate.batched`); the
-policy runs on `device` (cuda when available), rendering stays with the simulator.
+policy runs on `device` (cuda when available), rendering stays with the simulator. Whatever runs the
+policy, the rollouts query it through one small protocol, `Runner`: `PolicyRunner` (a vil policy in
+this process, `policy_runner`) and `vil.evaluate.served.ServedRunner` (a policy served from another
+environment) are its two implementations, and `evaluate_runner` rolls out either.
 """
 
 from __future__ import annotations
 
+import contextlib
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -28,7 +32,33 @@ from vil.evaluate.protocol import NOISE, EvalProtocol, ResolvedProtocol
 from vil.runtime import default_device, module_device
 from vil.sim import AlohaEnv, CameraPath
 
-__all__ = ["GripperFilter", "NOISE", "PolicyRunner", "run_episode", "evaluate_policy", "evaluate_runner"]
+__all__ = [
+    "GripperFilter",
+    "NOISE",
+    "Runner",
+    "PolicyRunner",
+    "policy_runner",
+    "run_episode",
+    "evaluate_policy",
+    "evaluate_runner",
+]
+
+
+class Runner(Protocol):
+    """What the rollouts ask for actions: raw observations in, raw action chunks out."""
+
+    slots: list[str]  # the camera slots the policy takes
+    exocentric: str | None  # the slot fed the evaluated viewpoint (None: egocentric cameras only)
+    pose_slots: list[str]  # slots whose camera pose is fed too (vil.models.plucker)
+
+    def reset(self, seed: int) -> None:
+        """A new episode, of evaluation seed `seed`."""
+
+    def chunk(self, qpos: np.ndarray, frames: Mapping[str, np.ndarray], poses=None) -> np.ndarray:
+        """(K, A) raw actions for one observation: qpos (14,), frames {slot: (H, W, 3) uint8}."""
+
+    def chunk_batch(self, qpos, frames, poses, generators, rowwise: bool = False) -> list[np.ndarray]:
+        """`chunk` for B observations at once (the batched evaluator, workers > 0)."""
 
 
 class PolicyRunner:
@@ -138,25 +168,35 @@ def evaluate_policy(
 
     The rollouts themselves are `evaluate_runner`'s, which any runner (a served policy's too) goes through."""
     protocol = protocol or EvalProtocol()
-    dev = torch.device(device if device is not None else default_device())
-    home, before = module_device(policy), sorted(policy.encoder.ablated)
-    try:
-        policy.to(dev)
-        ablate = policy.encoder.set_ablation(list(protocol.ablate) if protocol.ablate else before)
-        runner = PolicyRunner(policy, normalizer, list(policy.encoder.cameras), protocol.seed, device=dev)
+    with policy_runner(policy, normalizer, protocol.ablate, device, protocol.seed) as (runner, ablate):
         res = evaluate_runner(
             runner, run_cfg, viewpoint_name, viewpoint, protocol.resolve(run_cfg, ablate), video_dir=video_dir,
             on_frame=on_frame, record_every=record_every, preprocess=preprocess, workers=workers, exact=exact,
             record_actions=record_actions, progress=progress,
         )  # fmt: skip
+    return {**res, "device": str(runner.device), **({"exact": True} if exact and workers else {})}
+
+
+@contextlib.contextmanager
+def policy_runner(
+    policy, normalizer, ablate: Sequence[str] = (), device: str | torch.device | None = None, seed: int = 0
+) -> Iterator[tuple[PolicyRunner, list[str]]]:
+    """A vil policy as a `Runner`, and the camera slots whose features it has ablated: the policy on
+    `device` (default: cuda when available) with `ablate` set (`ImageEncoder.set_ablation`, `exocentric`
+    resolved; empty: the policy's current ablation). Its device and ablation are restored on the way out."""
+    dev = torch.device(device if device is not None else default_device())
+    home, before = module_device(policy), sorted(policy.encoder.ablated)
+    try:
+        policy.to(dev)
+        resolved = policy.encoder.set_ablation(list(ablate) if ablate else before)
+        yield PolicyRunner(policy, normalizer, list(policy.encoder.cameras), seed, device=dev), resolved
     finally:
         policy.encoder.set_ablation(before)
         policy.to(home)
-    return {**res, "device": str(dev), **({"exact": True} if exact and workers else {})}
 
 
 def evaluate_runner(
-    runner,
+    runner: Runner,
     run_cfg: Mapping[str, Any],
     viewpoint_name: str,
     viewpoint: CameraPath,
@@ -171,9 +211,8 @@ def evaluate_runner(
     record_actions: bool = False,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """`evaluate_policy`'s rollouts for any runner: `runner.slots` (camera slots), `.exocentric` (the
-    slot fed the evaluated viewpoint, or None), `.pose_slots`, `reset(seed)`, `chunk(qpos, frames,
-    poses)` and, with workers > 0, `chunk_batch` (`PolicyRunner`, `vil.evaluate.served.ServedRunner`).
+    """`evaluate_policy`'s rollouts for any `Runner` (`PolicyRunner`, `vil.evaluate.served.ServedRunner`;
+    `chunk_batch` is asked with workers > 0 only).
     `run_cfg`: the run's config, or what of one the evaluator reads (task, data's image size and
     rendering, preprocess, policy's gripper filter); `resolved`: the protocol made concrete for it."""
     workers = int(workers)
