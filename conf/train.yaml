@@ -57,4 +57,4 @@ hydra:
     subdir: ${vil_cell_dirname:}
   callbacks:
     swept_keys:
-      _target_: vil.config.SweptKeys  # tells the jobs which keys the multirun sweeps
+      _target_: vil.core.config.SweptKeys  # tells the jobs which keys the multirun sweeps

@@ -21,7 +21,7 @@ from hydra import compose, initialize_config_dir  # noqa: E402
 from hydra.core.global_hydra import GlobalHydra  # noqa: E402
 from omegaconf import DictConfig  # noqa: E402
 
-from vil.config import CONF_DIR  # noqa: E402
+from vil.core.config import CONF_DIR  # noqa: E402
 
 
 def compose_config(
@@ -67,7 +67,7 @@ def compose_cfg(tmp_path: Path):
 @pytest.fixture(scope="session")
 def smoke_data_root(tmp_path_factory) -> Path:
     """Two scripted cube episodes at the smoke size (48x64), recorded once per test session."""
-    from vil.collect import run_collect
+    from vil.data.demos import run_collect
 
     root = tmp_path_factory.mktemp("vilroot")
     run_collect(compose_config("collect", [f"paths.root_dir={root}", "preset=smoke"]))

@@ -1,6 +1,6 @@
 """Bad inputs through the real CLI (issue 28): each prints one line on stderr, `error: ` and what is
 wrong (key, value and valid range, or file and field) and what to do, exits with status 2 without a
-traceback (vil.errors), and leaves the data and run folders byte-identical. An unexpected error keeps
+traceback (vil.core.errors), and leaves the data and run folders byte-identical. An unexpected error keeps
 its traceback and status 1; verbose mode shows an expected error's traceback too."""
 
 from __future__ import annotations
@@ -266,7 +266,7 @@ def test_verbose_shows_an_expected_errors_traceback(tmp_path, capsys, monkeypatc
     assert p.returncode == 2 and "Traceback (most recent call last)" in p.stderr, p.stderr
     assert lines[-1].startswith("error: ") and "data.num_episodes=0 is out of range" in lines[-1], p.stderr
 
-    from vil.errors import ConfigError, cli
+    from vil.core.errors import ConfigError, cli
 
     @cli
     def main(argv=None):

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from omegaconf import OmegaConf
 
-from vil.runs import fingerprint
+from vil.training.runs import fingerprint
 
 
 def _resolved(cfg) -> dict:

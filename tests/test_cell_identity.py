@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from vil.runs import resolved_config
+from vil.training.runs import resolved_config
 
 GOLDEN = json.loads((Path(__file__).parent / "golden" / "cell_fingerprints.json").read_text())
 V1 = json.loads((Path(__file__).parent / "golden" / "cell_fingerprints_v1_feature_stats.json").read_text())
@@ -37,7 +37,7 @@ def test_a_cells_fingerprint_is_the_one_it_had(compose_cfg, overrides):
 def test_a_shared_trunk_cell_before_the_feature_stats_fix_keeps_its_old_identity(compose_cfg, overrides):
     """Such a cell's config.yaml has no `feature_stats` key: it hashes to its old fingerprint (so it is
     found, reported as predating the fix, and never mixed with a cell trained after it)."""
-    from vil.runs import feature_stats_version, fingerprint
+    from vil.training.runs import feature_stats_version, fingerprint
 
     ov = overrides.split()
     if not any(o.startswith("preset=") for o in ov):
@@ -56,7 +56,7 @@ def test_only_shared_trunk_cells_changed_identity_with_the_feature_stats_fix(com
 
 
 def test_the_golden_file_covers_every_experiment_and_mechanism():
-    from vil.config import group_options
+    from vil.core.config import group_options
 
     keys = [k.split() for k in GOLDEN]
     assert {o.split("=")[1] for k in keys for o in k if o.startswith("experiment=")} == set(
@@ -70,7 +70,7 @@ def test_the_golden_file_covers_every_experiment_and_mechanism():
 def test_a_run_saved_before_the_loader_block_keeps_its_identity(compose_cfg):
     """Training's data keys moved from `data` to `loader` (`data.loader_workers` is `loader.workers`):
     a config.yaml of the old layout hashes as the same run; the split still counts, workers do not."""
-    from vil.runs import fingerprint
+    from vil.training.runs import fingerprint
 
     new = resolved_config(compose_cfg("train", "preset=quick", "paths.root_dir=/r"), DATASET, "bf16-mixed")
     old = json.loads(json.dumps(new))

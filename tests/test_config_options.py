@@ -17,7 +17,7 @@ import yaml
 from omegaconf import OmegaConf
 
 from tests.conftest import compose_config
-from vil.config import CONF_DIR, group_options
+from vil.core.config import CONF_DIR, group_options
 
 GROUPS = ("experiment", "preprocess", "policy", "mechanism")
 CASES = [(g, o) for g in GROUPS for o in group_options(g)]
@@ -51,7 +51,7 @@ def train_with(tmp_path_factory):
 
 @pytest.mark.parametrize("group, option", CASES, ids=[f"{g}={o}" for g, o in CASES])
 def test_option_composes_resolves_and_validates(train_with, group, option):
-    from vil.validate import validate
+    from vil.core.validate import validate
 
     cfg = train_with(group, option)
     # every interpolation resolves and no mandatory value (`???`) is left unset
@@ -166,7 +166,7 @@ def test_preprocess_is_active_except_none_and_builds(train_with, option):
 @pytest.mark.parametrize("option", group_options("policy"))
 def test_policy_builds_with_finite_weights_and_outputs(train_with, option, one_thread):
     from vil.models.policy_io import build_policy
-    from vil.runs import resolved_config
+    from vil.training.runs import resolved_config
 
     resolved = resolved_config(train_with("policy", option), DATASET, "32-true")
     assert resolved["policy"]["name"] == option and resolved["policy"]["hidden"] == 32  # the smoke size

@@ -12,7 +12,7 @@ pytestmark = [
 
 
 def test_auto_precision_on_this_gpu():
-    from vil.runtime import device_caps, resolve_precision
+    from vil.core.runtime import device_caps, resolve_precision
 
     caps = device_caps("cuda")
     assert caps.kind == "cuda" and caps.name
@@ -25,7 +25,7 @@ def test_training_on_the_gpu_and_loading_anywhere(train_cfg, experiment):
     """A smoke run on the GPU (DP: its EMA copies live on the GPU beside the weights, else diffusers'
     EMA step mixes devices) loads onto the CPU and onto the GPU with equal outputs."""
     from vil.models.policy_io import load_policy
-    from vil.train import train
+    from vil.training.fit import train
 
     cfg = train_cfg(f"experiment={experiment}", "trainer.accelerator=gpu", "trainer.max_steps=6",
                     "trainer.ckpt_every=3", "trainer.steps_per_epoch=3")  # fmt: skip

@@ -24,7 +24,7 @@ def test_gpu_check_dry_run_through_make(smoke_data_root, tmp_path):
     res = json.loads(out.read_text())
     assert res["ok"] and res["mode"].startswith("dry-run")
     assert set(res["steps"]) == {"device", "collect", "train_vil", "train_act", "eval"}
-    from vil.runtime import device_caps, resolve_precision
+    from vil.core.runtime import device_caps, resolve_precision
 
     want = resolve_precision("auto", device_caps("cpu"))[0]
     for exp, steps in (("vil", res["sizes"]["vil_steps"]), ("act", res["sizes"]["act_steps"])):

@@ -52,7 +52,7 @@ def test_own_states_rerender_the_runs_states_and_load_its_weights(tmp_path):
     from omegaconf import OmegaConf
 
     from experiments.robustness.invariance import own_states
-    from vil.config import CONF_DIR
+    from vil.core.config import CONF_DIR
 
     # a "pretrained" file (torchvision naming, as vil.pretrain writes) holding exactly the random-init
     # trunk of init seed 0: its rows must equal random-init's

@@ -1,4 +1,4 @@
-"""Writes whole or not at all (vil.io): what a reader finds after a writer fails, is killed, or succeeds."""
+"""Writes whole or not at all (vil.core.io): what a reader finds after a writer fails, is killed, or succeeds."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from vil.io import atomic_dir, atomic_path, atomic_savez, atomic_write_json, atomic_write_text
+from vil.core.io import atomic_dir, atomic_path, atomic_savez, atomic_write_json, atomic_write_text
 
 
 def test_a_failed_write_leaves_the_old_file_and_no_partial(tmp_path):
@@ -65,14 +65,14 @@ def test_a_folder_appears_whole_and_a_dead_writers_partial_is_swept(tmp_path):
 
 
 def test_an_unreadable_file_names_itself_and_the_fix(tmp_path):
-    """JSON, parquet and torch reads (vil.io): a missing, truncated or foreign file raises the expected
-    error type (vil.errors: one line at the command line) with the file and what to do."""
+    """JSON, parquet and torch reads (vil.core.io): a missing, truncated or foreign file raises the expected
+    error type (vil.core.errors: one line at the command line) with the file and what to do."""
     import pickle
 
     import torch
 
-    from vil.errors import BadFileError, MissingFileError
-    from vil.io import UnsafeFileError, load_blob, read_json, read_parquet
+    from vil.core.errors import BadFileError, MissingFileError
+    from vil.core.io import UnsafeFileError, load_blob, read_json, read_parquet
 
     (tmp_path / "m.json").write_text('{"episodes": [{"file": "episode_0.hdf5"}, ')
     with pytest.raises(

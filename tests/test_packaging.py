@@ -79,10 +79,10 @@ def _run(site: Path, cwd: Path, *args: str) -> str:
 def test_an_installed_copy_composes_the_same_configs_from_its_own_conf(installed, tmp_path):
     from omegaconf import OmegaConf
 
-    from vil.config import compose
+    from vil.core.config import compose
 
     code = (
-        "import vil, vil.config as c; from omegaconf import OmegaConf\n"
+        "import vil, vil.core.config as c; from omegaconf import OmegaConf\n"
         "print(vil.__file__); print(c.CONF_DIR)\n"
         "print(OmegaConf.to_yaml(c.compose('train', ['experiment=vil_effnet_imagenet', 'task=insertion'])))"
     )

@@ -14,7 +14,7 @@ import pytest
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
 from tests.conftest import compose_config
-from vil.config import CONF_DIR, group_options
+from vil.core.config import CONF_DIR, group_options
 
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"

@@ -7,7 +7,7 @@ import json
 import pytest
 from omegaconf import OmegaConf
 
-from vil.runtime import DeviceCaps, device_caps, resolve_precision
+from vil.core.runtime import DeviceCaps, device_caps, resolve_precision
 
 AVX2 = frozenset({"sse4_2", "avx", "avx2", "fma"})
 AVX512 = AVX2 | {"avx512f", "avx512bw", "avx512vl", "avx512_vnni"}
@@ -65,7 +65,7 @@ def test_every_preset_defaults_to_auto(compose_cfg, preset):
 
 
 def test_a_run_records_the_precision_it_used(train_cfg):
-    from vil.train import train
+    from vil.training.fit import train
 
     cfg = train_cfg("experiment=act", "trainer.max_steps=2", "trainer.ckpt_every=2", "threads=1")
     m = train(cfg)
@@ -81,7 +81,7 @@ def test_compiled_training_keeps_the_policy_file_loadable(train_cfg):
     """`trainer.compile=true` compiles the policy in place: the run's files hold the same parameter
     names as an uncompiled run, so evaluation loads them without torch.compile."""
     from vil.models.policy_io import load_policy
-    from vil.train import train
+    from vil.training.fit import train
 
     base = ("experiment=act", "trainer.max_steps=2", "trainer.ckpt_every=2", "threads=1")
     plain = train_cfg(*base)
@@ -96,7 +96,7 @@ def test_git_state_names_the_checkout_commit():
     import subprocess
     from pathlib import Path
 
-    from vil.runtime import git_state, provenance
+    from vil.core.runtime import git_state, provenance
 
     repo = Path(__file__).resolve().parents[1]
     if not (repo / ".git").exists():

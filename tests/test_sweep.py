@@ -31,7 +31,7 @@ def _cli(*args: str, root: Path, timeout: int = 900, sweep: str = "table1") -> s
 def sweep_root(smoke_data_root, tmp_path_factory) -> Path:
     """Smoke data of both tasks (the cube episodes are the session's; insertion recorded here)."""
     from tests.conftest import compose_config
-    from vil.collect import run_collect
+    from vil.data.demos import run_collect
 
     root = tmp_path_factory.mktemp("sweeproot")
     shutil.copytree(smoke_data_root / "data", root / "data")
@@ -106,7 +106,7 @@ def test_failed_cell_keeps_the_sweep_going_and_a_rerun_completes_only_it(sweep_r
     }
     assert rows[("transfer_cube", "same")] == "ok" and rows[("insertion", "same")] == "failed"
     assert rows[("transfer_cube", "novel")] == "n/a"
-    from vil.runtime import device_caps, resolve_precision
+    from vil.core.runtime import device_caps, resolve_precision
 
     assert f"precision: {resolve_precision('auto', device_caps('cpu'))[0]}." in _table(root)["caption"]
     cube_before = cube.read_text()
@@ -228,7 +228,7 @@ def test_cell_names_hold_swept_keys_only_and_a_changed_budget_is_retrained(sweep
 @pytest.mark.slow  # ~1 min (`make test-all`)
 def test_killed_sweep_parent_takes_its_joblib_workers(sweep_root, tmp_path):
     """SIGKILL to a joblib sweep's launching process: its loky workers end within seconds instead of
-    training on unattended (they outlived the parent before vil.runtime.watch_parent)."""
+    training on unattended (they outlived the parent before vil.core.runtime.watch_parent)."""
     import signal
     import time
 
@@ -268,7 +268,7 @@ def test_job_progress_is_empty_outside_a_multirun_job_and_counts_inside_one(monk
     from omegaconf import OmegaConf
 
     from tests.conftest import compose_config
-    from vil.config import JOBS_ENV, job_progress
+    from vil.core.config import JOBS_ENV, job_progress
 
     cfg = compose_config("train", ["preset=smoke"], return_hydra_config=True)
     monkeypatch.setenv(JOBS_ENV, "24")

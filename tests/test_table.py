@@ -280,7 +280,7 @@ def test_zero_bars_stay_visible_and_smoke_tables_say_plumbing_only(tmp_path):
     import matplotlib.image as mpimg
     import numpy as np
 
-    from vil.plots import plot_table
+    from vil.core.plots import plot_table
 
     def blue_pixels(mean):
         row = {"task": "transfer_cube", "method": "act", "view": "same", "paper": None, "std": None}
@@ -355,7 +355,7 @@ def test_the_caption_states_a_methods_own_budget_where_it_differs():
 def test_table_columns_are_the_experiments_the_sweep_sweeps():
     """Table I's columns come from conf/sweep/table1.yaml (its swept experiments, its labels): an
     experiment overlay that exists but is not swept (the pretrained study's) is not a column."""
-    from vil.config import compose, group_options, sweep_columns
+    from vil.core.config import compose, group_options, sweep_columns
     from vil.table import PAPER, table_layout
 
     swept = compose("train", ["+sweep=table1"]).sweep.labels
@@ -411,7 +411,7 @@ def test_the_caption_names_the_methods_with_fewer_seeds_than_the_table(tmp_path)
 def test_a_studys_rows_labels_and_comparisons_are_its_sweep_configs():
     """Every sweep config is a layout (`--layout`, the callback's `layout`), read as Hydra composes it:
     a study's rows and labels are in conf/sweep/<study>.yaml beside Table I's, which they extend."""
-    from vil.config import compose, group_options
+    from vil.core.config import compose, group_options
     from vil.table import TableCallback, layouts, table_layout
 
     assert layouts() == group_options("sweep") and {"table1", "robustness", "pretrained"} <= set(layouts())

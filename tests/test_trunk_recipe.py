@@ -7,8 +7,8 @@ import functools
 
 import pytest
 
-from vil.pretrain import _check_recipe, stated_trunk, trunk_file, trunk_mechanisms
-from vil.runs import fingerprint
+from vil.training.runs import fingerprint
+from vil.training.trunk_pretraining import _check_recipe, stated_trunk, trunk_file, trunk_mechanisms
 
 
 @pytest.fixture
@@ -58,7 +58,7 @@ def test_without_a_mechanism_pretrain_keeps_its_own_defaults(compose_cfg, tmp_pa
 
 
 def test_a_recipe_override_beside_a_mechanism_is_refused_by_name(compose_cfg):
-    from vil.config import to_dict
+    from vil.core.config import to_dict
 
     c = to_dict(compose_cfg("pretrain", "mechanism=pretrain_wide", "render.episodes=100"))
     with pytest.raises(
@@ -97,7 +97,7 @@ def test_a_trunk_file_made_with_another_recipe_is_refused_by_pretrain_and_by_the
 ):
     import json
 
-    from vil.pretrain import check_trunk_file, pretrain
+    from vil.training.trunk_pretraining import check_trunk_file, pretrain
 
     w = tmp_path / "trunk.pt"
     w.write_bytes(b"weights")  # pretrain() must stop at the record, before reading or rendering anything
@@ -113,7 +113,7 @@ def test_a_trunk_file_made_with_another_recipe_is_refused_by_pretrain_and_by_the
         pretrain(compose_cfg("pretrain", f"out={w}", "render.episodes=100", "progress=false"))
     assert pretrain(compose_cfg("pretrain", f"out={w}", "progress=false")) == {"config": made}  # same: kept
     # the policy: a pretrain_wide cell pointed at this 40-state file stops before loading any data
-    from vil.train import train
+    from vil.training.fit import train
 
     cfg = compose_cfg("train", "experiment=act", "mechanism=pretrain_wide", f"pretrain_weights={w}")
     with pytest.raises(

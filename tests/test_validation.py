@@ -1,4 +1,4 @@
-"""Start-up validation (vil.validate): ranges, unknown keys, camera mappings; valid configs still pass."""
+"""Start-up validation (vil.core.validate): ranges, unknown keys, camera mappings; valid configs still pass."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import compose_config
-from vil.config import group_options
-from vil.validate import ConfigError, validate
+from vil.core.config import group_options
+from vil.core.validate import ConfigError, validate
 
 ENTRY_GROUPS = {
     "train": ["task", "viewpoint", "data", "encoder", "policy", "experiment", "preset", "mechanism"],
@@ -137,7 +137,7 @@ def test_a_camera_mapped_twice_is_refused(compose_cfg, overrides, expected):
 
 
 def test_cell_dirname_keeps_swept_and_identity_keys_only():
-    from vil.config import cell_dirname, swept_keys
+    from vil.core.config import cell_dirname, swept_keys
 
     task = ["experiment=act", "task=transfer_cube", "seed=1", "+sweep=table1", "paths.data_dir=/d/x",
             "policy.lr=2e-4", "threads=1"]  # fmt: skip
@@ -154,7 +154,7 @@ def test_cell_dirname_keeps_swept_and_identity_keys_only():
 def test_verbose_switch_sets_library_log_levels():
     import logging
 
-    from vil.config import set_verbosity
+    from vil.core.config import set_verbosity
 
     try:
         set_verbosity(False)

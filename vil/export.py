@@ -1,38 +1,6 @@
-"""`python -m vil.export format=lerobot|vil ...`: a dataset converted to or from a LeRobotDataset.
+"""`python -m vil.export ...` = `vil export ...`: an alias of the entry point vil.cli.export."""
 
-    python -m vil.export format=lerobot task=insertion [data=multiview] [video=svtav1]   # vil -> LeRobot
-    python -m vil.export format=vil format.source=<LeRobotDataset root> data=lerobot data.name=<name>
-
-The format's options (conf/format/<name>.yaml) are the arguments of the function that converts
-(vil.data.lerobot.export_lerobot / import_lerobot); both write a new folder atomically and a rerun with
-the same settings finds it done.
-"""
-
-from __future__ import annotations
-
-from typing import Any
-
-from omegaconf import DictConfig
-
-from vil.errors import hydra_entry
-from vil.validate import startup
-
-
-def run_export(cfg: DictConfig) -> dict[str, Any]:
-    """Plain function behind the CLI: validate, then convert as `cfg.format` says."""
-    startup(cfg, "export")
-    from hydra.utils import instantiate
-
-    result = instantiate(cfg.format, progress=bool(cfg.progress), _convert_="all")
-    what = "found done before" if result["done_before"] else f"written in {result['seconds']:.1f} s"
-    print(f"{result['out']}: {result['episodes']} episodes, {result['frames']} frames {what}")
-    return result
-
-
-@hydra_entry("export")
-def main(cfg: DictConfig) -> None:
-    run_export(cfg)
-
+from vil.cli.export import main
 
 if __name__ == "__main__":
     main()

@@ -25,4 +25,4 @@ trainer:
   batch_size: 32
   steps_per_epoch: 250
   ckpt_every: 250
-  precision: auto        # bf16 only where the device computes it natively (vil/runtime.py)
+  precision: auto        # bf16 only where the device computes it natively (vil/core/runtime.py)

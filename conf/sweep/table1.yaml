@@ -51,7 +51,7 @@ run_dir: ${hydra:sweep.dir}/${hydra:sweep.subdir}
 hydra:
   sweep:
     dir: ${paths.output_dir}/sweeps/${sweep.name}_${preset_name}${train_recipe.tag}
-    subdir: ${vil_cell_dirname:}  # swept keys + experiment/mechanism/task/seed (vil.config.cell_dirname)
+    subdir: ${vil_cell_dirname:}  # swept keys + experiment/mechanism/task/seed (vil.core.config.cell_dirname)
   job:
     config:
       override_dirname:

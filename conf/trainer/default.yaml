@@ -7,7 +7,7 @@ batch_size: 16          # the global batch: with devices x num_nodes > 1 each pr
 steps_per_epoch: 100    # steps between validations in steps mode
 ckpt_every: 500
 # auto: bf16-mixed where the device computes bf16 natively (CUDA with bf16, a CPU with avx512_bf16 or
-# AMX), 16-mixed on a GPU without bf16, otherwise 32-true (vil/runtime.py). Any Lightning value wins.
+# AMX), 16-mixed on a GPU without bf16, otherwise 32-true (vil/core/runtime.py). Any Lightning value wins.
 precision: auto
 accelerator: auto       # auto | cpu | gpu | cuda
 devices: 1              # processes per node (DDP when > 1): an int, or a list of GPU indices

@@ -44,7 +44,7 @@ def main(argv=None) -> dict:
 
     import vil  # noqa: F401  (headless rendering)
     from vil.align.quality import heldout_streams, score_inpainters
-    from vil.config import group_option
+    from vil.core.config import group_option
 
     base = group_option("preprocess", "inpaint_sim")
     results, examples = {}, {}

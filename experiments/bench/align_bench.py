@@ -80,7 +80,7 @@ def sam2_section(sizes: list[tuple[int, int]], n_frames: int, threads: list[int]
 
     from vil.align.pipeline import build_aligner
     from vil.align.sam2 import import_sam2
-    from vil.config import group_option
+    from vil.core.config import group_option
 
     import_sam2()
     cfg = group_option("preprocess", "inpaint_sam2")
@@ -157,7 +157,7 @@ def main() -> None:
     ap.add_argument("--sam2-threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--sam2-sizes", nargs="+", default=["240x320", "480x640"])
     a = ap.parse_args()
-    from vil.config import ensure_render_backend
+    from vil.core.config import ensure_render_backend
 
     ensure_render_backend()
     sizes = [tuple(int(x) for x in s.split("x")) for s in a.sam2_sizes]
@@ -170,7 +170,7 @@ def main() -> None:
     import torch
 
     from vil.align.pipeline import build_aligner
-    from vil.config import compose, group_option, to_dict
+    from vil.core.config import compose, group_option, to_dict
     from vil.models.policy_io import build_policy, encoder_config
 
     torch.set_num_threads(2)

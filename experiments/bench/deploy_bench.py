@@ -33,14 +33,14 @@ def main() -> None:
         "--threads", type=int, default=2, help="torch threads (1 while other jobs share the cores)"
     )
     a = ap.parse_args()
-    from vil.config import ensure_render_backend
+    from vil.core.config import ensure_render_backend
 
     ensure_render_backend()
     import torch
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
-    from vil.config import CONF_DIR, to_dict
+    from vil.core.config import CONF_DIR, to_dict
     from vil.hardware.deploy import LoopConfig, MujocoRobot, run_loop
     from vil.hardware.recorder import HANDHELD_SPEC
     from vil.models.policy_io import build_policy, encoder_config

@@ -31,7 +31,7 @@ def _untrained(preset: str = "quick", experiment: str = "act"):
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
-    from vil.config import CONF_DIR, to_dict
+    from vil.core.config import CONF_DIR, to_dict
     from vil.models.policy_io import build_policy, encoder_config
     from vil.sim import get_task
 
@@ -50,7 +50,7 @@ def _untrained(preset: str = "quick", experiment: str = "act"):
 
 
 def main() -> None:
-    from vil.config import ensure_render_backend
+    from vil.core.config import ensure_render_backend
 
     ensure_render_backend()
     import torch

@@ -187,7 +187,7 @@ def main() -> None:
 
 _DEVICE_PY = r"""
 import json, torch
-from vil.runtime import device_caps, precision_for, provenance
+from vil.core.runtime import device_caps, precision_for, provenance
 caps = device_caps("auto")
 print("DEVICE " + json.dumps({**provenance(caps), "auto_precision": precision_for("auto", "auto")[0],
       "cuda_available": torch.cuda.is_available()}))

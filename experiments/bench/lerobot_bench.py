@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _source(episodes: int, work: Path) -> Path:
     """A dataset folder of the first `episodes` cube episodes (links to the files, its own manifest)."""
-    from vil.config import compose
+    from vil.core.config import compose
 
     cfg = compose("collect", [f"paths.root_dir={ROOT}"])
     src = Path(cfg.data.dir)
@@ -38,7 +38,7 @@ def _source(episodes: int, work: Path) -> Path:
         not (src / "manifest.json").is_file()
         or len(json.loads((src / "manifest.json").read_text())["episodes"]) < episodes
     ):
-        from vil.collect import run_collect
+        from vil.data.demos import run_collect
 
         cfg = compose("collect", [f"paths.root_dir={work / 'rec'}", f"data.num_episodes={episodes}"])
         run_collect(cfg)
@@ -79,7 +79,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=3)
     a = ap.parse_args()
-    from vil.config import compose, ensure_render_backend, group_options, to_dict
+    from vil.core.config import compose, ensure_render_backend, group_options, to_dict
     from vil.data.lerobot import export_lerobot, import_lerobot
 
     ensure_render_backend()

@@ -155,8 +155,8 @@ def pretraining(steps: int) -> dict:
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
-    from vil.config import CONF_DIR
-    from vil.pretrain import pretrain
+    from vil.core.config import CONF_DIR
+    from vil.training.trunk_pretraining import pretrain
 
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):

@@ -50,9 +50,9 @@ GiB = 2**30
 def write_synthetic(root: Path, episodes: int, steps: int, cams: int, hw: tuple[int, int]) -> Path:
     import numpy as np
 
-    from vil.data.collect import ACTION_SPEC, episode_path
+    from vil.core.io import atomic_write_json
+    from vil.data.demos import ACTION_SPEC, episode_path
     from vil.data.episode import write_episode
-    from vil.io import atomic_write_json
 
     root.mkdir(parents=True, exist_ok=True)
     names = ["top", "left_wrist", "right_wrist", "left", "right"][:cams]

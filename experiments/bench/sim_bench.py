@@ -67,7 +67,7 @@ def bench_render(res: dict) -> None:
 
 
 def bench_collection(res: dict, n: int) -> None:
-    from vil.data.collect import CollectSpec, collect
+    from vil.data.demos import CollectSpec, collect
     from vil.sim.cameras import NAMED_VIEWPOINTS
 
     out = {}

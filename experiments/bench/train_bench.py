@@ -31,7 +31,7 @@ def _cfg(experiment: str, preset: str, *extra: str):
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
-    from vil.config import CONF_DIR, to_dict
+    from vil.core.config import CONF_DIR, to_dict
     from vil.models.policy_io import encoder_config
 
     GlobalHydra.instance().clear()
@@ -76,8 +76,8 @@ def optimizer(policy) -> torch.optim.Optimizer:
 
 
 def auto_precision() -> str:
-    """What `trainer.precision: auto` picks on this machine's CPU (vil/runtime.py)."""
-    from vil.runtime import precision_for
+    """What `trainer.precision: auto` picks on this machine's CPU (vil/core/runtime.py)."""
+    from vil.core.runtime import precision_for
 
     return precision_for("auto", "cpu")[0]
 
@@ -148,7 +148,7 @@ def main() -> None:
 def precision_figures(steps: int, repeats: int = 3) -> dict:
     """`act` quick training samples/s (cached trunks, batch 32) at `auto` beside forced bf16-mixed and
     forced 32-true, alternated `repeats` times in one process; which one the rule picked, and why."""
-    from vil.runtime import NATIVE_BF16_CPU_FLAGS, device_caps, precision_for
+    from vil.core.runtime import NATIVE_BF16_CPU_FLAGS, device_caps, precision_for
 
     caps = device_caps("cpu")
     auto, reason, _ = precision_for("auto", "cpu")

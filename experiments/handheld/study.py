@@ -107,7 +107,7 @@ def slam_of(
 
 
 def main() -> None:
-    from vil.config import ensure_render_backend
+    from vil.core.config import ensure_render_backend
 
     ensure_render_backend()
     from evo.core.trajectory import PoseTrajectory3D

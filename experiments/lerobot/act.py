@@ -22,8 +22,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from vil.core.io import atomic_write_json, atomic_write_text
 from vil.evaluate.metrics import wilson
-from vil.io import atomic_write_json, atomic_write_text
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]

@@ -25,7 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from vil.io import atomic_write_json, atomic_write_text
+from vil.core.io import atomic_write_json, atomic_write_text
 from vil.report.paired import (
     Plan,
     archived,

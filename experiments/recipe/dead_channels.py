@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from vil.io import atomic_write_json, atomic_write_text
+from vil.core.io import atomic_write_json, atomic_write_text
+from vil.core.plots import save_figure
 from vil.models.policy_io import load_policy
-from vil.plots import save_figure
 from vil.sim import AlohaEnv, named_viewpoints
 from vil.sim.cameras import PAPER_VIEW_OPTIONS
 

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from vil.core.io import atomic_write_json, atomic_write_text
+from vil.core.plots import save_figure
 from vil.evaluate.metrics import wilson
 from vil.evaluate.stats import compare_cells
-from vil.io import atomic_write_json, atomic_write_text
-from vil.plots import save_figure
 
 VIEWS = ("same", "symmetric", "novel")
 SHIFTED = ("symmetric", "novel")

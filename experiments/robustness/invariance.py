@@ -53,11 +53,11 @@ def render_states(episodes: int, every: int, hw: tuple[int, int], progress: bool
     from omegaconf import OmegaConf
     from tqdm import tqdm
 
-    from vil.config import CONF_DIR
-    from vil.pretrain import random_views
+    from vil.core.config import CONF_DIR
     from vil.sim import AlohaEnv, ViewpointError
     from vil.sim.scripted import ee_joint_trajectory
     from vil.sim.viewpoints import viewpoint_from_config
+    from vil.training.trunk_pretraining import random_views
 
     r = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "pretrain.yaml").render, resolve=True)
     rng = np.random.default_rng(SEED0)
@@ -189,7 +189,7 @@ def measure(states: dict[str, Any], trunks: dict[str, str | None], fit_fraction:
 def own_states(weights: str, episodes: int) -> dict[str, Any]:
     """Cross-view retrieval on the first `episodes` episodes of the states `weights` was pretrained on
     (re-rendered from the run's recorded config), for that trunk and the random-init one."""
-    from vil.pretrain import render_pairs
+    from vil.training.trunk_pretraining import render_pairs
 
     meta = json.loads(Path(weights).with_suffix(".json").read_text())
     r = {**meta["config"]["render"], "episodes": episodes, "seed": meta["config"]["seed"]}
@@ -300,18 +300,18 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--every", type=int, default=50, help="a state every this many control steps")
     ap.add_argument("--weights", nargs="*", default=None,
                     help="trunk weight files compared with the random-init trunk (missing ones are skipped; "
-                         "default: the file of each mechanism with a pretrained trunk, vil.pretrain.trunk_mechanisms)")  # fmt: skip
+                         "default: the file of each mechanism with a pretrained trunk, vil.core.config.trunk_mechanisms)")  # fmt: skip
     ap.add_argument("--train-episodes", type=int, default=4, help="episodes of each run's own renders")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--progress", action=argparse.BooleanOptionalAction, default=True)
     a = ap.parse_args(argv)
     import torch
 
-    from vil.config import ensure_render_backend
+    from vil.core.config import ensure_render_backend
 
     ensure_render_backend()
     torch.set_num_threads(2)
-    from vil.pretrain import trunk_file, trunk_mechanisms
+    from vil.training.trunk_pretraining import trunk_file, trunk_mechanisms
 
     made_by = {str(trunk_file(m)): f"python -m vil.pretrain mechanism={m}" for m in trunk_mechanisms()}
     trunks: dict[str, str | None] = {"random-init": None}

@@ -90,7 +90,7 @@ PRETRAIN_VARIANTS = (
 
 @functools.cache
 def trunk_name(mechanism: str) -> str:
-    from vil.pretrain import trunk_file
+    from vil.training.trunk_pretraining import trunk_file
 
     return trunk_file(mechanism).stem
 
@@ -318,8 +318,8 @@ def _verdicts_md(
 
 
 def report(sweeps: Sequence[str | Path], out: str | Path) -> dict[str, Any]:
-    from vil.io import atomic_write_text as _atomic
-    from vil.plots import plot_grid
+    from vil.core.io import atomic_write_text as _atomic
+    from vil.core.plots import plot_grid
 
     dirs = [Path(d) for d in sweeps if Path(d).is_dir() or (Path(d).suffix == ".json" and Path(d).is_file())]
     if not dirs:

@@ -205,7 +205,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap.add_argument("--before", default=str(RESULTS / "archive" / "table1_quick_seed0.json"))
     ap.add_argument("--out", default=None, help="folder for claims.{md,json} (default: the table's)")
     a = ap.parse_args(argv)
-    from vil.io import atomic_write_json, atomic_write_text
+    from vil.core.io import atomic_write_json, atomic_write_text
 
     after = json.loads(Path(a.table).read_text())
     before = json.loads(Path(a.before).read_text()) if a.before and Path(a.before).exists() else None

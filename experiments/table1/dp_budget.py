@@ -18,7 +18,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from vil.sweep import train_seconds
+from vil.cells.cell import train_seconds
 
 HERE = Path(__file__).parent
 OUT = HERE / "results" / "dp_budget"
@@ -125,8 +125,8 @@ def plot(recs: list[dict[str, Any]], path: Path) -> None:
 
 
 def main(argv=None) -> dict[str, Any]:
-    from vil.config import compose
-    from vil.io import atomic_write_json, atomic_write_text
+    from vil.core.config import compose
+    from vil.core.io import atomic_write_json, atomic_write_text
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("sweep_dir", nargs="?", type=Path, help="default: the dp_budget sweep's own folder")

@@ -13,7 +13,7 @@ from tests.conftest import compose_config
 from vil.align import Aligner, SegmentationFailed, SimSegmenter, build_aligner, build_part
 from vil.align.preprocess import aligned_dir
 from vil.align.quality import heldout_streams, masked_psnr, masked_ssim, score_inpainters
-from vil.config import group_option, group_options, option_class, to_dict
+from vil.core.config import group_option, group_options, option_class, to_dict
 from vil.sim import SEG_CLASSES, AlohaEnv
 
 BASE = group_option("preprocess", "inpaint_sim")  # composed by Hydra (its segmenter and inpainter parts)
@@ -228,8 +228,8 @@ def test_offline_alignment_is_stored_beside_the_data_reused_and_refuses_a_diverg
 
 
 def test_train_and_eval_with_alignment_through_the_configs(train_cfg, compose_cfg, tmp_path):
-    from vil.eval import run_eval
-    from vil.train import train
+    from vil.evaluate.job import run_eval
+    from vil.training.fit import train
 
     m = train(train_cfg("preprocess=inpaint_sim", "experiment_name=aligned"))
     assert m["status"] == "done"
@@ -273,8 +273,8 @@ def test_detector_finetuning_lowers_its_loss(streams):
 @pytest.mark.slow  # ~45 s alone, ~90 s on a busy machine (`make test-all`); align's CLI path stays in make test
 def test_view_stable_mechanism_feeds_masks_offline_and_online(train_cfg, compose_cfg, tmp_path):
     from vil.data.episode import EpisodeReader
-    from vil.eval import run_eval
-    from vil.train import train
+    from vil.evaluate.job import run_eval
+    from vil.training.fit import train
 
     assert train(train_cfg("mechanism=view_stable"))["status"] == "done"
     run = tmp_path / "out" / "train" / "act+view_stable" / "transfer_cube" / "seed0"

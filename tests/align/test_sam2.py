@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from vil.align import build_aligner
-from vil.config import group_option
+from vil.core.config import group_option
 
 DT = 1.5  # seconds between the test's frames (75 simulation steps): the paper's 2.5 s period is 2 frames
 REINIT_S = 2.5
@@ -150,7 +150,7 @@ def test_importing_sam2_leaves_vils_configs_composable():
     from hydra.core.global_hydra import GlobalHydra
 
     from vil.align.sam2 import import_sam2
-    from vil.config import CONF_DIR, compose
+    from vil.core.config import CONF_DIR, compose
 
     gh = GlobalHydra.instance()
     gh.clear()

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vil.collect import run_collect
+from vil.data.demos import run_collect
 from vil.data.episode import EpisodeReader
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -87,7 +87,7 @@ def test_an_empty_manifest_names_itself(smoke_data_root, tmp_path):
 
 
 def test_a_smaller_rerun_shrinks_the_manifest_only_when_asked(smoke_data_root, tmp_path, compose_cfg):
-    from vil.collect import run_collect
+    from vil.data.demos import run_collect
 
     root = copy_smoke_root(smoke_data_root, tmp_path)
     out = root / DATASET

@@ -16,11 +16,11 @@ import pyarrow.parquet as pq
 import pytest
 
 from tests.conftest import compose_config
-from vil.config import group_options
-from vil.data.collect import ACTION_SPEC
+from vil.core.config import group_options
+from vil.core.io import atomic_write_json
+from vil.data.demos import ACTION_SPEC
 from vil.data.episode import EpisodeReader, write_episode
 from vil.data.lerobot import LeRobotFolder, export_lerobot, import_lerobot
-from vil.io import atomic_write_json
 
 ROOT = Path(__file__).resolve().parents[2]
 CAMS = ["wrist", "left"]
@@ -420,8 +420,8 @@ def test_bad_inputs_name_the_value_and_the_choices(tmp_path):
 # ---------------------------------------------------------------------------- the entry point
 def test_cli_exports_imports_and_trains(tmp_path):
     """`vil.export format=lerobot`, `format=vil` into `data=lerobot`, then `vil.train` on the import."""
-    from vil.export import run_export
-    from vil.train import train
+    from vil.cli.export import run_export
+    from vil.training.fit import train
 
     base = [f"paths.root_dir={tmp_path}", "preset=smoke"]
     cfg = compose_config("export", [*base, "format.dtype=float64", "progress=false"])

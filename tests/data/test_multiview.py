@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from vil.collect import run_collect
+from vil.data.demos import run_collect
 from vil.data.multiview import axis_separation_deg, check_separation, extra_views
 from vil.sim.viewpoints import load_viewpoint, viewpoint_from_config
 
@@ -34,8 +34,8 @@ def test_views_near_a_test_view_are_refused(compose_cfg):
 def test_multiview_data_trains_on_every_view(compose_cfg):
     from vil.data.dataset import load_dataset_info
     from vil.models.policy_io import load_policy
-    from vil.train import train
     from vil.training.datamodule import EpisodeDataModule
+    from vil.training.fit import train
 
     run_collect(compose_cfg("collect", "data=multiview", "data.train_views=[az-30]", "data.num_episodes=1"))
     cfg = compose_cfg("train", "experiment=vil", "data=multiview", "data.train_views=[az-30]",

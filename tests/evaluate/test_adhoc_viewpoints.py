@@ -31,8 +31,8 @@ def _eval_cfg(*overrides: str):
 
 
 def _adhoc(*overrides: str):
-    from vil.config import to_dict
-    from vil.validate import validate
+    from vil.core.config import to_dict
+    from vil.core.validate import validate
 
     cfg = _eval_cfg(*overrides)
     validate(cfg, "eval")  # the command line's keys are known ones
@@ -140,9 +140,9 @@ def test_cli_adhoc_view_without_parametric_is_refused(tmp_path):
 
 
 def test_eval_of_adhoc_views_end_to_end(train_cfg):
-    from vil.eval import run_eval
+    from vil.evaluate.job import run_eval
     from vil.sim import ViewpointError
-    from vil.train import train
+    from vil.training.fit import train
 
     cfg = train_cfg("experiment=act", "trainer.max_steps=2", "threads=1")
     train(cfg)

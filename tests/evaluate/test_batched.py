@@ -21,7 +21,7 @@ pytestmark = pytest.mark.usefixtures("one_thread")  # tests/conftest.py
 def _untrained(experiment: str):
     """An untrained smoke-size policy (experiments/bench/eval_bench.py's recipe)."""
     from tests.conftest import compose_config
-    from vil.config import to_dict
+    from vil.core.config import to_dict
     from vil.models.policy_io import build_policy, encoder_config
 
     cfg = compose_config("train", [f"experiment={experiment}", "preset=smoke"])

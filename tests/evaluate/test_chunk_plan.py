@@ -1,11 +1,11 @@
-"""Which action an episode executes at each step (vil.evaluate.episode._ChunkPlan): ACT's chunk
+"""Which action an episode executes at each step (vil.evaluate.closed_loop._ChunkPlan): ACT's chunk
 execution and temporal ensembling, checked against the rule written out by hand."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from vil.evaluate.episode import _ChunkPlan
+from vil.evaluate.closed_loop import _ChunkPlan
 
 
 def test_chunk_execution_takes_the_newest_chunks_row_and_holds_its_last():

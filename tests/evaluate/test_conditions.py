@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vil.config import group_options
+from vil.core.config import group_options
 from vil.evaluate.conditions import expand_conditions, grid_points, grid_summary
 from vil.sim.viewpoints import load_viewpoint, path_from_config, viewpoint_from_config
 
@@ -76,8 +76,8 @@ def test_grid_summary_area_and_first_offset_below_half():
 
 
 def test_eval_of_grid_points_moving_cameras_and_videos_resumes(train_cfg, compose_cfg):
-    from vil.eval import run_eval
-    from vil.train import train
+    from vil.evaluate.job import run_eval
+    from vil.training.fit import train
 
     cfg = train_cfg("experiment=act", "trainer.max_steps=2")
     train(cfg)

@@ -21,11 +21,11 @@ import numpy as np
 import pytest
 
 from tests.conftest import compose_config
-from vil.data.collect import ACTION_SPEC
+from vil.core.io import atomic_write_json
+from vil.data.demos import ACTION_SPEC
 from vil.data.episode import write_episode
 from vil.evaluate import policy_server as wire
 from vil.evaluate.served import ServerError, serve_policy, served_world
-from vil.io import atomic_write_json
 from vil.sim.constants import START_ARM_POSE
 from vil.sim.viewpoints import load_viewpoint
 
@@ -221,8 +221,8 @@ def test_a_checkpoints_identity_holds_its_digests_step_and_training_dataset(tmp_
 
 # ------------------------------------------------------------------------------ through the evaluator
 def test_a_replayed_policy_runs_every_condition_and_writes_vils_metrics(tmp_path, export, actions):
-    from vil.eval import run_eval
     from vil.evaluate.evaluator import served_dir
+    from vil.evaluate.job import run_eval
 
     cfg = _cfg(tmp_path, "policy_server.policy=replay", f"policy_server.checkpoint={actions}",
                f"policy_server.dataset={export}", "policy_server.name=replay", "viewpoints=[same,symmetric]")  # fmt: skip
@@ -280,7 +280,7 @@ def test_the_served_world_comes_from_the_export(export):
 
 
 def test_a_key_mismatch_fails_before_any_episode(tmp_path, export):
-    from vil.eval import run_eval
+    from vil.evaluate.job import run_eval
 
     cfg = _cfg(tmp_path, "policy_server.policy=zero", f"policy_server.dataset={export}",
                "policy_server.cameras={left: observation.images.top, wrist: observation.images.wrist}")  # fmt: skip
@@ -305,7 +305,7 @@ def test_a_key_mismatch_fails_before_any_episode(tmp_path, export):
     ],
 )
 def test_what_a_served_evaluation_refuses_names_the_value(tmp_path, export, overrides, match):
-    from vil.eval import run_eval
+    from vil.evaluate.job import run_eval
 
     with pytest.raises((ValueError, FileNotFoundError), match=match):
         run_eval(_cfg(tmp_path, f"policy_server.dataset={export}", *overrides))
@@ -370,7 +370,7 @@ def test_the_server_file_imports_nothing_of_vil():
 def test_a_lerobot_act_is_evaluated_through_vil(tmp_path, export):
     """lerobot-train trains an ACT for 2 steps on the export (state + both cameras, no pretrained
     backbone), and vil's evaluator runs it from .venv-lerobot: LeRobot's processors, its action queue."""
-    from vil.eval import run_eval
+    from vil.evaluate.job import run_eval
 
     train = tmp_path / "train"
     feats = {"observation.state": {"type": "STATE", "shape": [14]},

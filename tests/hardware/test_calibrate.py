@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vil.hardware.calibrate import calibrate_rig, record_from_serial
 from vil.hardware.calibration import load_calibration
+from vil.hardware.trigger_calibration import calibrate_rig, record_from_serial
 from vil.hardware.trigger_log import parse_lines
 
 REPO = Path(__file__).resolve().parents[2]

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from tests.conftest import compose_config
-from vil.calibrate import STANDARD_BAUDS, check_inputs, run_calibrate
-from vil.config import CONF_DIR
+from vil.core.config import CONF_DIR
+from vil.core.validate import ConfigError
 from vil.hardware.calibration import load_calibration
-from vil.validate import ConfigError
+from vil.hardware.trigger_calibration import STANDARD_BAUDS, check_inputs, run_calibrate
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -118,7 +118,7 @@ def test_ports_and_urls_pass_the_source_check(tmp_path):
 
 def test_a_refused_calibration_keeps_the_old_rig_file_and_the_raw_log(tmp_path, monkeypatch):
     """The trigger moved while recording: the existing rig file is untouched and the raw lines stay."""
-    import vil.hardware.calibrate as hc
+    import vil.hardware.trigger_calibration as hc
 
     def record(port, seconds, baud, log_path=None, **kw):
         lines = ["# mark open", *[f"1.0,{25000 * i},{200 + 40 * (i % 5)}" for i in range(30)]]

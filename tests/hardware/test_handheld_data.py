@@ -29,7 +29,7 @@ def test_handheld_episodes_train_with_relative_actions(compose_cfg, tmp_path):
     from vil.data.dataset import load_dataset_info
     from vil.models.normalizer import Normalizer
     from vil.models.policy_io import load_policy
-    from vil.train import train
+    from vil.training.fit import train
     from vil.training.store import EpisodeStore
 
     rng = np.random.default_rng(0)

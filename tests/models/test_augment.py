@@ -36,7 +36,7 @@ def test_colour_jitter_stays_in_range_and_is_seeded():
 def test_augment_mechanism_trains_live_trainable_backbones(train_cfg, tmp_path):
     from omegaconf import OmegaConf
 
-    from vil.train import train
+    from vil.training.fit import train
 
     m = train(train_cfg("mechanism=augment"))
     assert m["status"] == "done"
@@ -50,7 +50,7 @@ def test_pretrain_writes_weights_the_backbone_loads_and_the_mechanism_uses(tmp_p
     """Plumbing of `python -m vil.pretrain` at a tiny size (the quality is an experiment's question)."""
     from vil.models.backbones import build_backbone
     from vil.models.policy_io import encoder_config
-    from vil.pretrain import pretrain, random_views
+    from vil.training.trunk_pretraining import pretrain, random_views
 
     out = tmp_path / "xview.pt"
     cfg = compose_cfg("pretrain", f"out={out}", "render.episodes=1", "render.every=100", "pretrain.steps=2",
@@ -126,8 +126,8 @@ def test_per_view_appearance_gives_each_camera_of_a_state_its_own_lighting_and_t
     import numpy as np
     from omegaconf import OmegaConf
 
-    from vil.config import CONF_DIR
-    from vil.pretrain import render_pairs
+    from vil.core.config import CONF_DIR
+    from vil.training.trunk_pretraining import render_pairs
 
     r = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "pretrain.yaml").render, resolve=True)
     fixed_camera = {"azimuth": [-20, -20], "elevation": [45, 45], "distance": [0.9, 0.9],

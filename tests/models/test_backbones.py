@@ -2,7 +2,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from vil.config import CONF_DIR, group_options
+from vil.core.config import CONF_DIR, group_options
 from vil.models.backbones import Backbone, build_backbone, instantiate_backbone
 
 

@@ -9,8 +9,8 @@ import torch
 from vil.data.dataset import load_dataset_info
 from vil.evaluate.rollout import GripperFilter
 from vil.models.policy_io import load_policy
-from vil.train import train
 from vil.training.datamodule import EpisodeDataModule
+from vil.training.fit import train
 
 FAST = (
     "experiment=dp",

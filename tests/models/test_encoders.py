@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from vil.config import group_options, to_dict
+from vil.core.config import group_options, to_dict
 from vil.models.encoder import build_encoder
 
 CAMS = {"transfer_cube": ["wrist"], "insertion": ["wrist", "wrist2"]}

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from vil.models.policy_io import build_policy
-from vil.runs import resolve_run
-from vil.train import _data_module
+from vil.training.fit import _data_module
+from vil.training.runs import resolve_run
 
 _BUILT: dict[
     tuple[str, ...], tuple

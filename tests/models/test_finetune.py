@@ -3,7 +3,7 @@ under a preset that freezes every other backbone; the frozen overlays keep their
 
 from __future__ import annotations
 
-from vil.config import to_dict
+from vil.core.config import to_dict
 from vil.models.policy_io import build_policy, encoder_config
 
 

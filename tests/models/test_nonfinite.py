@@ -14,7 +14,7 @@ import torch
 
 from vil.models.act import ACT
 from vil.models.lit import NonFiniteTrainingError
-from vil.train import train
+from vil.training.fit import train
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -67,7 +67,7 @@ def test_absurd_learning_rate_fails_the_cli_run_with_a_non_zero_exit(smoke_data_
 
 
 def test_a_sweep_cell_whose_training_diverged_is_recorded_failed(train_cfg, tmp_path):
-    from vil.sweep import RESULT, run_cell
+    from vil.cells.cell import RESULT, run_cell
 
     cfg = train_cfg("+sweep=table1", "experiment=act", "freeze_backbones=true", "trainer.max_steps=10",
                     "policy.optimizer.lr=1e30", f"run_dir={tmp_path}/cell")  # fmt: skip

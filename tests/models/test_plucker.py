@@ -36,9 +36,9 @@ def test_rays_pass_through_the_points_that_project_to_their_pixels():
 def test_plucker_mechanism_trains_and_evaluates_with_the_camera_pose(train_cfg, compose_cfg, tmp_path):
     from omegaconf import OmegaConf
 
-    from vil.eval import run_eval
+    from vil.evaluate.job import run_eval
     from vil.models.policy_io import load_policy
-    from vil.train import train
+    from vil.training.fit import train
 
     # bf16-mixed as the quick preset trains: the rays stay float32 under autocast
     assert train(train_cfg("mechanism=plucker", "trainer.precision=bf16-mixed"))["status"] == "done"

@@ -5,7 +5,7 @@ import inspect
 
 import pytest
 
-from vil.config import group_option, group_options
+from vil.core.config import group_option, group_options
 from vil.models.act import ACT
 from vil.models.diffusion import DiffusionPolicy
 from vil.models.policy_io import policy_class

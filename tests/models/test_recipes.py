@@ -9,8 +9,8 @@ import torch
 
 from vil.models.lit import param_groups
 from vil.models.policy_io import build_policy, load_policy
-from vil.runs import resolve_run
-from vil.train import train
+from vil.training.fit import train
+from vil.training.runs import resolve_run
 
 
 def _built(train_cfg, *overrides):

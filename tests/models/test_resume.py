@@ -167,7 +167,10 @@ def _killed_and_resumed(root: Path, tmp: Path, extra: tuple[str, ...], points: l
     # the fit clock: every attempt that left a checkpoint counts, with the seconds it trained up to it
     assert ref["fit_attempts"] == 1 and 0.5 < ref["fit_seconds_all_attempts"] / ref["fit_seconds"] < 1.5
     assert m["fit_attempts"] == 1 + sum(p != "before_first_checkpoint" for p in points)
-    assert m["fit_seconds_all_attempts"] > m["fit_seconds"] * 1.05, (m["fit_seconds_all_attempts"], m["fit_seconds"])
+    assert m["fit_seconds_all_attempts"] > m["fit_seconds"] * 1.05, (
+        m["fit_seconds_all_attempts"],
+        m["fit_seconds"],
+    )
 
 
 def test_killed_mid_epoch_and_in_validation_resumes_bit_identical(smoke_data_root, tmp_path):

@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from vil.io import UnsafeFileError
+from vil.core.io import UnsafeFileError
 from vil.models.policy_io import load_policy
-from vil.train import train
+from vil.training.fit import train
 
 
 class _Payload:

@@ -9,10 +9,10 @@ import pytest
 import torch
 
 from vil.data.dataset import load_dataset_info
-from vil.eval import run_eval
+from vil.evaluate.job import run_eval
 from vil.models.policy_io import build_policy, load_policy
-from vil.train import train
 from vil.training.datamodule import EpisodeDataModule
+from vil.training.fit import train
 
 
 def test_overfits_two_episodes(train_cfg):
@@ -66,7 +66,7 @@ def test_overfits_two_episodes(train_cfg):
 def test_cached_features_give_the_same_loss_as_live(train_cfg):
     cfg = train_cfg("experiment=vil")
     info = load_dataset_info(cfg.data.dir)
-    from vil.config import to_dict
+    from vil.core.config import to_dict
     from vil.models.policy_io import encoder_config
 
     resolved = to_dict(cfg)
@@ -109,7 +109,7 @@ def test_a_changed_config_is_trained_afresh_and_the_old_run_kept_aside(train_cfg
     assert second["config_fingerprint"] != first["config_fingerprint"]
     run = Path(cfg.run_dir)
     (old,) = (run.parent / "_superseded").glob(f"{run.name}@{first['config_fingerprint']}")
-    (moved,) = [r for r in caplog.records if r.name == "vil.runs"]
+    (moved,) = [r for r in caplog.records if r.name == "vil.training.runs"]
     assert moved.levelno == logging.WARNING and moved.getMessage().endswith(f"moved to {old}")
     assert json.loads((old / "metrics.json").read_text())["global_step"] == 10
     assert torch.load(old / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 10
@@ -192,7 +192,7 @@ def test_wandb_logger_runs_offline_without_a_key(train_cfg, monkeypatch):
 @pytest.mark.slow  # records a two-camera dataset: ~55 s alone (`make test-all`)
 def test_leaky_validation_is_opt_in_and_reads_the_other_view(compose_cfg):
     """`loader.val_exocentric=right` validates on the right camera; training still reads `left`."""
-    from vil.collect import run_collect
+    from vil.data.demos import run_collect
 
     ccfg = compose_cfg("collect", "data.extra_cameras=[right]", "data.num_episodes=2")
     tcfg = compose_cfg(

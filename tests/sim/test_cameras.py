@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from vil.config import group_options
+from vil.core.config import group_options
 from vil.sim import NAMED_VIEWPOINTS, SEG_CLASSES, AlohaEnv, OrbitPath, Viewpoint, ViewpointError, WobblePath
 from vil.sim.assets import assets_dir
 from vil.sim.cameras import project

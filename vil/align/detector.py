@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vil.errors import MissingFileError, cli
-from vil.io import atomic_torch_save, load_blob, read_json
+from vil.core.errors import MissingFileError, cli
+from vil.core.io import atomic_torch_save, load_blob, read_json
 
 __all__ = ["ArmDetector", "SimBoxDetector", "boxes_from_mask", "finetune_detector"]
 

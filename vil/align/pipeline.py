@@ -32,7 +32,7 @@ def build_part(group: str, cfg: Mapping[str, Any]) -> Any:
     own class goes in `_target_`; a built-in class must implement the `kind` it is given."""
     import inspect
 
-    from vil.config import group_options, option_class
+    from vil.core.config import group_options, option_class
 
     if group not in ("segmenter", "inpainter"):
         raise ValueError(f"unknown preprocessing part {group!r}; valid: ['inpainter', 'segmenter']")

@@ -19,9 +19,9 @@ from typing import Any
 
 from vil.align.pipeline import Aligner, build_aligner
 from vil.align.replay import ReplayDiverged, replay_segmentation
-from vil.config import drop_builtin_targets
+from vil.core.config import drop_builtin_targets
+from vil.core.io import atomic_write_json, read_json
 from vil.data.episode import EpisodeReader, is_complete, write_episode
-from vil.io import atomic_write_json, read_json
 
 __all__ = ["aligned_dir", "aligned_dataset", "preprocess_dataset", "replay_segmentation", "ReplayDiverged"]
 

@@ -29,8 +29,8 @@ from typing import Any
 import numpy as np
 
 from vil.align.segment import SegmentationFailed
-from vil.errors import MissingFileError
-from vil.io import load_blob
+from vil.core.errors import MissingFileError
+from vil.core.io import load_blob
 
 __all__ = ["Sam2Segmenter", "build_sam2_model", "import_sam2"]
 

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import numpy as np
 
+from vil.core.errors import MissingFileError
+from vil.core.io import read_json
 from vil.data.episode import EpisodeReader
-from vil.errors import MissingFileError
-from vil.io import read_json
 
 __all__ = ["DatasetInfo", "file_id", "load_dataset_info", "split_episodes"]
 

@@ -22,7 +22,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from vil.errors import UserError
+from vil.core.errors import UserError
 
 __all__ = ["EpisodeError", "NonFiniteError", "EpisodeReader", "write_episode", "CODECS", "is_complete"]
 
@@ -30,7 +30,7 @@ CODECS = ("gzip", "lzf", "jpeg")
 
 
 class EpisodeError(UserError, RuntimeError):
-    """An episode file that is missing, truncated, corrupt or incomplete (an expected error: vil.errors)."""
+    """An episode file that is missing, truncated, corrupt or incomplete (an expected error: vil.core.errors)."""
 
 
 # what to do about an episode file that cannot be read

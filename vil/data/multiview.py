@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from vil.errors import ConfigError
+from vil.core.errors import ConfigError
 
 __all__ = ["extra_views", "axis_separation_deg", "check_separation", "camera_name"]
 

@@ -1,6 +1,6 @@
 """The batched evaluator's main-process side: N env worker processes, one batched policy query per step.
 
-Each worker (`vil.evaluate.episode.env_worker`) runs `run_episode` on its own `AlohaEnv` and blocks
+Each worker (`vil.evaluate.closed_loop.env_worker`) runs `run_episode` on its own `AlohaEnv` and blocks
 whenever it needs an action chunk. This process waits until every worker with an episode in flight is
 blocked on a query (or has finished its episode and taken the next seed), then answers them all with
 one `PolicyRunner.chunk_batch` call, rows in episode order. With chunk execution every env queries at
@@ -22,7 +22,7 @@ from typing import Any
 
 import torch
 
-from vil.evaluate.episode import env_worker
+from vil.evaluate.closed_loop import env_worker
 
 __all__ = ["run_batched"]
 

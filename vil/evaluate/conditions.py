@@ -44,7 +44,7 @@ __all__ = [
 def default_grid() -> dict[str, list[float]]:
     """The evaluation grid of `conf/eval.yaml` (`grid`: offsets from the training view; distance in
     fractions of its distance), its one source."""
-    from vil.config import compose, to_dict
+    from vil.core.config import compose, to_dict
 
     return to_dict(compose("eval").grid)
 
@@ -194,7 +194,7 @@ def expand_conditions(
     """Conditions from their names (module docstring). `adhoc` is the view `parametric` stands for
     (the evaluator's `adhoc`, the eval config's `viewpoint` node); None: conf/viewpoint/parametric.yaml
     as written."""
-    from vil.config import group_options
+    from vil.core.config import group_options
 
     points = {c.label: c for c in grid_points(train_view, grid)}
     out: list[Condition] = []

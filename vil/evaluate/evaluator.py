@@ -21,13 +21,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from vil.core.io import atomic_write_json
+from vil.core.plots import plot_grid
+from vil.core.runtime import provenance
 from vil.evaluate.conditions import Condition, expand_conditions, grid_summary
 from vil.evaluate.protocol import EvalProtocol, ResolvedProtocol, resolve_blind
 from vil.evaluate.rollout import Runner, evaluate_runner, policy_runner
 from vil.evaluate.served import serve_policy
-from vil.io import atomic_write_json
-from vil.plots import plot_grid
-from vil.runtime import provenance
 from vil.sim import ViewpointError
 
 __all__ = [

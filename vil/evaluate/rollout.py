@@ -26,10 +26,10 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from vil.evaluate.episode import GripperFilter, run_episode
+from vil.core.runtime import default_device, module_device
+from vil.evaluate.closed_loop import GripperFilter, run_episode
 from vil.evaluate.metrics import aggregate
 from vil.evaluate.protocol import NOISE, EvalProtocol, ResolvedProtocol
-from vil.runtime import default_device, module_device
 from vil.sim import AlohaEnv, CameraPath
 
 __all__ = [
@@ -363,7 +363,7 @@ def _write_video(path: Path, frames: list[np.ndarray], fps: float) -> str:
     """mp4 (H.264 through imageio-ffmpeg), written to a temporary name and renamed when complete."""
     import imageio.v2 as imageio
 
-    from vil.io import atomic_path
+    from vil.core.io import atomic_path
 
     h, w = frames[0].shape[:2]
     pad_h, pad_w = (-h) % 16, (-w) % 16  # codec-friendly size without imageio's resize warning

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from vil.errors import MissingFileError
+from vil.core.errors import MissingFileError
 from vil.evaluate import policy_server as wire
 
 __all__ = ["ServerError", "PolicyServer", "ServedRunner", "ServedPolicy", "serve_policy", "served_world",

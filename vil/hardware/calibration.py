@@ -171,7 +171,7 @@ class RigCalibration:
     def save(self, path: str | Path) -> Path:
         import yaml
 
-        from vil.io import atomic_write_text
+        from vil.core.io import atomic_write_text
 
         path = Path(path)
         body = yaml.safe_dump(_plain(self.to_dict()), sort_keys=False)
@@ -195,7 +195,7 @@ def load_calibration(cfg: Mapping[str, Any] | str | Path) -> RigCalibration:
     if not isinstance(cfg, Mapping):
         from omegaconf import OmegaConf
 
-        from vil.config import group_option, group_options
+        from vil.core.config import group_option, group_options
 
         p = Path(cfg)
         if not p.suffix:  # a rig name: an option of the `calibration` group

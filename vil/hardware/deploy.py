@@ -33,10 +33,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from vil.errors import MissingFileError
+from vil.core.errors import MissingFileError
+from vil.core.io import read_json
 from vil.hardware.actions import limit_speed, vec_to_pose
 from vil.hardware.calibration import RigCalibration, load_calibration
-from vil.io import read_json
 
 __all__ = [
     "Robot",
@@ -198,7 +198,7 @@ class LoopConfig:
 
 def dataset_fps(root: str | Path) -> float:
     """Frame rate (Hz) of a dataset: the manifest's `fps` (handheld data, vil.hardware.recorder), else
-    1 / the first episode's `dt` attribute (simulated episodes, vil.data.collect), else 1 / the median
+    1 / the first episode's `dt` attribute (simulated episodes, vil.data.demos), else 1 / the median
     interval of its `frame_times` attribute (handheld episodes written before the manifest kept it)."""
     from vil.data.episode import EpisodeReader
 

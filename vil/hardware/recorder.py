@@ -18,7 +18,7 @@ paper's real-world protocol); demonstrations whose rates differ by more than `FP
 refused, since one policy's action period must fit them all.
 
 Sources: `RealSenseCamera` (pyrealsense2, the optional `realsense` extra) and the trigger's serial
-stream (`vil.hardware.calibrate.record_from_serial` / trigger_log) on the host clock.
+stream (`vil.hardware.trigger_calibration.record_from_serial` / trigger_log) on the host clock.
 """
 
 from __future__ import annotations
@@ -30,9 +30,9 @@ from typing import Any
 
 import numpy as np
 
+from vil.core.io import atomic_write_json
 from vil.data.episode import write_episode
 from vil.hardware.actions import pose_to_vec
-from vil.io import atomic_write_json
 
 __all__ = [
     "HANDHELD_SPEC",

@@ -19,13 +19,13 @@ from typing import Protocol
 
 import numpy as np
 
+from vil.core.io import atomic_savez, atomic_write_text
 from vil.hardware.calibration import RigCalibration
 from vil.hardware.recorder import Demo
 from vil.hardware.slam import UsabilityRule, fuse, read_tum
 from vil.hardware.sync import fit_clock, to_frames
 from vil.hardware.tracking import track
 from vil.hardware.trigger_log import read_log
-from vil.io import atomic_savez, atomic_write_text
 
 __all__ = ["Camera", "record_session", "session_to_demo"]
 

@@ -33,8 +33,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from vil.errors import MissingFileError, UserError
-from vil.io import torch_load
+from vil.core.errors import MissingFileError, UserError
+from vil.core.io import torch_load
 
 __all__ = [
     "Backbone",
@@ -513,7 +513,7 @@ def instantiate_backbone(cfg, crop: tuple[int, int] | None = None) -> Backbone:
     `freeze`, `init_seed`; `lr` = a trained trunk's own learning rate) or a run folder's saved copy of
     one (without `_target_`: the class of the option its `name` names). `weights`: null / random
     (random init), imagenet, a file, or a folder holding `<name>.pth`."""
-    from vil.config import option_class
+    from vil.core.config import option_class
 
     cfg = dict(cfg)
     name = str(cfg.get("name"))

@@ -9,9 +9,9 @@ from typing import Any
 
 from omegaconf import DictConfig
 
-from vil.config import to_dict
-from vil.errors import BadFileError, ConfigError, MissingFileError
-from vil.io import load_blob
+from vil.core.config import to_dict
+from vil.core.errors import BadFileError, ConfigError, MissingFileError
+from vil.core.io import load_blob
 
 __all__ = [
     "encoder_config",
@@ -48,7 +48,7 @@ def encoder_config(cfg: DictConfig) -> dict[str, Any]:
 def policy_class(p: dict[str, Any]) -> type:
     """The class a policy config names: its `_target_` (conf/policy/<name>.yaml), or for a run saved
     before `_target_` was in the YAML, the class the option of its `name` names."""
-    from vil.config import option_class
+    from vil.core.config import option_class
 
     cls = option_class("policy", p)  # an unknown name lists the valid ones
     target = p.get("_target_") or cls.__module__ + "." + cls.__qualname__

@@ -22,9 +22,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from vil.core.io import atomic_write_json, atomic_write_text
 from vil.evaluate.metrics import wilson
 from vil.evaluate.stats import compare_cells
-from vil.io import atomic_write_json, atomic_write_text
 from vil.report.pooled import SHIFTED
 from vil.table import TASKS, VIEWS, method_of
 
@@ -213,7 +213,7 @@ def live_grids(sweeps: Iterable[Path], plan: Plan) -> dict[tuple, dict[str, Any]
 
 
 def _for_plot(p: dict[str, Any]) -> dict[str, Any]:
-    """A grid point record in the shape vil.plots.plot_grid / grid_summary read."""
+    """A grid point record in the shape vil.core.plots.plot_grid / grid_summary read."""
     return {
         "grid": {"axis": p["axis"], "offset": p["offset"]},
         "success_rate": p["success_rate"],
@@ -499,7 +499,7 @@ def write_ablation(records: dict[tuple, dict[str, Any]], out: Path, plan: Plan) 
 
 def write_grid(grids: dict[tuple, dict[str, Any]], out: Path, plan: Plan) -> list[dict[str, Any]]:
     """`out`/grid.json (the tables and every grid, read back by `archived`), grid.md and grid.png."""
-    from vil.plots import plot_grid
+    from vil.core.plots import plot_grid
 
     tables = grid_tables(grids, plan)
     keep = [{k: v for k, v in g.items() if k != "source"} for _, g in sorted(grids.items())]

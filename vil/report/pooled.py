@@ -17,7 +17,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from vil.io import atomic_write_text
+from vil.core.io import atomic_write_text
 from vil.table import load_cells, method_of
 
 SHIFTED = ("symmetric", "novel")  # the test views away from the training view

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from vil.errors import ConfigError
+from vil.core.errors import ConfigError
 
 __all__ = [
     "Viewpoint",
@@ -151,7 +151,7 @@ PAPER_VIEW_OPTIONS = ("same", "symmetric", "novel")
 @functools.cache
 def named_viewpoints() -> dict[str, Viewpoint]:
     """{camera name: Viewpoint} of the paper's three views, from their viewpoint configs."""
-    from vil.config import group_option
+    from vil.core.config import group_option
 
     out = {}
     for option in PAPER_VIEW_OPTIONS:

@@ -55,7 +55,7 @@ class GripperCalibration:
 def sim_gripper_calibration() -> GripperCalibration:
     """The simulation's gripper constants: the `sim` rig of the `calibration` config group
     (`conf/calibration/sim.yaml`, its one source)."""
-    from vil.config import group_option
+    from vil.core.config import group_option
 
     g = group_option("calibration", "sim")["gripper"]
     return GripperCalibration(open=float(g["finger_open"]), closed=float(g["finger_closed"]))

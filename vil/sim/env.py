@@ -19,7 +19,7 @@ from collections.abc import Iterable, Mapping, Sequence
 import mujoco
 import numpy as np
 
-from vil.errors import ConfigError, UserError
+from vil.core.errors import ConfigError, UserError
 
 from .assets import WRIST_CAMERAS, build_model
 from .cameras import CameraPath, StaticPath, Viewpoint, named_viewpoints, project
@@ -70,7 +70,7 @@ APPEARANCES: dict[str, dict[str, tuple[float, float, float, float]] | None] = {
 
 
 class ViewpointError(UserError, ValueError):
-    """A camera that cannot see the table (an expected error: vil.errors)."""
+    """A camera that cannot see the table (an expected error: vil.core.errors)."""
 
 
 _LIVE_ENVS: weakref.WeakSet = weakref.WeakSet()

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from vil.errors import ConfigError
+from vil.core.errors import ConfigError
 
 __all__ = ["Task", "TASKS", "get_task"]
 

@@ -16,8 +16,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from vil.config import group_option
-from vil.errors import ConfigError
+from vil.core.config import group_option
+from vil.core.errors import ConfigError
 
 from .cameras import CameraPath, Viewpoint, make_path
 

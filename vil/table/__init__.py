@@ -19,7 +19,10 @@ from __future__ import annotations
 from vil.table.build import build_table
 from vil.table.callback import TableCallback
 from vil.table.caption import caption
-from vil.table.cells import (
+from vil.table.layout import PAPER, TASKS, VIEWS, Layout, layouts, paper_value, table_layout
+from vil.table.reduce import cell_cost, comparisons, cost_summary, horizon_rows, reduce
+from vil.table.render import comparisons_markdown, compute_markdown, to_csv, to_latex, to_markdown
+from vil.table.sources import (
     RECIPE_FIELDS,
     archived_hours,
     load_cells,
@@ -29,9 +32,6 @@ from vil.table.cells import (
     predates_feature_stats_fix,
     same_recipe,
 )
-from vil.table.layout import PAPER, TASKS, VIEWS, Layout, layouts, paper_value, table_layout
-from vil.table.reduce import cell_cost, comparisons, cost_summary, horizon_rows, reduce
-from vil.table.render import comparisons_markdown, compute_markdown, to_csv, to_latex, to_markdown
 
 __all__ = [
     "PAPER", "RECIPE_FIELDS", "TASKS", "VIEWS", "Layout", "TableCallback", "archived_hours", "build_table",

@@ -8,13 +8,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from vil.io import atomic_write_text
-from vil.plots import plot_table
+from vil.core.io import atomic_write_text
+from vil.core.plots import plot_table
 from vil.table.caption import aside_text, caption
-from vil.table.cells import load_cells_and_aside, method_of
 from vil.table.layout import TASKS, VIEWS, Layout, table_layout
 from vil.table.reduce import comparisons, horizon_rows, reduce
 from vil.table.render import compute_markdown, to_csv, to_latex, to_markdown
+from vil.table.sources import load_cells_and_aside, method_of
 
 
 def build_table(

@@ -7,8 +7,8 @@ from collections import Counter
 from collections.abc import Sequence
 from typing import Any
 
-from vil.sweep import train_seconds
-from vil.table.cells import method_of, predates_feature_stats_fix
+from vil.cells.cell import train_seconds
+from vil.table.sources import method_of, predates_feature_stats_fix
 
 
 def _predates_text(done: Sequence[dict[str, Any]]) -> str:

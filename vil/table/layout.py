@@ -1,7 +1,7 @@
 """What a table shows. The grid (tasks, viewpoints) and the paper's Table I numbers are fixed here; which
 methods are rows, with which labels, on which tasks, with which paired comparisons and into which files
 is the sweep config's (`conf/sweep/<layout>.yaml`: `sweep.table`, `sweep.labels`), composed by Hydra
-(`vil.config.compose`) and read by `table_layout`. A study's rows live in its sweep config, so a new
+(`vil.core.config.compose`) and read by `table_layout`. A study's rows live in its sweep config, so a new
 study or a new row changes a YAML file, not this package.
 """
 
@@ -14,7 +14,7 @@ from fnmatch import fnmatchcase
 
 from omegaconf import OmegaConf
 
-from vil.config import compose, group_options, sweep_columns
+from vil.core.config import compose, group_options, sweep_columns
 
 TASKS = ("transfer_cube", "insertion")
 VIEWS = ("same", "symmetric", "novel")
@@ -68,7 +68,7 @@ def layouts() -> list[str]:
 @functools.cache
 def table_layout(name: str) -> Layout:
     """The table of `conf/sweep/<name>.yaml` as Hydra composes it. Rows left null are the experiments
-    the sweep sweeps (`vil.config.sweep_columns`), as Table I's are."""
+    the sweep sweeps (`vil.core.config.sweep_columns`), as Table I's are."""
     if name not in layouts():
         raise ValueError(f"unknown layout {name!r}; valid layouts (conf/sweep/): {layouts()}")
     sweep = compose("train", [f"+sweep={name}"], with_hydra=True).sweep

@@ -9,11 +9,11 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from vil.cells.cell import train_seconds
 from vil.evaluate.metrics import wilson
 from vil.evaluate.stats import compare_cells
-from vil.sweep import train_seconds
-from vil.table.cells import archived_hours, load_cells, method_of
 from vil.table.layout import TASKS, VIEWS, paper_value, table_layout
+from vil.table.sources import archived_hours, load_cells, method_of
 
 
 def reduce(

@@ -8,9 +8,9 @@ import io
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from vil.table.cells import method_of
 from vil.table.layout import TASKS, VIEWS
 from vil.table.reduce import cell_cost
+from vil.table.sources import method_of
 
 
 def comparisons_markdown(comps: Sequence[dict[str, Any]]) -> str:

@@ -26,13 +26,13 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, Sampler
 
+from vil.core.runtime import default_device
 from vil.data.dataset import DatasetInfo, split_episodes
 from vil.data.episode import EpisodeReader, NonFiniteError
 from vil.data.frames import FRAME_SOURCES
 from vil.models.backbones import Backbone
 from vil.models.encoder import FeatureStats
 from vil.models.normalizer import Normalizer
-from vil.runtime import default_device
 from vil.training.features import feature_cache, on_device
 from vil.training.store import Batches, EpisodeStore, FixedFrames, RandomFrames
 

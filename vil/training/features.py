@@ -20,12 +20,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from vil.core.io import atomic_write_json
+from vil.core.runtime import default_device, module_device
 from vil.data.dataset import DatasetInfo
 from vil.data.episode import EpisodeReader
 from vil.data.frames import NpyWriter, build_lock, episode_lengths, read_frames
-from vil.io import atomic_write_json
 from vil.models.backbones import Backbone
-from vil.runtime import default_device, module_device
 
 __all__ = ["CACHE_VERSION", "cache_key", "feature_cache", "feature_cache_path", "on_device"]
 

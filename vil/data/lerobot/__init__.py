@@ -27,14 +27,14 @@ unchanged, and each video is decoded once, in order, instead of seeking into a G
 every training sample. The cost is a second copy on disk.
 
 Video goes through PyAV, the library LeRobot encodes and (as its `pyav` backend) decodes with; the
-encodings are conf/video/*.yaml. Both directions write a new folder atomically (vil.io.atomic_dir) and
+encodings are conf/video/*.yaml. Both directions write a new folder atomically (vil.core.io.atomic_dir) and
 are idempotent: a rerun with the same inputs and settings finds the folder done; other settings are
 refused rather than mixed into it. The modules, by job: `layout` (the v3.0 paths and feature keys),
 `video`, `stats`, `writer` (export: vil -> LeRobot), `reader` (a folder's metadata; import: LeRobot -> vil).
 """
 
-from vil.data.lerobot.layout import CODEBASE_VERSION, camera_key
 from vil.data.lerobot.reader import LeRobotFolder, import_lerobot
+from vil.data.lerobot.schema import CODEBASE_VERSION, camera_key
 from vil.data.lerobot.video import VideoSpec
 from vil.data.lerobot.writer import DTYPES, export_lerobot
 

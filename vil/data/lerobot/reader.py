@@ -1,7 +1,7 @@
 """A LeRobotDataset v3.0 folder read: its metadata (`LeRobotFolder`: info.json, the episodes table, the
 task strings) and its episodes written as a new vil dataset folder (`import_lerobot`, `python -m
 vil.export format=vil`: episode_<i>.hdf5, manifest.json, dataset.json), each video decoded once, in
-order. The folder is written atomically (vil.io.atomic_dir) and an import is idempotent: a rerun with
+order. The folder is written atomically (vil.core.io.atomic_dir) and an import is idempotent: a rerun with
 the same source, cameras and codec finds the folder done; a folder holding anything else is refused."""
 
 from __future__ import annotations
@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
+from vil.core.io import atomic_dir, read_json, read_parquet
 from vil.data.episode import CODECS, write_episode
-from vil.data.lerobot.layout import (
+from vil.data.lerobot.schema import (
     ACTION,
     CODEBASE_VERSION,
     DATA_PATH,
@@ -28,7 +29,6 @@ from vil.data.lerobot.layout import (
     VIDEO_PATH,
 )
 from vil.data.lerobot.video import VideoReader
-from vil.io import atomic_dir
 
 __all__ = ["LeRobotFolder", "import_lerobot"]
 
@@ -46,9 +46,6 @@ class LeRobotFolder:
 
     @classmethod
     def open(cls, root: str | Path) -> LeRobotFolder:
-        import pandas as pd
-        import pyarrow.parquet as pq
-
         root = Path(root)
         ipath = root / "meta" / "info.json"
         if not ipath.is_file():
@@ -57,7 +54,9 @@ class LeRobotFolder:
                 f"{root}: not a LeRobotDataset folder ({what}); a LeRobotDataset root holds "
                 "meta/info.json, meta/episodes/, data/ and videos/ (format.source)"
             )
-        info = json.loads(ipath.read_text())
+        info = read_json(
+            ipath, "the folder is damaged: fetch or export the LeRobotDataset again (format.source)"
+        )
         version = info.get("codebase_version")
         if version != CODEBASE_VERSION:
             raise ValueError(
@@ -69,10 +68,12 @@ class LeRobotFolder:
             raise FileNotFoundError(f"{root}: no episodes table (meta/episodes/chunk-*/file-*.parquet)")
         episodes = []
         for f in files:  # without the stats columns, which vil does not use
-            names = [n for n in pq.read_schema(f).names if not n.startswith("stats/")]
-            episodes += pq.read_table(f, columns=names).to_pylist()
+            names = [n for n in read_parquet(f, schema=True).names if not n.startswith("stats/")]
+            episodes += read_parquet(f, names).to_pylist()
         episodes.sort(key=lambda e: e["episode_index"])
-        tasks = pd.read_parquet(root / "meta" / "tasks.parquet").sort_values("task_index").index.tolist()
+        tasks = (
+            read_parquet(root / "meta" / "tasks.parquet").to_pandas().sort_values("task_index").index.tolist()
+        )
         return cls(root, info, episodes, [str(t) for t in tasks])
 
     @property
@@ -150,8 +151,8 @@ def _digest(path: Path) -> str:
 
 def _imported_before(out: Path, identity: dict[str, Any]) -> dict[str, Any]:
     try:
-        old = json.loads((out / "dataset.json").read_text()).get("lerobot_import")
-        manifest = json.loads((out / "manifest.json").read_text())
+        old = read_json(out / "dataset.json").get("lerobot_import")
+        manifest = read_json(out / "manifest.json")
     except (OSError, ValueError):
         old = manifest = None
     if old == identity:
@@ -225,12 +226,11 @@ class _VilWriter:
         """The episode's frames from its data file, in frame order: feature -> (T, ...) values."""
         import pyarrow as pa
         import pyarrow.compute as pc
-        import pyarrow.parquet as pq
 
         at = (int(ep["data/chunk_index"]), int(ep["data/file_index"]))
         if self._data is None or self._data[0] != at:
             rel = (self.lr.info.get("data_path") or DATA_PATH).format(chunk_index=at[0], file_index=at[1])
-            self._data = (at, pq.read_table(self.lr.root / rel))
+            self._data = (at, read_parquet(self.lr.root / rel))
         table = self._data[1]
         e, T = int(ep["episode_index"]), int(ep["length"])
         rows = table.filter(pc.equal(table["episode_index"], e))
@@ -279,7 +279,7 @@ class _VilWriter:
         }
 
     def _manifest(self, entries: list[dict[str, Any]], spec: dict[str, Any]) -> dict[str, Any]:
-        from vil.io import atomic_write_json
+        from vil.core.io import atomic_write_json
 
         lr = self.lr
         base = dict(self.vil.get("dataset") or {})

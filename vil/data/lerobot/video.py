@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from vil.data.lerobot.layout import VIDEO_PATH
+from vil.data.lerobot.schema import VIDEO_PATH
 
 __all__ = ["VideoReader", "VideoSpec", "VideoWriter", "video_info"]
 

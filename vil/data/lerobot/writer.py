@@ -2,7 +2,7 @@
 format=lerobot`): parquet data files, one mp4 stream per camera, the episodes table, exact statistics,
 and what LeRobot has no field for carried along unread (info.json's "vil" block: each camera's key, role
 and parameters, the action spec, the source's identity; the episodes table's `vil/attrs` column: each
-episode's attributes). The folder is written atomically (vil.io.atomic_dir) and an export is idempotent:
+episode's attributes). The folder is written atomically (vil.core.io.atomic_dir) and an export is idempotent:
 a rerun with the same inputs and settings finds the folder done; other settings are refused rather than
 mixed into it."""
 
@@ -18,9 +18,11 @@ from typing import Any
 
 import numpy as np
 
+from vil.core.io import atomic_dir, read_json
 from vil.data.dataset import file_id, load_dataset_info
 from vil.data.episode import EpisodeReader
-from vil.data.lerobot.layout import (
+from vil.data.lerobot.dataset_stats import histogram, image_stats, vector_stats
+from vil.data.lerobot.schema import (
     ACTION,
     CODEBASE_VERSION,
     DATA_PATH,
@@ -31,9 +33,7 @@ from vil.data.lerobot.layout import (
     VIDEO_PATH,
     camera_key,
 )
-from vil.data.lerobot.stats import histogram, image_stats, vector_stats
 from vil.data.lerobot.video import VideoSpec, VideoWriter, video_info
-from vil.io import atomic_dir
 
 __all__ = ["DTYPES", "EXPORT_VERSION", "export_lerobot"]
 
@@ -62,7 +62,7 @@ def _source(root: Path) -> _Source:
     if not root.is_dir():
         raise FileNotFoundError(f"{root}: no such vil dataset folder (record one: python -m vil.collect ...)")
     info = load_dataset_info(root)
-    manifest = json.loads((root / "manifest.json").read_text())
+    manifest = read_json(root / "manifest.json")
     with EpisodeReader(info.episodes[0]) as r:
         attrs = r.attrs
         qpos_dim, act_dim = r.qpos.shape[1], r.action.shape[1]
@@ -144,7 +144,7 @@ def export_lerobot(
 def _done_before(out: Path, identity: dict[str, Any]) -> dict[str, Any]:
     """The summary of an export `out` already holds with this identity; any other content is refused."""
     try:
-        info = json.loads((out / "meta" / "info.json").read_text())
+        info = read_json(out / "meta" / "info.json")
         old = info.get("vil", {}).get("export")
     except (OSError, ValueError):
         info, old = {}, None

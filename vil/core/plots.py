@@ -6,7 +6,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from vil.io import atomic_path
+from vil.core.io import atomic_path
 
 __all__ = ["plot_grid", "plot_table", "save_figure"]
 

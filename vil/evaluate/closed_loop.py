@@ -216,7 +216,7 @@ def env_worker(conn, env_kwargs: dict[str, Any], episode_kwargs: dict[str, Any],
     `setup["preprocess"]` for `setup["aligned_slots"]`), then runs the episodes it is sent."""
     env = None
     if setup.get("parent_pid"):  # a killed evaluator takes its env workers with it
-        from vil.runtime import die_with_parent
+        from vil.core.runtime import die_with_parent
 
         die_with_parent(int(setup["parent_pid"]))
     try:

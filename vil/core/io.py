@@ -7,7 +7,7 @@ writer leaves at most a `.partial-*` file that the next run removes or overwrite
 (a LeRobotDataset) goes through `atomic_dir` the same way. Every reader of a JSON, parquet or torch
 file goes through `read_json`, `read_parquet` or `load_blob`: a missing file raises `MissingFileError`,
 one that cannot be read (truncated, corrupt, of another kind) `BadFileError`, and a torch file that
-needs unpickling `UnsafeFileError`; each message names the file and what to do (vil.errors: one line).
+needs unpickling `UnsafeFileError`; each message names the file and what to do (vil.core.errors: one line).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from vil.errors import BadFileError, MissingFileError, UserError
+from vil.core.errors import BadFileError, MissingFileError, UserError
 
 __all__ = [
     "atomic_path",

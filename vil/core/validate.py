@@ -9,7 +9,7 @@
     matches among the keys at that level. Config groups (`+sweep=table1`) are not keys and pass;
   * camera mappings: no camera twice (`task.egocentric` without repeats, the exocentric camera, i.e. the
     viewpoint's name, not also in `task.egocentric`).
-All problems are reported together in one `ConfigError` (vil.errors: a ValueError an entry point prints
+All problems are reported together in one `ConfigError` (vil.core.errors: a ValueError an entry point prints
 as one line).
 """
 
@@ -23,8 +23,8 @@ from typing import Any
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
-from vil.config import _join, known_keys, loader_key_before, set_verbosity
-from vil.errors import ConfigError
+from vil.core.config import _join, known_keys, loader_key_before, set_verbosity
+from vil.core.errors import ConfigError
 
 __all__ = ["ConfigError", "validate", "known_keys", "ENTRIES"]
 

@@ -20,7 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 def _conf_dir() -> Path:
     """The project's configs: `conf/` at the top of the repository (a source checkout or an editable
     install), or the copy a wheel ships inside the package (`vil/conf`, pyproject's `vil.conf`)."""
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parents[1]  # the vil package (this file is vil/core/config.py)
     for d in (here / "conf", here.parent / "conf"):
         if (d / "train.yaml").is_file():
             return d
@@ -41,7 +41,7 @@ def group_options(group: str) -> list[str]:
     return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
 
 
-# --- the key index (for typo checks: vil.validate) --------------------------------------------------
+# --- the key index (for typo checks: vil.core.validate) --------------------------------------------------
 # Every dotted key some config file defines, read from the files themselves (their `@package` lines and
 # the `group@package` placements of defaults lists), so a `+second=3` typo is caught with close matches.
 def _package(path: Path) -> str | None:
@@ -119,7 +119,7 @@ def _index(conf_dir: str, stamp: float) -> tuple[frozenset[str], frozenset[str],
 
 # `loader.<key>` (train.yaml: how training reads the data) was `data.<key>` before the training side
 # got its own block, `loader.workers` as `data.loader_workers`: run fingerprints fold it back
-# (vil.runs), and an override of the old key is told the new one (vil.validate)
+# (vil.training.runs), and an override of the old key is told the new one (vil.core.validate)
 LOADER_WAS_DATA = {"workers": "loader_workers"}
 
 
@@ -390,7 +390,12 @@ def job_progress() -> str:
         from hydra.core.hydra_config import HydraConfig
 
         num = int(HydraConfig.get().job.num)
-    except (ValueError, TypeError, AttributeError, MissingMandatoryValue):  # no Hydra, or a config with no job number
+    except (
+        ValueError,
+        TypeError,
+        AttributeError,
+        MissingMandatoryValue,
+    ):  # no Hydra, or a config with no job number
         return ""
     total = os.environ.get(JOBS_ENV)
     return f"[job {num + 1}/{total}] " if total else f"[job {num + 1}] "

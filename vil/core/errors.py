@@ -45,7 +45,7 @@ from omegaconf.errors import (
     ValidationError,
 )
 
-from vil.config import CONF_DIR
+from vil.core.config import CONF_DIR
 
 __all__ = [
     "UserError",

@@ -12,10 +12,10 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from vil.config import drop_builtin_targets, loader_key_before, stated_trunk, to_dict
-from vil.io import read_json
+from vil.core.config import drop_builtin_targets, loader_key_before, stated_trunk, to_dict
+from vil.core.io import read_json
+from vil.core.runtime import precision_for, provenance
 from vil.models.policy_io import describe_weights, encoder_config
-from vil.runtime import precision_for, provenance
 
 __all__ = ["resolve_run", "resolved_config", "fingerprint", "run_fingerprint", "supersede", "finished",
            "feature_stats_version", "FEATURE_STATS_VERSION",
@@ -121,7 +121,7 @@ _VOLATILE = (
 
 
 def _fold_loader_into_data(d: dict[str, Any]) -> None:
-    """`loader.<key>` back where it was, under `data` (vil.config.loader_key_before): a run keeps its
+    """`loader.<key>` back where it was, under `data` (vil.core.config.loader_key_before): a run keeps its
     identity across the move."""
     loader = d.pop("loader", None) or {}
     if loader:

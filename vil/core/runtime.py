@@ -210,7 +210,7 @@ def git_state() -> dict[str, Any] | None:
     Read once per process: a result records the code that started it."""
     import subprocess
 
-    src = Path(__file__).resolve().parent.parent
+    src = Path(__file__).resolve().parents[2]  # the checkout holding vil/core/runtime.py
     if not (src / ".git").exists():
         return None
 

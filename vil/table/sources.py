@@ -16,9 +16,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from vil.config import compose
-from vil.runs import FEATURE_STATS_VERSION, SUPERSEDED
-from vil.sweep import RESULT
+from vil.cells.cell import RESULT
+from vil.core.config import compose
+from vil.training.runs import FEATURE_STATS_VERSION, SUPERSEDED
 
 
 def method_of(cell: dict[str, Any]) -> str:
@@ -115,7 +115,7 @@ RECIPE_FIELDS = ("preset", "image_hw", "max_steps", "precision")
 
 def same_recipe(a: dict[str, Any], b: dict[str, Any]) -> bool:
     """Were two cells trained the same way but for the seed? By their `recipe` hashes when both have
-    one (vil.train.resolve_run), else by what both recorded of preset, image size, steps, precision."""
+    one (vil.training.runs.resolve_run), else by what both recorded of preset, image size, steps, precision."""
     if a.get("recipe") and b.get("recipe"):
         return a["recipe"] == b["recipe"]
     return all(a[k] == b[k] for k in RECIPE_FIELDS if a.get(k) is not None and b.get(k) is not None)
@@ -182,7 +182,7 @@ def _load_one(sweep_dir: Path) -> list[dict[str, Any]]:
     cells = []
     for f in sorted(Path(sweep_dir).rglob(RESULT)):
         if SUPERSEDED in f.relative_to(sweep_dir).parts:
-            continue  # cells of an older training config, kept aside (vil.train.supersede)
+            continue  # cells of an older training config, kept aside (vil.training.runs.supersede)
         try:
             r = json.loads(f.read_text())
         except json.JSONDecodeError:
