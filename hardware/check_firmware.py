@@ -13,7 +13,7 @@
    half -> closed -> open; every byte the firmware writes to UART0 is captured with its simulated time.
 3. Check. The capture is parsed by vil.hardware.trigger_log; a log of 1 s held open and 1 s held closed
    (as `python -m vil.calibrate` records one) is calibrated by vil.calibrate's two-point calibration
-   (vil.hardware.calibrate.calibrate_rig; for the real firmware the `python -m vil.calibrate` entry point
+   (vil.hardware.trigger_calibration.calibrate_rig; for the real firmware the `python -m vil.calibrate` entry point
    too, which must write the same readings), and:
      - the first line is exactly HEADER, and every other line is `<device_us>,<raw>` (integers);
      - the rate is 40 Hz +- RATE_TOL in simulated time (the mean, and every interval), and the device's
@@ -421,7 +421,7 @@ def _ok(good: bool) -> str:
 def check_capture(cap: Capture, work: Path) -> Result:
     """Every check of the module docstring on one capture; stops early only where the later checks
     would have nothing to read."""
-    from vil.hardware.calibrate import calibrate_rig
+    from vil.hardware.trigger_calibration import calibrate_rig
     from vil.hardware.calibration import load_calibration
     from vil.hardware.trigger_log import parse_lines
 
@@ -525,7 +525,7 @@ def check_capture(cap: Capture, work: Path) -> Result:
             f"the modelled {model_volts(t_sample[k]):.3f} V ({int(expected[k])}; allowed +-{RAW_TOL})"
         )
 
-    # -- the two-point calibration of vil.calibrate (vil.hardware.calibrate.calibrate_rig, what
+    # -- the two-point calibration of vil.calibrate (vil.hardware.trigger_calibration.calibrate_rig, what
     # `python -m vil.calibrate source=<log>` runs) on what a user would record: 1 s of each state
     calib_log, calib_yaml = work / "calibration.log", work / "calibration.yaml"
     rows = []
