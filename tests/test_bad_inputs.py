@@ -251,7 +251,7 @@ def _run(args: list[str], **env: str) -> subprocess.CompletedProcess:
 
 def test_an_unexpected_error_keeps_its_traceback_and_status_1(tmp_path):
     """A bug, not the user's: Python's traceback (through the real Hydra entry point) and status 1."""
-    boom = "import vil.collect as c; c.run_collect = lambda cfg: {}['no such key']; c.main()"
+    boom = "import vil.cli.collect as c; c.run_collect = lambda cfg: {}['no such key']; c.main()"
     p = _run(["-c", boom, f"paths.output_dir={tmp_path}"])
     assert p.returncode == 1, p.stderr
     assert "Traceback (most recent call last)" in p.stderr and "KeyError: 'no such key'" in p.stderr, p.stderr

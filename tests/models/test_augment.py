@@ -84,7 +84,7 @@ def test_pretrain_writes_weights_the_backbone_loads_and_the_mechanism_uses(tmp_p
 def test_interrupted_pretraining_resumes_to_the_uninterrupted_weights(tmp_path, monkeypatch, compose_cfg):
     """A crash mid-run loses at most `checkpoint_every` steps: the rerun reuses the renders, continues
     from the checkpoint and ends with the weights of a run that was never interrupted."""
-    import vil.pretrain as vp
+    import vil.training.trunk_pretraining as vp
 
     def cfg(out, *extra):
         return compose_cfg("pretrain", f"out={out}", "render.episodes=1", "render.every=100", "pretrain.steps=4",
