@@ -1,4 +1,4 @@
-"""Every `python -m vil.<entry> ...` line of the README and of docs/ composes (each cell of a multirun
+"""Every `vil <entry> ...` / `python -m vil.<entry> ...` line of the README and of docs/ composes (each cell of a multirun
 too), the top-level `weights=` switch reaches every backbone of every Table I column, and the pages
 hold together: the README's test command is what CI runs, its links and docs/'s resolve, every study
 is linked from it, and docs/configs.md names every option of the config groups it tables."""
@@ -36,14 +36,15 @@ OTHER_ENTRIES = {
 
 
 def page_commands(page: Path) -> list[tuple[str, list[str]]]:
-    """The `python -m vil.<entry> ...` lines of a page's indented code blocks: (entry, its arguments)."""
+    """The `vil <entry> ...` and `python -m vil.<entry> ...` lines of a page's indented code blocks:
+    (entry, its arguments)."""
     out = []
     for line in page.read_text().splitlines():
-        m = re.match(r"^\s{4}python -m vil\.(\w+)\s*(.*)$", line)
+        m = re.match(r"^\s{4}(?:python -m vil\.(\w+)|vil (\w+))\s*(.*)$", line)
         if not m:
             continue
-        args = shlex.split(m.group(2).split("  #")[0].split(" # ")[0])
-        out.append((m.group(1), [a for a in args if a != "-m"]))
+        args = shlex.split(m.group(3).split("  #")[0].split(" # ")[0])
+        out.append((m.group(1) or m.group(2), [a for a in args if a != "-m"]))
     return out
 
 

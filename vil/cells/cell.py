@@ -16,7 +16,6 @@ done cell that lacks one from its final policy.
 from __future__ import annotations
 
 import contextlib
-import json
 import time
 import traceback
 from pathlib import Path
@@ -25,7 +24,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from vil.core.config import to_dict
-from vil.core.io import atomic_write_json
+from vil.core.io import atomic_write_json, read_json
 from vil.evaluate.protocol import EvalProtocol
 
 __all__ = ["run_cell", "RESULT"]
@@ -128,7 +127,7 @@ def run_cell(cfg: DictConfig) -> dict[str, Any]:
     protocol = eval_protocol.sweep_record()  # result.json's: a done cell is skipped only under the same
     fingerprint, recipe, unknown = _training_identity(cfg)
     f = cell / RESULT
-    old: dict[str, Any] = json.loads(f.read_text()) if f.exists() else {}
+    old: dict[str, Any] = read_json(f) if f.exists() else {}
     trained_as = old.get("config_fingerprint") or run_fingerprint(cell)
     if old.get("status") == "done" and old.get("protocol") == protocol:
         if fingerprint is not None and trained_as == fingerprint:

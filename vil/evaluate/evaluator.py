@@ -15,13 +15,12 @@ report (grid/summary.json and grid.png). `vil.eval` is its command line.
 from __future__ import annotations
 
 import contextlib
-import json
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from vil.core.io import atomic_write_json
+from vil.core.io import atomic_write_json, read_json
 from vil.core.plots import plot_grid
 from vil.core.runtime import provenance
 from vil.evaluate.conditions import Condition, expand_conditions, grid_summary
@@ -139,7 +138,7 @@ class Evaluator:
     ) -> dict[str, Any]:
         """One condition's metrics: its metrics.json when it holds these trials, else its rollouts."""
         f = out / "metrics.json"
-        old = json.loads(f.read_text()) if f.exists() else None
+        old = read_json(f) if f.exists() else None
         if old is not None and not self.overwrite and self._done(old, cond, policy, resolved):
             print(f"{cond.label}: done before ({old['successes']}/{old['n']}), skipped")
             return old

@@ -16,13 +16,12 @@ so they outlive a lost outputs/ folder; a record found live wins over the archiv
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from vil.core.io import atomic_write_json, atomic_write_text
+from vil.core.io import atomic_write_json, atomic_write_text, read_json
 from vil.evaluate.metrics import wilson
 from vil.evaluate.stats import compare_cells
 from vil.report.pooled import SHIFTED
@@ -83,8 +82,8 @@ def bounded_verdict(c: dict[str, Any], support: float, refute: float) -> str:
 def _read(path: Path) -> dict[str, Any] | None:
     """A metrics/summary JSON, or None when absent or being written (evaluations write atomically)."""
     try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
+        return read_json(path)
+    except (OSError, ValueError):
         return None
 
 

@@ -11,13 +11,12 @@
 
 from __future__ import annotations
 
-import json
 import statistics
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from vil.core.io import atomic_write_text
+from vil.core.io import atomic_write_text, read_json
 from vil.table import load_cells, method_of
 
 SHIFTED = ("symmetric", "novel")  # the test views away from the training view
@@ -157,7 +156,7 @@ def ablation_counts(dirs: Sequence[Path]) -> list[dict[str, Any]]:
     for d in dirs:
         if not d.is_dir():  # a table JSON keeps no evaluation folders; its archived rows lie beside it
             side = d.with_name(f"{d.stem}.ablation.json")
-            for row in json.loads(side.read_text()) if side.is_file() else []:
+            for row in read_json(side) if side.is_file() else []:
                 take(row)
             continue
         for c in load_cells(d):
@@ -171,7 +170,7 @@ def ablation_counts(dirs: Sequence[Path]) -> list[dict[str, Any]]:
                     for key, base in (("plain", ev), ("ablated", ab)):
                         m = base / view / "metrics.json"
                         if m.is_file():
-                            r = json.loads(m.read_text())
+                            r = read_json(m)
                             row[key][view] = [r["successes"], r["n"]]
                 if row["ablated"]:
                     take(row)

@@ -10,7 +10,6 @@ a single seed; their cells carry no timings (`untimed`).
 from __future__ import annotations
 
 import functools
-import json
 import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -18,6 +17,8 @@ from typing import Any
 
 from vil.cells.cell import RESULT
 from vil.core.config import compose
+from vil.core.errors import BadFileError
+from vil.core.io import read_json
 from vil.training.runs import FEATURE_STATS_VERSION, SUPERSEDED
 
 
@@ -49,9 +50,9 @@ def predates_feature_stats_fix(cell: Mapping[str, Any]) -> bool:
 def _cells_of_table_json(path: Path) -> list[dict[str, Any]]:
     """The cells a table JSON holds: its records, or (older files) what its rows say of each cell."""
     try:
-        t = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{path} is not a table JSON written by vil.table: {e}") from None
+        t = read_json(path, "pass a table.json written by vil table")
+    except BadFileError as e:
+        raise BadFileError(f"{path} is not a table JSON written by vil.table: {e}") from None
     if not isinstance(t, dict) or not {"rows", "cells"} <= set(t):
         raise ValueError(f"{path} is not a table JSON written by vil.table (needs 'rows' and 'cells')")
     # what an older file's caption says of all its cells (one preset, size and step count; weights)
@@ -101,7 +102,7 @@ def _cells_of_table_json(path: Path) -> list[dict[str, Any]]:
 def archived_hours(table_json: Path) -> dict[str, float] | None:
     """The compute an older table JSON's caption recorded for its cells (it kept no per-cell timings);
     parsed beside `caption`, which writes that sentence."""
-    cap = json.loads(table_json.read_text()).get("caption", "")
+    cap = read_json(table_json).get("caption", "")
     m = re.search(
         r"Compute recorded by the done cells: ([\d.]+) h training, ([\d.]+) h data set-up and feature "
         r"caches, ([\d.]+) h evaluation",
@@ -184,8 +185,8 @@ def _load_one(sweep_dir: Path) -> list[dict[str, Any]]:
         if SUPERSEDED in f.relative_to(sweep_dir).parts:
             continue  # cells of an older training config, kept aside (vil.training.runs.supersede)
         try:
-            r = json.loads(f.read_text())
-        except json.JSONDecodeError:
+            r = read_json(f)
+        except ValueError:
             continue  # a cell being written by a running job
         r["cell_dir"] = str(f.parent.relative_to(sweep_dir))
         if (f.parent / "logs").is_dir():  # how many times training started (killed ones included)
@@ -193,13 +194,13 @@ def _load_one(sweep_dir: Path) -> list[dict[str, Any]]:
         for view, e in (r.get("eval") or {}).items():  # results written before they kept the outcomes
             m = f.parent / "eval" / view / "metrics.json"
             if e.get("outcomes") is None and m.exists():
-                res = json.loads(m.read_text())
+                res = read_json(m)
                 if res.get("episodes") and len(res["episodes"]) == e.get("n"):
                     eps = sorted(res["episodes"], key=lambda x: x["seed"])
                     e["outcomes"] = [int(bool(x["success"])) for x in eps]
                     e["seeds"] = (res.get("protocol") or {}).get("seeds")
         run_metrics = f.parent / "metrics.json"  # the cell's own run: fills figures older results lack
         if r.get("train") is not None and "setup_seconds" not in r["train"] and run_metrics.exists():
-            r["train"]["setup_seconds"] = json.loads(run_metrics.read_text()).get("setup_seconds")
+            r["train"]["setup_seconds"] = read_json(run_metrics).get("setup_seconds")
         cells.append(r)
     return cells

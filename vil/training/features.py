@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from vil.core.io import atomic_write_json
+from vil.core.io import atomic_write_json, read_json
 from vil.core.runtime import default_device, module_device
 from vil.data.dataset import DatasetInfo
 from vil.data.episode import EpisodeReader
@@ -175,8 +175,8 @@ def _resumable(progress_file: Path, tmp: Path, key: dict, total: int, batch: int
     batch, so the remaining batches are the ones an uninterrupted build computes), None to start over.
     Whether its temporary file holds the rows it records is `NpyWriter`'s check on reopening it."""
     try:
-        done = json.loads(progress_file.read_text())
-    except (OSError, json.JSONDecodeError):
+        done = read_json(progress_file)
+    except (OSError, ValueError):  # absent, or cut short by a kill: start over
         return None
     want = {"key": json.loads(json.dumps(key)), "total": total, "batch": batch}
     return done if tmp.exists() and all(done.get(k) == v for k, v in want.items()) else None

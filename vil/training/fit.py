@@ -15,7 +15,6 @@ A sweep cell (train, then evaluate) is vil.cells.cell.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import sys
@@ -27,7 +26,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from vil.core.config import to_dict
-from vil.core.io import atomic_torch_save, atomic_write_json, atomic_write_text
+from vil.core.io import atomic_torch_save, atomic_write_json, atomic_write_text, read_json
 from vil.core.runtime import provenance, slurm_job_id
 from vil.core.validate import startup
 from vil.models.policy_io import build_policy
@@ -276,7 +275,7 @@ def _write_results(cfg, run_dir, resolved, caps, trainer, lit, policy, normalize
     )
     normalizer.to_json(run_dir / "normalizer.json")
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items()}
-    old = json.loads((run_dir / "metrics.json").read_text()) if (run_dir / "metrics.json").exists() else {}
+    old = read_json(run_dir / "metrics.json") if (run_dir / "metrics.json").exists() else {}
     out = {
         "status": "done",
         "config_fingerprint": resolved["config_fingerprint"],

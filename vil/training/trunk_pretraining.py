@@ -35,7 +35,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from vil.core.config import ensure_render_backend, stated_trunk, to_dict, trunk_file, trunk_mechanisms
-from vil.core.io import atomic_savez, atomic_torch_save, atomic_write_json
+from vil.core.io import atomic_savez, atomic_torch_save, atomic_write_json, read_json
 from vil.core.validate import startup
 
 __all__ = [
@@ -207,7 +207,7 @@ def check_trunk_file(weights: str | Path, trunk: dict[str, Any], mechanism: str)
     meta = Path(weights).with_suffix(".json")
     if not meta.exists():
         return
-    if diff := _recipe_diff(trunk, recipe_of(json.loads(meta.read_text())["config"]), "trunk.{}".format):
+    if diff := _recipe_diff(trunk, recipe_of(read_json(meta)["config"]), "trunk.{}".format):
         raise ValueError(f"mechanism={mechanism}: {weights} was pretrained with another recipe: {diff}; "
                          "give pretrain_weights=<another file> and make it with `python -m vil.pretrain "
                          f"mechanism={mechanism}` and the same overrides")  # fmt: skip
@@ -271,7 +271,7 @@ def _done_before(c: dict[str, Any], out: Path) -> dict[str, Any] | None:
     """The record of `out` made before with this recipe (None: make it); another recipe's file is refused."""
     if not out.exists() or c.get("overwrite", False):
         return None
-    meta = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").exists() else {}
+    meta = read_json(out.with_suffix(".json")) if out.with_suffix(".json").exists() else {}
     if "config" in meta and (diff := _recipe_diff(recipe_of(c), recipe_of(meta["config"]), _WHERE.get)):
         raise ValueError(f"{out} exists with another recipe: {diff}; give out=<another file> "
                          "(with mechanism=: pretrain_weights=<it>) or overwrite=true")  # fmt: skip
