@@ -116,7 +116,7 @@ def test_a_changed_config_is_trained_afresh_and_the_old_run_kept_aside(train_cfg
     ck = run / "checkpoints"
     assert (ck / "last.ckpt").exists() and (ck / "best.ckpt").exists()
     assert torch.load(ck / "last.ckpt", weights_only=False)["global_step"] == 20
-    caplog.set_level(logging.INFO, logger="vil.train")  # progress: INFO, shown with verbose=true
+    caplog.set_level(logging.INFO, logger="vil.training.fit")  # progress: INFO, shown with verbose=true
     again = train(cfg)  # the same config again: finished, not retrained
     assert f"{run}: finished before with this configuration (step 20), not retrained" in caplog.text
     assert again["global_step"] == 20 and again["config_fingerprint"] == second["config_fingerprint"]
