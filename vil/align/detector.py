@@ -1,17 +1,12 @@
 """Box detector of the manipulator (arm or hand), the prompt source of the SAM2 segmenter.
-
-The paper fine-tunes DEIM on ~300 frames; here any torchvision detection model (default Faster R-CNN
-with a MobileNet-v3 backbone at 320 px, the cheapest on a CPU) with one foreground class "arm".
-`ArmDetector(arch, weights)` loads a fine-tuned state dict from `weights` (a local file: nothing is
-downloaded); `weights=None` is random initialisation, for plumbing checks only.
-
-    python -m vil.align.detector --data data/transfer_cube/scripted_left_96x128 --frames 300 --out arm.pt
-
-fine-tunes on frames of a simulated dataset labelled from the simulation's segmentation (one box
-per connected arm region), or on a real recording with `--labels boxes.json`
-(`{"episode_0.hdf5": {"12": [[x0, y0, x1, y1], ...], ...}, ...}`, e.g. SAM2 masks corrected by hand,
-as the paper).
-"""
+Any torchvision detection model with one foreground class "arm" (default Faster R-CNN with a
+MobileNet-v3 backbone at 320 px, the cheapest on a CPU; the paper fine-tunes DEIM on ~300 frames).
+`ArmDetector` loads a fine-tuned state dict from a local file and never downloads; no weights is random
+initialisation, for plumbing checks only. `python -m vil.align.detector --data <dataset> --frames 300
+--out arm.pt` fine-tunes one on a simulated dataset's frames, boxed from the simulation's segmentation
+(one box per connected arm region), or, with `--labels boxes.json` (`{"episode_0.hdf5": {"12": [[x0, y0,
+x1, y1], ...]}}`), on a real recording's frames boxed by hand. User guide: docs/configs.md
+(`preprocess`)."""
 
 from __future__ import annotations
 

@@ -1,16 +1,10 @@
 """Inpainters: fill the masked pixels of a frame with plausible background.
-
-Every inpainter has the same call, `inpainter(frame, mask) -> frame`, on (H, W, 3) uint8 frames and
-(H, W) bool masks (True = remove). They see one camera's stream in order; `reset()` starts a new
-stream (a new episode). The pipeline (`vil.align.pipeline`) resizes to the working size and pastes
-back only the masked pixels, so an inpainter may do anything to unmasked pixels.
-
-- `mean`: every masked pixel gets the mean colour of the unmasked ones (the baseline to beat).
-- `telea`, `ns`: OpenCV's fast-marching (Telea 2004) and Navier-Stokes (Bertalmio 2001) per frame.
-- `temporal`: background propagation for a static camera: masked pixels take the median of their
-  recent background observations (or the last one), the rest falls back to a per-frame inpainter. The paper's E2FGVI propagates flow-guided content across frames; for a fixed
-  camera the flow of the background is zero, which is what this exploits.
-"""
+Every inpainter is `inpainter(frame, mask) -> frame` on (H, W, 3) uint8 frames and (H, W) bool masks
+(True = remove), sees one camera's stream in order and starts a new one at `reset()`; the pipeline
+(vil.align.pipeline) resizes to the working size and pastes back only the masked pixels, so an inpainter
+may do anything to the others. The options: `mean` (the baseline), `telea` and `ns` (OpenCV, per frame)
+and `temporal` (the median of each pixel's recent background observations: for a static camera the
+background's flow, which the paper's E2FGVI propagates, is zero); docs/configs.md (`preprocess`)."""
 
 from __future__ import annotations
 

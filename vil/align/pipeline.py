@@ -1,13 +1,10 @@
 """Visual alignment: segment the manipulator, inpaint it away, paste back only the masked pixels.
-
-`Aligner(segmenter, inpainter)` is applied with the same code offline (every frame of a dataset,
-`vil.align.preprocess`) and online (every policy query, `vil.evaluate.rollout`). As the paper, it
-works at 240x320: larger frames are downsampled for inpainting and the inpainted pixels are
-upsampled and pasted into the mask at full size; smaller frames (the quick preset's 96x128) are
-processed at their own size (never upsampled). Frames whose mask is empty (nothing found), nearly
-everything (a failed segmentation) or whose segmenter raises `SegmentationFailed` pass through
-unchanged and are counted in `stats`.
-"""
+`Aligner(segmenter, inpainter)` is the one code path of the offline pass (every frame of a dataset,
+vil.align.preprocess) and the online one (every policy query, vil.evaluate.rollout). It works at the
+paper's 240x320: larger frames are downsampled for inpainting and only the inpainted pixels are
+upsampled into the full-size mask; smaller frames are processed at their own size, never upsampled. A
+frame whose mask is empty, nearly everything, or whose segmenter raises `SegmentationFailed` passes
+through unchanged and is counted in `stats`. User guide: docs/configs.md (`preprocess`)."""
 
 from __future__ import annotations
 

@@ -1,12 +1,10 @@
 """Offline alignment of a dataset: the same `Aligner` as at inference, on every recorded frame.
-
-The aligned copy lives beside the dataset, `<dataset>/aligned/<preprocess name>-<digest>/`, with its
-own manifest and `dataset.json` (the source identity plus the preprocessing config), so feature
-caches and training runs see a different dataset and never mix the two. Episodes are written
-atomically one by one; a rerun skips finished ones (an interrupted job resumes).
-
-Simulation ground truth for recorded frames comes from replaying the episode (vil.align.replay).
-"""
+The aligned copy is a dataset of its own beside the source, `<dataset>/aligned/<preprocess
+name>-<digest>/`, with its own manifest and `dataset.json` (the source's identity plus the preprocessing
+config), so feature caches and runs never mix it with the source. Episodes are written atomically one by
+one and a rerun skips finished ones, so an interrupted pass resumes; simulation ground truth for
+recorded frames comes from replaying each episode (vil.align.replay). User guide: docs/configs.md
+(`preprocess`)."""
 
 from __future__ import annotations
 

@@ -1,10 +1,9 @@
 """Inpainting quality against simulation ground truth: the same frame rendered without the arms.
-
-`heldout_streams` plays scripted episodes from held-out seeds (evaluation seeds, never training
-ones) and yields, every `stride` steps, the camera's frame, the arm-free frame and the class map;
-`score_inpainters` runs each inpainter through the same streams (in order: temporal ones need the
-history) and scores the filled pixels with PSNR and SSIM computed inside the mask only.
-"""
+`heldout_streams` plays scripted episodes from held-out seeds (evaluation seeds, never training ones)
+and yields, every `stride` steps, the camera's frame, its arm-free render and the class map;
+`score_inpainters` runs every inpainter through the same streams in order (temporal ones need the
+history) and scores the filled pixels by PSNR and SSIM inside the mask only. The study that uses it:
+experiments/alignment/."""
 
 from __future__ import annotations
 

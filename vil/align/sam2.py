@@ -1,24 +1,13 @@
 """SAM2 segmenter (optional extra `pip install -e '.[sam2]'`): detector boxes prompt SAM2.
-
-As the paper: every `reinit_every_s` seconds (2.5) the detector's boxes initialise SAM2; in between
-the mask is tracked. Streaming tracking here re-prompts SAM2's image predictor on each new frame
-with the previous frame's result (its low-resolution mask logits and the box around it, widened by
-`track_margin`), because SAM2's video predictor needs the whole video up front; offline datasets
-could use the video predictor, which is not wired. No box (detector) or an empty result (tracker)
-raises `SegmentationFailed`: the aligner passes the frame through and counts it, and the next frame
-re-initialises.
-
-The model is built from a config file inside the sam2 package with our own OmegaConf (the package's
-`build_sam2` composes through a global Hydra that clashes with vil's), then loads `checkpoint`, a
-local file (nothing is downloaded here; the release's `{"model": state_dict}` or a bare state dict).
-`checkpoint=None` leaves random weights: masks are then meaningless and only the plumbing is
-exercised (`make test` does that on simulated frames, tests/align/test_sam2.py).
-
-Importing the sam2 package initialises Hydra's global instance with sam2's own configs when none is
-running (its `__init__`); vil's `compose` would then compose through it and not find `train` (or,
-worse, read `+preprocess=inpaint_sim` as a plain string). `import_sam2` clears that instance again;
-inside a running Hydra app (vil.train, vil.eval) sam2 leaves the app's Hydra alone.
-"""
+As in the paper, the detector's boxes initialise SAM2 every `reinit_every_s` (2.5 s) and the mask is
+tracked in between, here by re-prompting SAM2's image predictor on each frame with the previous frame's
+mask and its box (widened by `track_margin`), since the video predictor needs the whole video up front.
+No box or an empty track raises `SegmentationFailed` (the aligner passes the frame through; the next
+frame re-initialises). The model is built from a config inside the sam2 package with vil's own
+OmegaConf, never through the global Hydra sam2's import starts (`import_sam2` clears it), and loads
+`checkpoint`, a local file (the release's `{"model": state_dict}` or a bare state dict);
+`checkpoint=None` keeps random weights, for plumbing checks only. User guide: docs/configs.md
+(`preprocess`)."""
 
 from __future__ import annotations
 

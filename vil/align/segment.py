@@ -1,16 +1,10 @@
 """Segmenters: which pixels of a frame show the manipulator (arm or hand) to be removed.
-
-Every segmenter has the same call, `segmenter(frame, aux) -> (H, W) bool mask`, and raises
-`SegmentationFailed` when it cannot say (the pipeline then passes the frame through unchanged and
-counts it). `aux` carries what a segmenter may need beside the pixels: `t` (seconds since the
-stream started) for trackers, `classes` (a MuJoCo class map) for the simulation's ground truth.
-`reset()` starts a new stream. A segmenter may also offer `static_mask(aux)`: the pixels known to
-be static background (not arm, gripper or objects), which temporal inpainters learn from.
-
-- `SimSegmenter`: MuJoCo's segmentation render (`AlohaEnv.segment`), the classes in `remove`
-  (default the arm, as the paper: gripper and fingers are kept).
-- `Sam2Segmenter` (`vil.align.sam2`): detector boxes prompt SAM2, re-initialised every 2.5 s.
-"""
+Every segmenter is `segmenter(frame, aux) -> (H, W) bool mask`, raises `SegmentationFailed` when it
+cannot say (the frame then passes through unchanged and is counted), starts a new stream at `reset()`,
+and may offer `static_mask(aux)`, the pixels known to be static background, which temporal inpainters
+learn from; `aux` carries `t` (seconds since the stream started) for trackers and `classes` (a MuJoCo
+class map) for the ground truth. `SimSegmenter` removes the MuJoCo classes in `remove` (default the arm,
+as the paper: gripper and fingers stay); `Sam2Segmenter` is vil.align.sam2's."""
 
 from __future__ import annotations
 
