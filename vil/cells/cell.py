@@ -1,17 +1,12 @@
-"""`run_cell(cfg)`, one cell of `vil sweep -m +sweep=table1 [experiment=a,b seed=0,1,2 ...]`:
-trained (vil.training.fit), then evaluated on every condition (vil.evaluate.job), then recorded.
-
-A cell's folder is named by the swept keys and the method's identity (`vil.core.config.cell_dirname`), under
-a fixed sweep folder, and holds the run (config, checkpoints, policy.pt, eval/) and `result.json`:
-    status: done | failed, the cell's identity, train and eval summaries, wall time, or the error.
-Rerunning the same sweep command skips cells whose result says done with the same evaluation protocol
-and the same training configuration (`config_fingerprint`: a changed budget or learning rate is a new
-cell: the old one moves to `<sweep>/_superseded/` and the cell is retrained), resumes interrupted
-training from its last checkpoint, and retries failed cells. A failing
-cell writes its error and returns normally, so the launcher goes on with the rest. A task listed in
-`sweep.horizons` is also evaluated at those episode lengths (`<cell>/eval/steps<N>/`, `eval_at`), a
-done cell that lacks one from its final policy.
-"""
+"""`run_cell(cfg)`, one cell of `vil sweep -m +sweep=table1 ...`: trained, evaluated, then recorded.
+The cell trains (vil.training.fit), evaluates every condition (vil.evaluate.job) and writes
+`result.json` (status done or failed, the cell's identity, train and eval summaries, wall time, or the
+error) into a folder named by the swept keys and the method's identity (`vil.core.config.cell_dirname`).
+Rerunning the sweep skips cells done with the same evaluation protocol and training configuration
+(`config_fingerprint`; another one moves the old cell to `<sweep>/_superseded/` and retrains), resumes
+interrupted training and retries failed cells; a failing cell records its error and returns normally, so
+the launcher goes on. Tasks listed in `sweep.horizons` are also evaluated at those lengths
+(`<cell>/eval/steps<N>/`), a done cell's from its final policy. User guide: docs/sweeps.md."""
 
 from __future__ import annotations
 

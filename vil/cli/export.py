@@ -1,12 +1,9 @@
 """`python -m vil.export format=lerobot|vil ...`: a dataset converted to or from a LeRobotDataset.
-
-    python -m vil.export format=lerobot task=insertion [data=multiview] [video=svtav1]   # vil -> LeRobot
-    python -m vil.export format=vil format.source=<LeRobotDataset root> data=lerobot data.name=<name>
-
-The format's options (conf/format/<name>.yaml) are the arguments of the function that converts
-(vil.data.lerobot.export_lerobot / import_lerobot); both write a new folder atomically and a rerun with
-the same settings finds it done.
-"""
+`format=lerobot` writes a vil dataset (chosen by `task=`, `data=`, encoded by `video=`) as a
+LeRobotDataset v3.0 folder, and `format=vil format.source=<LeRobotDataset root> data=lerobot
+data.name=<name>` imports one; the format's options (conf/format/<name>.yaml) are the arguments of
+vil.data.lerobot's `export_lerobot` / `import_lerobot`, both write a new folder atomically, and a rerun
+with the same settings finds it done. User guide: docs/lerobot.md."""
 
 from __future__ import annotations
 

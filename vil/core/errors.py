@@ -1,18 +1,13 @@
 """Expected errors print one line, unexpected ones their traceback.
-
-An expected error is one the user can fix: a bad config value or override, a missing or corrupt file,
-a viewpoint that cannot see the table, a refused input. It is raised as a `UserError` (or a subclass:
-`ConfigError`, `MissingFileError`, `BadFileError`, the domain errors that derive from them) whose
-message says what is wrong, which file or key, and what to do. Hydra's composition errors that are the
-user's (an unknown key, a config group option that does not exist, a value of the wrong type, an
-override that does not parse) and a `???` value left unset count as expected too. Every entry point's
-`main` goes through one wrapper: `@hydra_entry("<config name>")` in place of `@hydra.main(...)`, or
-`@cli` on an argparse `main`. An expected error then prints exactly one line on stderr,
-`error: <message>`, and the process exits with status 2; any other exception prints its traceback and
-exits with status 1, as Python does. To see an expected error's traceback as well (still status 2),
-set `VIL_DEBUG=1` in the environment: it works for every entry point, Hydra or argparse. A Hydra entry
-point takes its `verbose=true` (the console-verbosity key every root config has) as the same request.
-"""
+An expected error is one the user can fix (a bad config value or override, a missing or corrupt file, a
+viewpoint that cannot see the table, a refused input): a `UserError` (`ConfigError`, `MissingFileError`,
+`BadFileError` and the domain errors derived from them) whose message says what is wrong, which file or
+key, and what to do, or one of Hydra's composition errors that are the user's (unknown key or option,
+wrong type, unparsable override), or an unset `???`. Every entry point's `main` goes through
+`@hydra_entry("<config name>")` (in place of `@hydra.main`) or `@cli` (argparse): an expected error
+prints one line on stderr, `error: <message>`, and exits with status 2; any other prints its traceback
+and exits with 1. `VIL_DEBUG=1` (or a Hydra entry's `verbose=true`) adds the traceback to an expected
+error. User guide: docs/architecture.md (Validation at start-up)."""
 
 from __future__ import annotations
 

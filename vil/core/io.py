@@ -1,14 +1,12 @@
 """Files written whole or not at all, and files read so that a failure names the file and the fix.
-
-Every writer goes through `atomic_path`: the content goes to a temporary name beside the target
-(`<name>.partial-<pid><suffix>`, so the writer of a format that looks at the suffix still sees it) and
-is renamed onto the target only once complete. A reader never sees half a file, and an interrupted
-writer leaves at most a `.partial-*` file that the next run removes or overwrites. A folder of files
-(a LeRobotDataset) goes through `atomic_dir` the same way. Every reader of a JSON, parquet or torch
-file goes through `read_json`, `read_parquet` or `load_blob`: a missing file raises `MissingFileError`,
-one that cannot be read (truncated, corrupt, of another kind) `BadFileError`, and a torch file that
-needs unpickling `UnsafeFileError`; each message names the file and what to do (vil.core.errors: one line).
-"""
+Every writer goes through `atomic_path` (a folder of files, such as a LeRobotDataset, through
+`atomic_dir`): the content goes to `<name>.partial-<pid><suffix>` beside the target (so a writer that
+looks at the suffix still sees it) and is renamed onto it once complete, so a reader never sees half a
+file and an interrupted writer leaves at most a `.partial-*` file that the next run removes or
+overwrites. Every JSON, parquet or torch file is read through `read_json`, `read_parquet` or
+`load_blob`, which raise `MissingFileError` for a missing file, `BadFileError` for one that cannot be
+read (truncated, corrupt, of another kind) and `UnsafeFileError` for a torch file that needs unpickling,
+each naming the file and what to do (one line, vil.core.errors)."""
 
 from __future__ import annotations
 

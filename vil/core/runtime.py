@@ -1,20 +1,12 @@
 """What the machine can do, and the numeric precision that follows from it.
-
-`trainer.precision: auto` (every preset's default) trains in bf16-mixed only where the device computes
-bfloat16 natively, and in fp32 elsewhere:
-
-| device | rule | why |
-|---|---|---|
-| CPU with `avx512_bf16` or `amx_bf16` | `bf16-mixed` | native bf16 dot products (AVX512-BF16 / AMX tiles) |
-| CPU without them (AVX2, plain AVX512, ARM, ...) | `32-true` | bf16 is emulated: measured on an AVX2 machine of this project's kind, a 3200x256 @ 256x1024 matmul takes 3.2 s in bf16 against 70 ms in fp32, and a quick `act` step 17.9 s against 1.17 s |
-| CUDA GPU with bf16 (compute capability >= 8.0) | `bf16-mixed` | |
-| CUDA GPU without bf16 | `16-mixed` | fp16 tensor cores, loss scaling by Lightning |
-| anything else (MPS, ...) | `32-true` | |
-
-`resolve_precision` is a pure function of a `DeviceCaps` record, so the rule is tested over every kind
-of machine without having one; `device_caps()` reads the record off the machine it runs on. An explicit
-precision (`trainer.precision=bf16-mixed`) always wins over the rule.
-"""
+`trainer.precision: auto` trains in `bf16-mixed` only where the device computes bfloat16 natively (a CPU
+with `avx512_bf16` or `amx_bf16`, a CUDA GPU of compute capability >= 8.0), in `16-mixed` on a CUDA GPU
+without bf16 and in `32-true` elsewhere (on an AVX2 CPU bf16 is emulated: a quick `act` step took 17.9 s
+in it against 1.17 s in fp32; MPS and others get `32-true` too); an explicit `trainer.precision` always
+wins. `resolve_precision` is a pure function of a `DeviceCaps` record, so the rule is tested for every
+kind of machine without one, and `device_caps()` reads the record off this one. Beside it: the
+accelerator and device defaults, a run's provenance (machine, git state, SLURM job) and child processes
+that die with their parent. User guide: docs/configs.md (Trainer)."""
 
 from __future__ import annotations
 

@@ -1,17 +1,11 @@
 """Start-up validation of a composed config, run once as the first step of every entry point.
-
-`validate(cfg, entry)` checks, before any work or any write:
-  * value ranges: counts >= 1, image sizes >= 1, fractions in (0, 1], threads >= 1, workers >= 0, and a
-    few enumerations; each error names the key, the bad value and the valid range;
-  * unknown keys: every key of the composed config must be defined by some config file under conf/
-    (Hydra's `+key=value` appends any key, so `+trainer.max_step=5`, a typo of `max_steps`, would
-    otherwise be ignored silently); the error names the key, the override that added it and the close
-    matches among the keys at that level. Config groups (`+sweep=table1`) are not keys and pass;
-  * camera mappings: no camera twice (`task.egocentric` without repeats, the exocentric camera, i.e. the
-    viewpoint's name, not also in `task.egocentric`).
-All problems are reported together in one `ConfigError` (vil.core.errors: a ValueError an entry point prints
-as one line).
-"""
+`validate(cfg, entry)` checks, before any work or write, value ranges (counts and image sizes >= 1,
+fractions in (0, 1], threads >= 1, workers >= 0, a few enumerations), unknown keys (every key must be
+defined by a file under conf/, so the typo `+trainer.max_step=5` is not silently ignored; the error
+names the override that added it and the close matches; config groups such as `+sweep=table1` pass) and
+camera mappings (no camera twice in `task.egocentric`, nor the viewpoint's exocentric camera among
+them). Every problem is reported at once, with key, value and what is valid, in one `ConfigError`. User
+guide: docs/architecture.md (Validation at start-up)."""
 
 from __future__ import annotations
 
