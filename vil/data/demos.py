@@ -1,11 +1,9 @@
 """Parallel, resumable, atomic collection of scripted demonstrations.
-
-Every episode is recorded in a worker process (spawned, each with its own MuJoCo/EGL context) and
-written under a temporary name that is renamed only once complete; a rerun skips every finished
-episode and redoes the rest, so a collection killed at any point (even SIGKILL) completes on rerun
-without recomputing finished work. `dataset.json` pins what the folder holds: a rerun with
-different settings is refused rather than mixing two datasets.
-"""
+Every episode is recorded in a spawned worker process (each with its own MuJoCo/EGL context) and written
+under a temporary name that is renamed only once complete, so a collection killed at any point (even by
+SIGKILL) completes on rerun, skipping every finished episode and redoing the rest. `dataset.json` pins
+what the folder holds: a rerun with other settings is refused rather than mixing two datasets. User
+guide: docs/configs.md (Overrides)."""
 
 from __future__ import annotations
 

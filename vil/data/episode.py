@@ -1,14 +1,12 @@
 """Episode files in ACT's HDF5 layout, written atomically, read with fast random frame access.
-
-Layout (ACT readers work unchanged with the default lossless codec):
-    attrs: sim=True, task, seed, success, max_reward, codec, cameras (JSON), spec (JSON), complete
-    /observations/qpos (T, P)   /observations/qvel (T, P)   /observations/env_state (T, S)
-    /observations/images/<cam> (T, H, W, 3) uint8, chunked one frame per chunk
-    /action (T, A)   /reward (T,) int8
-Codecs: "gzip" (lossless, default; frames stay plain uint8 arrays to any HDF5 reader), "lzf"
-(lossless, faster, h5py-only filter), "jpeg" (act-plus-plus' `compress` layout: padded JPEG bytes
-per frame plus /compress_len; `quality` attr).
-"""
+An episode holds `/observations/qpos` (T, P), `/observations/qvel` (T, P), `/observations/env_state` (T,
+S), `/observations/images/<cam>` (T, H, W, 3) uint8 chunked one frame per chunk, `/action` (T, A) and
+`/reward` (T,) int8, with the attributes sim=True, task, seed, success, max_reward, codec, cameras
+(JSON), spec (JSON) and complete, so ACT's readers work unchanged with the default codec. Codecs: `gzip`
+(lossless, default: frames stay plain uint8 arrays to any HDF5 reader), `lzf` (lossless, faster, an
+h5py-only filter) and `jpeg` (act-plus-plus' `compress` layout: padded JPEG bytes per frame plus
+`/compress_len`, attribute `quality`). User guide: docs/architecture.md (Faithfulness to ACT and
+gym-aloha)."""
 
 from __future__ import annotations
 

@@ -1,18 +1,13 @@
 """A dataset's frames read by row from disk: the frame cache and the readers that serve them.
-
-A camera's frame cache is `<dataset>/frames/<camera>-<H>x<W>-<digest>.npy`: every frame of the camera,
-all episodes in order, uint8 (N, H, W, 3) as recorded, written once from the episode files and named by
-them (name, size, modification time: re-recorded episodes make a new cache). `RowReader` reads rows of
-such a file (or of a feature cache) with positional reads (`os.preadv`), not mapped: what a batch needs
-is read into the batch and nothing else stays resident (file pages live in the kernel's page cache,
-shared by every process, not in any process's RSS). `EpisodeRows` reads them straight from the episode
-files instead (`frame_source="episodes"`: no copy on disk, one HDF5 chunk, i.e. one frame, decompressed
-per read), and `SlotFrames` serves a camera slot's rows (one camera, or the views of a multi-view slot)
-as tensors. Building a cache holds an exclusive lock on `<cache>.lock` (`build_lock`), so cells of a
-parallel sweep (Hydra's joblib launcher, several SLURM jobs on one file system) that need the same cache
-wait for the first builder and load its file instead of computing it again; a cache is written to a
-temporary file, block by block (`NpyWriter`), and renamed into place once complete.
-"""
+A camera's frame cache, `<dataset>/frames/<camera>-<H>x<W>-<digest>.npy`, holds its frames of all
+episodes in order as recorded (uint8 (N, H, W, 3)) and is named by the episode files (name, size,
+modification time: re-recorded episodes make a new one); it is built once, under an exclusive lock on
+`<cache>.lock` that parallel sweep cells wait on, into a temporary file renamed when complete.
+`RowReader` reads rows of it or of a feature cache by positional reads, not a memory map, so a batch
+reads only what it needs and pages stay in the kernel's shared page cache, not in any process's RSS;
+`EpisodeRows` reads the episode files instead (`frame_source="episodes"`: no copy, a frame decompressed
+per read); `SlotFrames` serves a slot's rows as tensors. User guide: docs/configs.md (Trainer:
+precision, devices and memory)."""
 
 from __future__ import annotations
 

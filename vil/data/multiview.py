@@ -1,12 +1,10 @@
-"""Multi-viewpoint training data (the paper's future work): demonstrations recorded from extra
-exocentric views beside the training view, none of them near a test view.
-
+"""Multi-viewpoint training data (the paper's future work): extra exocentric views, none near a test view.
 `data.train_views` lists offsets from the training view in the grid's labels (`az-45`, `el+15`,
-`dist1.2`; see vil.evaluate.conditions). Collection records each as an extra camera `mv_<label>`;
-training feeds the exocentric slot one of (training view, extra views) at random per sample.
-A view whose optical axis is within `min_test_separation_deg` (15) of a test view (`symmetric` =
-`right`, `novel` = `top`) is refused at collection and at training, so the test views never leak.
-"""
+`dist1.2`; vil.evaluate.conditions); collection records each as an extra camera `mv_<label>`, and
+training feeds the exocentric slot the training view or one of them at random per sample. A view whose
+optical axis is within `min_test_separation_deg` (15) of a test view (`symmetric` = `right`, `novel` =
+`top`) is refused at collection and at training, so the test views never leak. User guide:
+docs/configs.md (`data`, `mechanism`)."""
 
 from __future__ import annotations
 
