@@ -1,16 +1,12 @@
 """The batched evaluator's main-process side: N env worker processes, one batched policy query per step.
-
-Each worker (`vil.evaluate.closed_loop.env_worker`) runs `run_episode` on its own `AlohaEnv` and blocks
-whenever it needs an action chunk. This process waits until every worker with an episode in flight is
-blocked on a query (or has finished its episode and taken the next seed), then answers them all with
-one `PolicyRunner.chunk_batch` call, rows in episode order. With chunk execution every env queries at
-t % query_every == 0 and finished episodes drop out (their worker starts the next seed, which then
-queries at its own steps); with temporal ensembling every env queries every step. Each episode's
-sampling noise comes from its own generator seeded with its seed, as in the serial loop.
-
-Workers are started with the 'spawn' context: a forked child would inherit this process's EGL and
-CUDA state (MuJoCo's EGL contexts and CUDA do not survive fork), and 'spawn' imports no torch there.
-"""
+Each worker (vil.evaluate.closed_loop.env_worker) runs `run_episode` on its own `AlohaEnv` and blocks
+when it needs an action chunk; this process waits until every worker with an episode in flight is
+blocked on a query (or has finished and taken the next seed) and answers them all with one
+`PolicyRunner.chunk_batch` call, rows in episode order. Under chunk execution every env queries at t %
+query_every == 0 and finished episodes drop out (their worker's next seed queries at its own steps);
+under temporal ensembling every env queries every step. Each episode's sampling noise comes from a
+generator seeded with its seed, as in the serial loop, and workers start with 'spawn' (MuJoCo's EGL
+contexts and CUDA do not survive a fork). User guide: docs/evaluation.md (Speed and exactness)."""
 
 from __future__ import annotations
 

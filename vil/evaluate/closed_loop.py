@@ -1,19 +1,12 @@
 """One closed-loop episode, and the env worker process of the batched evaluator.
-
-Nothing here imports torch: an env worker (`env_worker`, started by `vil.evaluate.rollout` with the
-'spawn' context) owns one `AlohaEnv`, steps and renders it, runs the aligners and the gripper filter,
-and asks the main process for every action chunk (`RemoteRunner`); the main process holds the policy
-and answers all waiting workers with one batched query.
-
-Worker protocol (a `multiprocessing` Pipe per worker; worker -> main):
-    ("ready",)                          env built
-    ("query", i, qpos, frames, poses)   episode i needs a chunk; the worker waits for ("chunk", array)
-    ("frame", i, t, frames)             a frame for on_frame / videos (only if the episode asked)
-    ("done", i, record)                 episode i finished (`run_episode`'s record)
-    ("closed", aligner_stats)           answer to ("close",)
-    ("error", exception, traceback)     anything raised in the worker (it then exits)
-main -> worker: ("episode", i, seed, send_frames, record_every), ("chunk", array), ("close",).
-"""
+`run_episode` steps and renders one `AlohaEnv` episode, runs the aligners and the gripper filter and
+asks a runner for every action chunk; `env_worker` (started with 'spawn' by vil.evaluate.rollout) does
+that in a worker process that imports no torch, asking the main process, which holds the policy, for
+each chunk (`RemoteRunner`). The protocol, one `multiprocessing` Pipe per worker: the worker sends
+("ready",), ("query", i, qpos, frames, poses) and then waits for ("chunk", array), ("frame", i, t,
+frames) when the episode asked for frames, ("done", i, record), ("closed", aligner_stats) in answer to
+("close",), and ("error", exception, traceback) before it exits; the main process sends ("episode", i,
+seed, send_frames, record_every), ("chunk", array) and ("close",)."""
 
 from __future__ import annotations
 

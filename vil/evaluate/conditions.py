@@ -1,20 +1,12 @@
-"""Evaluation conditions: the paper's three views, a viewpoint grid around the training view, moving
-cameras and an ad-hoc parametric view, each resolved once, where it is built, to its viewpoint config
-(`vil.sim.viewpoints` schema) and the camera path rendered from it (`Condition.path`).
-
-A condition name is one of
-    an option of `conf/viewpoint/` (same, symmetric, novel, orbit, wobble, ...): used as written;
-    `parametric`: the ad-hoc view, i.e. the `viewpoint` node of the eval config (conf/viewpoint/
-        parametric.yaml with the command line's `viewpoint.azimuth=... viewpoint.elevation=...
-        viewpoint.distance=...`), labelled by its pose: `parametric_az-50_el40_d1.1`;
-    `grid`: every point of the grid (below), each relative to the *run's training view*;
-    `grid/<point>`: one point at any offset, on the configured grid or not: `grid/az<±deg>`
-        (grid/az+20), `grid/el<±deg>` (grid/el-10), `grid/dist<±fraction>` (grid/dist+0.1, i.e. 1.1 x
-        the training view's distance) or `grid/dist<scale>` (grid/dist1.2, the label the grid writes);
-        the axes may be spelt out (grid/azimuth+20).
-The grid's default axes (the evaluation issue): azimuth 0, ±15, ±30, ±45, ±60, ±90 degrees,
-elevation ±15 degrees, distance ±20 %.
-"""
+"""Evaluation conditions, each resolved once, where it is built, to its viewpoint config and camera path.
+A condition name is an option of `conf/viewpoint/` (same, symmetric, novel, orbit, wobble, ...), used as
+written; `parametric`, the eval config's ad-hoc `viewpoint` node, labelled by its pose
+(`parametric_az-50_el40_d1.1`); `grid`, every point of the grid around the run's training view (default
+azimuth 0, ±15, ±30, ±45, ±60, ±90°, elevation ±15°, distance ±20 %); or `grid/<point>`, one point at
+any offset: `grid/az+20`, `grid/el-10`, `grid/dist+0.1` (1.1 x the training distance) or `grid/dist1.2`,
+the axes also spelt out (`grid/azimuth+20`). Each resolves to a viewpoint config (vil.sim.viewpoints'
+schema) and the camera path rendered from it (`Condition.path`). User guide: docs/evaluation.md
+(Conditions)."""
 
 from __future__ import annotations
 

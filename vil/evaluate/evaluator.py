@@ -1,16 +1,12 @@
-"""The evaluator: a list of conditions run over one policy, a vil policy in this process or one served
-from another environment, both an `EvaluatedPolicy` around a `vil.evaluate.rollout.Runner`
-(`vil_policy`, `served_policy`). It owns the condition loop, the results' layout
-(`results_dir`: <folder>/eval/[<tag>/][<checkpoint>/][<look>-look/][ablate-<slots>/][blind-<slots>/]
-<condition>/metrics.json, videos/ beside it), skip-if-done (a condition whose metrics.json holds the
-same trials of the same checkpoint from the same camera path, and for a served policy the same one,
-is kept, unless `overwrite`), each condition's record (where its numbers come from) and the grid
-report (grid/summary.json and grid.png). `vil.eval` is its command line.
-
-    evaluator = Evaluator(("same", "grid"), EvalProtocol(n_trials=20))
-    with vil_policy(policy, normalizer, run_cfg, run_dir) as p:
-        evaluation = evaluator.run(p)          # .results {condition: metrics}, .grid (summary or None)
-"""
+"""The evaluator: a list of conditions run over one policy, a vil policy or one served from elsewhere.
+`Evaluator(conditions, protocol).run(p)` takes an `EvaluatedPolicy` around a vil.evaluate.rollout
+`Runner` (`vil_policy`: a vil policy in this process; `served_policy`: one served from another
+environment) and owns the condition loop, the results' layout
+(`<folder>/eval/[<tag>/][<checkpoint>/][<look>-look/][ablate-<slots>/][blind-<slots>/]<condition>/` with
+metrics.json and videos/), skip-if-done (a condition whose metrics.json holds the same trials of the
+same checkpoint from the same camera path, and for a served policy the same one, is kept unless
+`overwrite`), each condition's record of where its numbers come from, and the grid report
+(grid/summary.json, grid.png). `vil eval` is its command line; user guide: docs/evaluation.md."""
 
 from __future__ import annotations
 

@@ -1,21 +1,12 @@
-"""`run_eval(cfg)`, the work of `vil eval run_dir=<run> viewpoints=[same,symmetric,novel,grid,orbit,wobble]`.
-
-Any other view from the command line: one grid point at any offset (`viewpoints=[grid/az+20]`,
-`grid/el-10`, `grid/dist+0.1`) or the ad-hoc parametric view, the config's `viewpoint` node
-(`viewpoints=[parametric] viewpoint.azimuth=-50 viewpoint.elevation=40 viewpoint.distance=1.1`,
-results in eval/parametric_az-50_el40_d1.1/); see vil.evaluate.conditions.
-
-`ablate=[exocentric]` (or any camera slot) is the feature-ablation probe: that camera's frozen trunk
-features are replaced by their training mean at every query, results under eval/ablate-<slots>/.
-`blind=[exocentric]` is the image-level probe, for vil and served policies alike: the camera shows the
-frame it saw at the start of another episode at every query, results under eval/blind-<slots>/.
-
-Writes <run>/eval/<condition>/metrics.json per condition (see conf/eval.yaml), videos of the first
-trials, and for the grid a summary (area under the success-vs-azimuth curve, first offset below 50 %)
-with its plot. Finished conditions with the same protocol are skipped, so an interrupted evaluation
-resumes where it stopped. The evaluation itself is vil.evaluate.evaluator's; this module checks the
-composed eval config, builds the policy it names (a run folder's, or one `policy_server` serves) and prints the summary.
-"""
+"""`run_eval(cfg)`, the work of `vil eval run_dir=<run> viewpoints=[...]`: one policy on every condition.
+It checks the composed eval config, builds the policy it names (a run folder's, or one that
+`policy_server` serves), hands the conditions (vil.evaluate.conditions: the paper's views, the grid or
+any point of it, moving cameras, the ad-hoc `parametric` view) and the probes (`ablate=[<slot>]`: that
+camera's frozen trunk features replaced by their training mean; `blind=[<slot>]`: the camera shows
+another episode's first frame) to vil.evaluate.evaluator, and prints the summary. It writes
+`<run>/eval/<condition>/metrics.json` per condition, videos of the first trials and the grid's summary
+and plot; conditions finished with the same protocol are skipped, so an interrupted evaluation resumes.
+User guide: docs/evaluation.md."""
 
 from __future__ import annotations
 

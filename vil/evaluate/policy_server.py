@@ -1,30 +1,13 @@
-"""A policy served from another Python environment over a pipe: the server, and the wire protocol both
-sides speak. vil's evaluator (`vil.evaluate.served`) starts this file as a script under the other
-environment's interpreter (LeRobot's: lerobot 0.4 needs a torch vil's environment cannot hold):
-
-    <python> vil/evaluate/policy_server.py --policy lerobot --checkpoint <pretrained_model> [--device cpu]
-    <python> vil/evaluate/policy_server.py --policy zero --dataset <LeRobotDataset root>
-    <python> vil/evaluate/policy_server.py --policy replay --actions <(T, A) .npy> --dataset <root>
-
-It imports nothing of vil (vil is not installed over there) and nothing but numpy at module level, so
-both sides share this one implementation of the protocol; lerobot is imported by the `lerobot`
-policy only. `zero` (zero actions) and `replay` (a recorded action sequence from the start of every
-episode) take their inputs from a dataset's meta/info.json and need no lerobot: the tests serve them.
-
-Why a pipe to a child process (not a socket, nor vil's env stepped from the LeRobot side): vil's
-evaluator keeps its seeds, conditions, rendering and metrics, and only the policy call crosses; the
-child lives exactly as long as the evaluation, needs no address or port, and its death is an EOF.
-The protocol owns the child's stdout: what lerobot or torch print goes to stderr (the server's log).
-
-Messages, both ways: b"VILP", the header's length (uint32, big-endian), a JSON header, then the raw
-bytes of the arrays it lists (`arrays`: [name, dtype, shape] each, C order; dtypes in DTYPES; no
-pickle anywhere). Requests and replies:
-    (server starts)                        -> ready {protocol, identity, inputs, action, dataset}
-    reset {seed}                           -> ok          (a new episode: policy.reset(), seeds set)
-    act {task} + observation.state, images -> action + action (A,)   (uint8 (H, W, 3) images)
-    close                                  -> bye         (then the server exits)
-A request the server cannot answer gets `error {error, traceback}`; the server then goes on serving.
-"""
+"""A policy served from another Python environment over a pipe: the server and its wire protocol.
+vil's evaluator (vil.evaluate.served) runs this file under the other environment's interpreter
+(LeRobot's venv) as `<python> vil/evaluate/policy_server.py --policy lerobot|zero|replay ...`; it
+imports nothing of vil and only numpy at module level, so both sides share this one implementation of
+the protocol, and lerobot only for `--policy lerobot` (`zero` and `replay` take a dataset's
+meta/info.json and serve the tests). A message is b"VILP", the header's length (uint32, big-endian), a
+JSON header and the raw C-order bytes of the arrays it lists, no pickle: the server says `ready`, then
+answers `reset` with `ok`, `act` with `action`, `close` with `bye`, and a request it cannot answer with
+`error`, serving on. The protocol owns stdout; whatever the policy prints goes to stderr, the server's
+log. The protocol in full: docs/lerobot.md (Serving LeRobot policies)."""
 
 from __future__ import annotations
 

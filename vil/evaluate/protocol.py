@@ -1,12 +1,9 @@
-"""The evaluation protocol, resolved once: which trials (seeds), how long, how the policy is queried,
-how the scene looks. One object shared by the rollouts (`evaluate_runner`), the evaluator's
-skip-if-done check (`vil.evaluate.evaluator`) and the sweep's cell record (`result.json`), so the three
-can never disagree on a default (before, each computed `query_every` and `max_steps` on its own).
-
-    p = EvalProtocol.from_config(cfg)             # vil.eval's config (or a sweep's `sweep` section)
-    r = p.resolve(run_cfg)                         # with the run's task / policy: concrete numbers
-    r.record()                                     # what metrics.json's `protocol` says
-"""
+"""The evaluation protocol, resolved once: trials (seeds), length, how the policy is queried, the look.
+`EvalProtocol.from_config(cfg)` reads vil.eval's config (or a sweep's `sweep` section) and
+`.resolve(run_cfg)` fills in the run's task and policy to concrete numbers, whose `.record()` is
+metrics.json's `protocol`. The one object is shared by the rollouts (`evaluate_runner`), the evaluator's
+skip-if-done check and a sweep cell's `result.json`, so the three can never disagree on a default such
+as `query_every` or `max_steps`. User guide: docs/evaluation.md (The protocol)."""
 
 from __future__ import annotations
 

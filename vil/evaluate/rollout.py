@@ -1,18 +1,13 @@
 """Closed-loop rollouts of a trained policy from fixed evaluation seeds.
-
-Every method and viewpoint sees the same initial object poses (seeds 1000, 1001, ...). The
-exocentric slot of the policy is fed the evaluation viewpoint's camera; wrist cameras are unchanged.
-Chunk execution (the authors' sim protocol): query, execute the first `query_every` actions, re-query.
-Temporal ensembling (ACT's option): query every step and average the overlapping predictions for the
-current step with weights exp(-m·i), i = 0 the oldest. Frames are rendered only at query steps.
-Each episode's sampling noise (Diffusion Policy) comes from a generator seeded with the episode's seed,
-so its rollout does not depend on the episodes before it. `evaluate_policy(workers=N)` steps N envs in
-worker processes and queries the policy once per step for all of them (`vil.evaluate.batched`); the
-policy runs on `device` (cuda when available), rendering stays with the simulator. Whatever runs the
-policy, the rollouts query it through one small protocol, `Runner`: `PolicyRunner` (a vil policy in
-this process, `policy_runner`) and `vil.evaluate.served.ServedRunner` (a policy served from another
-environment) are its two implementations, and `evaluate_runner` rolls out either.
-"""
+Every method and view sees the same initial object poses (seeds 1000, 1001, ...); the policy's
+exocentric slot is fed the evaluated viewpoint's camera, and frames are rendered only at query steps.
+Chunk execution queries, executes the first `query_every` actions and re-queries; temporal ensembling
+(ACT's option) queries every step and averages the overlapping predictions. Each episode's sampling
+noise comes from a generator seeded with its seed, so a rollout does not depend on the episodes before
+it; `evaluate_policy(workers=N)` steps N envs in worker processes with one query per step for all
+(vil.evaluate.batched), the policy on `device`. Any policy is queried through one protocol, `Runner`
+(`PolicyRunner`: a vil policy in this process; vil.evaluate.served's `ServedRunner`), and rolled out by
+`evaluate_runner`. User guide: docs/evaluation.md."""
 
 from __future__ import annotations
 

@@ -1,24 +1,12 @@
 """A policy from another Python environment under vil's evaluator: the server process and its runner.
-
-`serve_policy(cfg.policy_server, ...)` starts `vil/evaluate/policy_server.py` under that environment's
-interpreter (LeRobot's venv: lerobot 0.4 needs a torch that cannot share vil's), waits for it to load
-the policy and returns a `ServedPolicy`: the `ServedRunner` that `vil.evaluate.rollout.evaluate_runner`
-queries like a `PolicyRunner`, and the world the policy was trained in. vil keeps everything else:
-the conditions, evaluation seeds, simulation, rendering, metrics files; only `select_action` crosses.
-
-The world (task, training view, image size, rendering, which camera is exocentric) comes from the
-LeRobotDataset the policy was trained on: a `python -m vil.export format=lerobot` folder records it in
-its info.json (`vil` block), as a vil run folder records its config. The dataset is the checkpoint's
-train_config.json `dataset.root`, or `policy_server.dataset`. Camera slots: each image key the policy
-takes (its config's input features) is fed the vil camera mapped onto it (`policy_server.cameras`,
-default: the export's own mapping); the exocentric one is fed the evaluated viewpoint.
-
-A LeRobot policy chunks its own actions (ACT's action queue, `n_action_steps`), so it is asked every
-control step (`query_every` 1) and every step is rendered. It serves one episode at a time (its queue
-is per episode): `workers` must be 0. The server's stderr (and anything it prints) goes to a log
-file next to the results; a server that exits, stalls past `step_timeout` or answers with an error
-raises `ServerError` naming what it was doing, with the log's last lines.
-"""
+`serve_policy(cfg.policy_server, ...)` starts vil/evaluate/policy_server.py under that environment's
+interpreter (LeRobot's venv), waits for the policy to load and returns a `ServedPolicy`: a
+`ServedRunner` that `evaluate_runner` queries like a `PolicyRunner`, every control step (the policy
+chunks its own actions; one episode at a time, so `workers` must be 0), and the world the policy was
+trained in, read from its LeRobotDataset's info.json. vil keeps the conditions, seeds, simulation,
+rendering and metrics; only the policy call crosses. A server that exits, stalls past `step_timeout` or
+answers with an error raises `ServerError` naming what it was doing, with the last lines of its log (its
+stderr, beside the results). User guide: docs/lerobot.md (Serving LeRobot policies)."""
 
 from __future__ import annotations
 

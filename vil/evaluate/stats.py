@@ -1,16 +1,11 @@
 """Paired comparisons of two policies on the same evaluation seeds (Table I and the studies).
-
-Two policies evaluated on the same seeds face the same initial states, so their trials pair up. The
-McNemar test looks only at the discordant pairs (one succeeds, the other fails): under "no
-difference" each discordant pair goes either way with probability 1/2, so the exact two-sided
-p-value is a binomial tail. It is the test the pre-registered claims use (α = 0.05), pooled over the
-training seeds' paired trials (each trial pairs with the other method's trial of the same training seed
-and evaluation seed).
-
-`detectable_difference` is the smallest success-rate difference the design detects with the given
-power: Connor's (1987) sample-size formula for McNemar's test, n = (z_a sqrt(psi) + z_b sqrt(psi -
-d^2))^2 / d^2, solved for d, with psi the share of discordant pairs.
-"""
+Two policies evaluated on the same seeds face the same initial states, so their trials pair up:
+`mcnemar` is the exact two-sided McNemar test on the discordant pairs (under no difference each goes
+either way with probability 1/2: a binomial tail), the test the pre-registered claims use (α = 0.05),
+and `compare_cells` pools it over the training seeds, pairing each trial with the other method's trial
+of the same training and evaluation seed. `detectable_difference` is the smallest success-rate
+difference the design detects at a given power: Connor's (1987) sample-size formula for McNemar's test,
+n = (z_a sqrt(psi) + z_b sqrt(psi - d^2))^2 / d^2 with psi the share of discordant pairs, solved for d."""
 
 from __future__ import annotations
 
