@@ -1,15 +1,12 @@
 """Per-rig calibration (`conf/calibration/<rig>.yaml`) with a typed schema, and the trigger → gripper map.
-
-The paper's two-point linear calibration: the IR distance sensor's raw reading with the trigger fully
-open and fully closed gives a line; a reading maps to a jaw width on it, clipped to the stroke, and to
-the normalised gripper command (1 = open, 0 = closed, the ALOHA convention). The `sim` entry is the
-simulation's own calibration: its finger positions are what vil.sim uses.
-
-Two rigid extrinsics tie the trackers to the tool centre point (TCP, the fingertip midpoint): the
-marker's (`marker.to_tcp_*`, ArUco sees the marker) and the wrist camera's (`wrist_camera.to_tcp_*`:
-ORB-SLAM3 tracks the wrist camera, so its trajectory is the camera's pose, not the TCP's; the VIL paper
-fuses the two trackers' trajectories of the same gripper, which only agree once both are the TCP's).
-"""
+The paper's two-point linear calibration: the IR sensor's raw readings with the trigger fully open and
+fully closed give a line, on which a reading maps to a jaw width, clipped to the stroke, and to the
+normalised gripper command (1 = open, 0 = closed, ALOHA's convention); the `sim` entry is the
+simulation's own calibration, whose finger positions vil.sim uses. Two rigid extrinsics tie the trackers
+to the tool centre point (TCP, the fingertip midpoint): the marker's (`marker.to_tcp_*`, seen by ArUco)
+and the wrist camera's (`wrist_camera.to_tcp_*`, tracked by ORB-SLAM3), since the two trackers'
+trajectories of one gripper agree only once both are the TCP's. User guide: docs/hardware.md;
+procedures: hardware/README.md."""
 
 from __future__ import annotations
 

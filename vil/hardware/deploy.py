@@ -1,27 +1,13 @@
 """Deployment: the `Robot` interface and the paper's real-world control loop.
-
-Loop (the VIL paper's real-world protocol: query the policy every 0.5 s, predict a chunk of 30
-relative end-effector actions, execute the first 20 "following their timestamps"): every `query_period` take an observation, predict a chunk of `chunk` actions and execute
-the first `execute` of them by timestamp. Relative actions become absolute with the pose at the query
-(T_query A_i); gripper widths go through the rig's speed limit (vil.hardware.actions.limit_speed)
-before they reach the gripper. Every query's latency and every skipped action is recorded.
-
-Timing rule. An action's timestamp is the data's: action i of a chunk is the pose of frame t+1+i of
-the demonstration (vil.hardware.recorder: /action[t] = pose(T_{t+1})), so it is due at
-t_query + (i + 1) / fps, with `fps` the frame rate of the policy's training data (`dataset_fps`: the
-handheld manifest's `fps`, 30 Hz for the RealSense recordings; 1 / `dt` for simulated episodes).
-Actions whose time has already passed while the policy was thinking are skipped, never executed late.
-The executed actions fill the query period exactly: execute = query_period x fps (15 at 30 Hz and
-0.5 s), so the last executed action is due when the next query is taken, and the arm moves at the
-demonstrated speed without pauses or overlap. The paper's pair (0.5 s, 20) fits only 40 Hz data;
-at 30 Hz executing 20 in 0.5 s (the former 25 ms period) would move the arm 1.33x faster than the
-demonstrations, and executing 20 at their timestamps would run 0.17 s into the next query's chunk.
-`LoopConfig` refuses any other combination and names the values that fit.
-
-`MujocoRobot` drives one arm of the ALOHA end-effector scene (mocap pose control, no IK) as the
-test double behind the same interface a real driver (e.g. a JAKA arm + Robotiq 2F-85 over their
-SDKs) implements: observe / command_pose / command_gripper / now / sleep_until.
-"""
+Every `query_period` (0.5 s) the loop takes an observation, predicts a chunk of `chunk` (30) relative
+end-effector actions, makes them absolute with the pose at the query (T_query A_i) and executes the
+first `execute` at their recorded timestamps, t_query + (i + 1) / fps for the training data's `fps`,
+skipping, never executing late, those whose time passed while the policy thought; gripper widths go
+through the rig's speed limit first. `LoopConfig` refuses any `execute` other than query_period x fps
+(15 at 30 Hz: the executed actions fill the period exactly; the paper's 20 fits only 40 Hz data), naming
+the values that fit; each query's latency and skipped actions are recorded. `MujocoRobot` (one ALOHA arm
+by mocap, no IK) is the test double behind the interface a real driver implements (observe,
+command_pose, command_gripper, now, sleep_until). Procedure and timing: hardware/README.md."""
 
 from __future__ import annotations
 

@@ -1,25 +1,13 @@
 """Handheld demonstrations → episodes in the same HDF5 format as the scripted data.
-
-A demonstration is the synchronised streams of one recording: frame times, images per camera
-(egocentric `wrist`, exocentric `exo`), the fused tool-centre trajectory (map frame, vil.hardware.slam)
-and the trigger's normalised gripper command interpolated to the frames (vil.hardware.sync). The
-episode declares its spec so that `vil.train` needs no code for it:
-
-    /observations/qpos[t] = [pose(T_t) (9: xyz + rotation's first two columns), gripper_t]
-    /action[t]            = [pose(T_{t+1}), gripper_{t+1}]         (absolute, map frame)
-    spec: frame = relative_to_current → the data module serves each chunk as T_t^-1 T_{t+k} (UMI's
-          relative actions) and serves only the gripper as proprioception (`serve_state`), so nothing
-          depends on where the map's origin is.
-
-The frame rate is part of the data: the manifest and dataset.json record `fps` (1 / the median frame
-interval of the demonstrations, 30 Hz for the RealSense streams), which the deployment loop takes as
-its action period (vil.hardware.deploy: actions are executed "following their timestamps", the VIL
-paper's real-world protocol); demonstrations whose rates differ by more than `FPS_TOLERANCE` are
-refused, since one policy's action period must fit them all.
-
-Sources: `RealSenseCamera` (pyrealsense2, the optional `realsense` extra) and the trigger's serial
-stream (`vil.hardware.trigger_calibration.record_from_serial` / trigger_log) on the host clock.
-"""
+A demonstration is one recording's synchronised streams (frame times, `wrist` and `exo` images, the
+fused tool-centre trajectory in the map frame, the trigger's gripper command at the frames). Its episode
+holds `/observations/qpos[t]` = [pose(T_t) (xyz + two rotation columns), gripper_t] and `/action[t]` =
+[pose(T_{t+1}), gripper_{t+1}] (absolute, map frame) with the spec `frame: relative_to_current`, so
+`vil.train` serves chunks as T_t^-1 T_{t+k} and only the gripper as proprioception, with no code of its
+own and nothing depending on the map's origin. The manifest and dataset.json record `fps` (from the
+median frame interval, 30 Hz for RealSense), the deployment loop's action period; demonstrations whose
+rates differ by more than `FPS_TOLERANCE` are refused. Sources: `RealSenseCamera` (extra `realsense`)
+and the trigger's serial stream, on the host clock."""
 
 from __future__ import annotations
 

@@ -1,13 +1,10 @@
 """Recording sessions on the rig, and a session → one demonstration.
-
-`record_session` reads every camera (anything with `read() -> (host_time, image)`: `RealSenseCamera`
-on the rig) and the trigger's serial stream (a thread host-stamps each line) for `duration` seconds
-and saves them (`session.npz` + `trigger.log`, written atomically). `session_to_demo` turns a saved
-session plus ORB-SLAM3's TUM trajectory of that session into a `Demo`: ArUco track of the exocentric
-camera, SLAM + ArUco fusion and its verdict (SLAM's wrist-camera poses moved to the TCP with the
-rig's `wrist_camera` extrinsic first), the trigger's clock fitted to the host clock and its
-jaw width interpolated to the frames.
-"""
+`record_session` reads every camera (anything with `read() -> (host_time, image)`: `RealSenseCamera` on
+the rig) and the trigger's serial stream (a thread host-stamps each line) for `duration` seconds and
+saves `session.npz` + `trigger.log`, atomically. `session_to_demo` turns a saved session plus
+ORB-SLAM3's TUM trajectory of it into a `Demo`: the exocentric camera's ArUco track, the SLAM + ArUco
+fusion and its verdict (SLAM's wrist-camera poses moved to the TCP first), and the trigger's clock
+fitted to the host's with its jaw width interpolated to the frames. The pipeline: docs/hardware.md."""
 
 from __future__ import annotations
 

@@ -1,20 +1,13 @@
 """SLAM trajectories (ORB-SLAM3's TUM output) fused with the exocentric ArUco track.
-
-ORB-SLAM3 tracks the gripper's wrist camera in its own map frame and loses tracking in stretches
-(close to surfaces, fast motion): those stretches are simply absent from its TUM file. Its poses are
-the *camera's* (map-from-camera); the ArUco track is the tool centre point's (TCP, through the
-marker's calibrated offset). `fuse` first moves the SLAM poses to the TCP with the rig's camera → TCP
-extrinsic (`slam_to_tcp`, `RigCalibration.slam_to_tcp()`, conf/calibration/<rig>.yaml `wrist_camera`):
-map-from-TCP = map-from-camera @ camera-from-TCP. Without it the two trackers follow different points
-of the gripper (15 cm apart on the example rig), the alignment residual grows with every rotation of
-the gripper, and the fused trajectory switches between the camera and the TCP at each gap. It then
-estimates the rigid map ← camera transform on the samples both have (Umeyama, no scale: both are
-metric), fills SLAM's gaps with transformed ArUco poses, and gives each demonstration a verdict by a
-fixed rule (`UsabilityRule`): usable iff the longest stretch without any pose is at most `max_gap_s`.
-ArUco fills gaps only when the alignment residual on the overlap is at most `max_rmse_mm` (with at
-least `min_overlap` shared samples); otherwise the demonstration is judged on SLAM alone. Trajectory I/O, association and
-alignment are evo's.
-"""
+ORB-SLAM3's poses are the wrist camera's, in its own map frame, and absent where tracking was lost; the
+ArUco track is the tool centre point's (TCP). `fuse` moves the SLAM poses to the TCP with the rig's
+camera → TCP extrinsic (`RigCalibration.slam_to_tcp()`, `wrist_camera` in the rig file; without it the
+two trackers follow points 15 cm apart on the example rig), estimates the rigid map ← camera transform
+on the shared samples (Umeyama, no scale: both are metric), fills SLAM's gaps with transformed ArUco
+poses only when the overlap's residual is at most `max_rmse_mm` over at least `min_overlap` samples
+(else the demonstration is judged on SLAM alone), and gives a verdict by a fixed `UsabilityRule`: usable
+iff the longest stretch without any pose is at most `max_gap_s`. Trajectory I/O, association and
+alignment are evo's. The pipeline: docs/hardware.md."""
 
 from __future__ import annotations
 

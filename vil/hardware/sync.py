@@ -1,11 +1,8 @@
 """Time synchronisation of sensor streams to camera frames.
-
-The trigger's device clock and the host clock differ by an offset and a drift: `fit_clock` fits
-host = a + (1 + drift) * device on the samples' receive times (robustly: receive times are the
-device times plus a non-negative transport delay, so the lower envelope is the clock) and reports
-the drift in ppm. `to_frames` interpolates a sensor stream at camera frame timestamps and refuses
-frames that fall in a gap of the stream or outside it.
-"""
+`fit_clock` fits host = a + (1 + drift) * device on the samples' receive times, robustly (a receive time
+is the device time plus a non-negative transport delay, so the lower envelope is the clock), and reports
+the drift in ppm; `to_frames` interpolates a sensor stream at camera frame timestamps and refuses frames
+that fall in a gap of the stream or outside it."""
 
 from __future__ import annotations
 

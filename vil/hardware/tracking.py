@@ -1,11 +1,9 @@
 """ArUco tracking of the handheld gripper's marker in the exocentric camera.
-
-`detect_marker` finds the rig's marker (cv2.aruco, sub-pixel corners) and solves its pose with the
-rig's intrinsics (solvePnP, IPPE_SQUARE: the planar-square solver), then applies the calibrated
-marker → tool-centre offset. `render_marker` is the synthetic camera used to measure it: the marker
-image warped into the view by the exact pinhole projection of its corners, with blur and sensor noise.
-Poses are 4x4 camera-from-object transforms (OpenCV camera frame: x right, y down, z forward).
-"""
+`detect_marker` finds the rig's marker (cv2.aruco, sub-pixel corners), solves its pose with the rig's
+intrinsics (solvePnP with IPPE_SQUARE, the planar-square solver) and applies the calibrated marker →
+tool-centre offset; `render_marker`, the synthetic camera it is measured with, warps the marker image
+into the view by the exact pinhole projection of its corners, with blur and sensor noise. Poses are 4x4
+camera-from-object transforms in OpenCV's camera frame (x right, y down, z forward)."""
 
 from __future__ import annotations
 

@@ -1,13 +1,10 @@
-"""The trigger firmware's serial line format and its parser (hardware/firmware/README.md).
-
-Each line the microcontroller prints is one sample:
-
-    <device_time_us>,<raw>            e.g. `1234567,412`   (integer microseconds since boot, ADC counts)
-
-Lines starting with `#` are comments; `# mark open` / `# mark closed` are written by the recorder
-(`python -m vil.calibrate`) when the user holds the trigger in that state. A log saved by the host
-prefixes each line with the host's receive time in seconds: `<host_time_s>,<device_time_us>,<raw>`.
-"""
+"""The trigger firmware's serial line format and its parser (hardware/README.md, Firmware).
+Each line the microcontroller prints is one sample, `<device_time_us>,<raw>` (integer microseconds since
+boot, ADC counts; e.g. `1234567,412`); lines starting with `#` are comments, among them `# mark open` /
+`# mark closed`, which the recorder (`python -m vil.calibrate`) writes while the user holds the trigger
+in that state. A log saved by the host prefixes each line with its receive time in seconds,
+`<host_time_s>,<device_time_us>,<raw>`. The parser refuses missing columns and device time going
+backwards. The format: docs/hardware.md."""
 
 from __future__ import annotations
 
