@@ -1,19 +1,12 @@
 """ACT: the CVAE transformer policy (Zhao et al. 2023), written for per-camera backbones.
-
-Shapes: qpos (B, P), actions (B, K, A), is_pad (B, K), camera inputs {cam: (B, 3, H, W)} or cached
-trunk features. P and A come from the dataset's declared spec. Training returns masked L1 + kl_weight·KL;
-inference uses z = 0 and returns a normalised chunk (B, K, A).
-
-Decoder depth: ACT's code stacks 7 decoder layers but its head reads the *first* layer's output, so
-only one layer was effectively trained (LeRobot sets n_decoder_layers=1 for that reason). Here the head
-reads the last layer: `n_decoder_layers=1` is what ACT effectively trained; larger values are a
-genuinely deeper decoder.
-
-LeRobot's ACT differs in three details that `init`, `decoder_norm` and `l1_reduction` reproduce
-(conf/train_recipe/lerobot_act.yaml): Xavier-uniform weights in the transformer encoder and decoder with
-N(0, 1) learned embeddings (here by default PyTorch's init and N(0, 0.02) embeddings), a final LayerNorm
-after the decoder, and the L1 mean over every chunk entry, padded ones counting as zero.
-"""
+Shapes: qpos (B, P), actions (B, K, A), is_pad (B, K), camera inputs {cam: (B, 3, H, W)} or cached trunk
+features, with P and A from the dataset's declared spec; training returns masked L1 + kl_weight·KL,
+inference uses z = 0 and returns a normalised chunk (B, K, A). The head reads the last decoder layer, so
+`n_decoder_layers=1` is what ACT effectively trained (its code stacks 7 layers but reads the first one's
+output, which is why LeRobot sets 1) and more is a genuinely deeper decoder. `init`, `decoder_norm` and
+`l1_reduction` reproduce LeRobot's ACT (conf/train_recipe/lerobot_act.yaml): Xavier-uniform transformer
+weights with N(0, 1) learned embeddings (default: PyTorch's init and N(0, 0.02)), a final LayerNorm
+after the decoder, and the L1 mean over every chunk entry, padded ones counting as zero."""
 
 from __future__ import annotations
 

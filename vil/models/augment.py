@@ -1,11 +1,9 @@
 """Training-time image augmentation (robustness mechanism `augment`).
-
-`ImageAugment(shift_px, color_jitter)` on (B, 3, H, W) images in [0, 1], a fresh draw per sample:
-- random shift (DrQ): replicate-pad by `shift_px` and crop back at a random offset;
-- colour jitter: brightness, contrast and saturation factors uniform in [1 - s, 1 + s].
-Applied only to live image slots during training (never at evaluation, never to cached features:
-augmentation turns the feature cache off).
-"""
+`ImageAugment(shift_px, color_jitter)` draws afresh per sample on (B, 3, H, W) images in [0, 1]: a
+random shift (DrQ: replicate-pad by `shift_px`, crop back at a random offset) and colour jitter
+(brightness, contrast and saturation factors uniform in [1 - s, 1 + s]). It applies only to live image
+slots in training, never at evaluation nor to cached features (augmentation turns the feature cache
+off). User guide: docs/configs.md (`mechanism`)."""
 
 from __future__ import annotations
 

@@ -1,15 +1,11 @@
-"""Diffusion Policy (Chi et al. 2023): a 1-D convolutional U-Net over the action sequence, conditioned
-by FiLM on pooled image features (any encoder of vil.models.encoder) and proprioception.
-
-Training: DDPM noise-prediction loss (diffusers' DDPMScheduler); inference: DDIM with
-`inference_steps` steps (16, the authors' setting) from seeded noise. Actions are min-max normalised
-to [-1, 1] (the data module's normaliser in "minmax" mode). The action horizon (16) is taken every
-`action_stride` (3) control steps, so one chunk spans 48 control steps; `control_chunk` interpolates
-it back to one action per control step for execution. EMA weights (diffusers' EMAModel) are what the
-run folder's policy.pt holds for evaluation.
-
-Shapes: qpos (B, P), actions (B, K = horizon * stride, A) at control rate, is_pad (B, K).
-"""
+"""Diffusion Policy (Chi et al. 2023): a 1-D convolutional U-Net over the action sequence.
+The U-Net is conditioned by FiLM on pooled image features (any encoder of vil.models.encoder) and
+proprioception; it trains on DDPM's noise-prediction loss and infers with DDIM in `inference_steps` (16,
+the authors') from seeded noise (diffusers' schedulers). Actions are min-max normalised to [-1, 1] (the
+normaliser's "minmax" mode); the horizon (16) is taken every `action_stride` (3) control steps, so a
+chunk spans 48 and `control_chunk` interpolates it back to one action per control step. Shapes: qpos (B,
+P), actions (B, K = horizon * stride, A) at control rate, is_pad (B, K). The run folder's policy.pt
+holds the EMA weights (diffusers' EMAModel) for evaluation."""
 
 from __future__ import annotations
 

@@ -1,13 +1,11 @@
 """Camera → backbone mapping and image tokens for the policies.
-
-An encoder config names a backbone for the egocentric (wrist) cameras and one for the exocentric
-camera (or none: `ego_only`). Each camera gets its own backbone instance, matched by position, unless
-`shared: true` (ACT's original code ran every camera through one ResNet18). Each camera's raw trunk
-features are standardised per channel with statistics of its own slot (`feature_stats: slot`), of every
-camera its trunk serves (`pooled`), or passed through (`none`, as LeRobot's ACT); then the backbone's
-adapter (→ 512 ch), a shared 1x1 conv to the policy's hidden size and the same DETR-style 2D sine
-position embedding for every camera; camera token sets are concatenated.
-"""
+An encoder config names a backbone for the egocentric (wrist) cameras and one for the exocentric camera
+(or none: `ego_only`); each camera gets its own instance, matched by position, unless `shared: true`
+(ACT's original one ResNet18). A camera's raw trunk features are standardised per channel
+(`feature_stats`: `slot`, its own statistics; `pooled`, those of every camera its trunk serves; `none`,
+as LeRobot's ACT), then go through the backbone's adapter (→ 512 ch), a shared 1x1 conv to the policy's
+hidden size and one DETR-style 2-D sine position embedding; the cameras' token sets are concatenated.
+User guide: docs/configs.md (Encoder and backbone options)."""
 
 from __future__ import annotations
 

@@ -1,13 +1,11 @@
 """Checkpoints without frozen trunks.
-
-A frozen backbone trunk never changes during training (no gradients, kept in eval mode), and it is
-rebuilt exactly from the run's own config: random init is seeded by `init_seed`, pretrained weights
-come from their enum or file. Storing it in every checkpoint wastes most of the file (a quick-preset
-`act` policy has 27.5 M parameters, of which 5.2 M train; a smoke `vil` file shrinks 157 MB → 1.8 MB), so checkpoints and `policy.pt` keep only a digest of the
-frozen tensors; loading rebuilds the policy from its config, checks the digest and fills them in.
-A digest mismatch (a changed weights file, a torchvision whose init differs) is an error, never a
-silently different policy. Older files that still hold the frozen tensors load as before.
-"""
+A frozen trunk never changes in training and is rebuilt exactly from the run's config (random init
+seeded by `init_seed`, pretrained weights from their enum or file), so checkpoints and `policy.pt` keep
+only a digest of its tensors (a quick-preset `act` policy has 27.5 M parameters, of which 5.2 M train; a
+smoke `vil` file shrinks 157 MB → 1.8 MB). Loading rebuilds the policy from its config, checks the
+digest and fills the tensors in; a mismatch (a changed weights file, a torchvision whose init differs)
+is an error, never a silently different policy, and older files that still hold the frozen tensors load
+as before. User guide: docs/architecture.md (A run folder and its identity)."""
 
 from __future__ import annotations
 

@@ -1,13 +1,11 @@
-"""Lightning module around a policy: parameter groups, optimiser/scheduler from config, logging.
-
+"""Lightning module around a policy: parameter groups, optimiser and scheduler from config, logging.
 Training randomness (ACT's CVAE noise, dropout, DP's noise and timesteps, augmentation) comes from the
-global RNGs (torch CPU and CUDA, numpy, random); their state after each optimiser step is kept and put
-back before the next step, and saved in every checkpoint: the training steps draw one unbroken stream
-(what validation or a new loader iterator draws in between does not shift it), which a resumed run
-continues from the checkpoint's step. A non-finite loss term stops training
-(`NonFiniteTrainingError`) before its optimiser step, and a checkpoint of non-finite weights is never
-written.
-"""
+global RNGs (torch CPU and CUDA, numpy, random), whose state after each optimiser step is kept, put back
+before the next and saved in every checkpoint: the training steps draw one unbroken stream, which
+validation or a new loader iterator does not shift and a resumed run continues from the checkpoint's
+step. A non-finite loss term stops training (`NonFiniteTrainingError`) before its optimiser step, and a
+checkpoint of non-finite weights is never written. User guide: docs/architecture.md (A run folder and
+its identity)."""
 
 from __future__ import annotations
 

@@ -1,16 +1,12 @@
 """Camera-pose conditioning (robustness mechanism `plucker`): per-pixel Plücker rays.
-
-A camera is described per sample by a 13-vector: position (3), camera-to-world rotation (9, row-major;
-MuJoCo's convention: the camera looks along its -z axis, +y up, +x right) and vertical field of view
-(deg). `plucker_grid` gives, for every cell of an (h, w) feature map of an (H, W) image, the ray
-through the cell's centre as 6 channels: direction d (unit, world frame) and moment m = o x d. The
-encoder adds a learned 1x1 projection of these channels to the camera's tokens, which equals
-concatenating them to the features before the (linear) 1x1 token projection, as in "Do You Know Where
-Your Camera Is?" at token level.
-
-Simulation knows every camera pose; a real rig needs the exocentric camera's intrinsics and its pose
-in the robot base frame (hand-eye / extrinsic calibration), re-measured whenever the camera moves.
-"""
+A camera is a 13-vector per sample: position (3), camera-to-world rotation (9, row-major; MuJoCo's
+convention: it looks along -z, +y up, +x right) and vertical field of view (deg). `plucker_grid` gives,
+for every cell of an (h, w) feature map of an (H, W) image, the ray through the cell's centre as 6
+channels, direction d (unit, world frame) and moment m = o x d; the encoder adds a learned 1x1
+projection of them to the camera's tokens, which equals concatenating them before the linear token
+projection ("Do You Know Where Your Camera Is?", at token level). Simulation knows every pose; a real
+rig needs the exocentric camera's intrinsics and its pose in the robot base frame, re-measured whenever
+the camera moves. User guide: docs/configs.md (`mechanism`)."""
 
 from __future__ import annotations
 
