@@ -1,18 +1,13 @@
 """Per-trial records of cell folders, paired on their evaluation seeds, for the studies' reports.
-
-An evaluation's `metrics.json` keeps each trial's outcome (or its episodes, with their seeds); two
-evaluations on the same seeds pair up trial by trial, and `vil.evaluate.stats.compare_cells` tests the
-pairs (exact McNemar). Read from a sweep's cell folders (`<cell>/eval/<view>/`,
-`<cell>/eval/ablate-<slots>/<view>/`, `<cell>/eval/grid/<point>/`), the records are also written
-into a report's own JSON (`write_ablation`, `write_grid`) and read back from it (`archived`, `merge`),
-so they outlive a lost outputs/ folder; a record found live wins over the archived one.
-
-- `compare` / `bounded_verdict`: method a against method b, and a pre-registered rule's verdict on it.
-- `ablation_records` / `ablation_rows` / `ablation_markdown` / `write_ablation`: a policy against its
-  own evaluation with some cameras' features replaced by their training mean.
-- `grid_records` / `grid_tables` / `grid_markdown` / `write_grid`: success per viewpoint-grid point,
-  methods side by side.
-"""
+An evaluation's `metrics.json` keeps each trial's outcome with its seed, so two evaluations on the same
+seeds pair up trial by trial and vil.evaluate.stats.compare_cells tests the pairs (exact McNemar).
+Records are read from a sweep's cell folders (`<cell>/eval/<view>/`,
+`<cell>/eval/ablate-<slots>/<view>/`, `<cell>/eval/grid/<point>/`), written into a report's own JSON
+(`write_ablation`, `write_grid`) and read back from it (`archived`, `merge`), so they outlive a lost
+outputs/ folder; a record found live wins over the archived one. It offers `compare` / `bounded_verdict`
+(method against method, and a pre-registered rule's verdict), the `ablation_*` functions (a policy
+against its own feature ablation) and the `grid_*` ones (success per grid point, methods side by side),
+each with its markdown."""
 
 from __future__ import annotations
 

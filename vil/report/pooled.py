@@ -1,13 +1,10 @@
 """A table's rows and cells pooled over training seeds, for the studies' reports.
-
-- `pooled`: successes / trials per method and view of a table's rows (vil.table's robustness layout);
-  `shifted_mean` and `best_mechanisms` read it.
-- `grid_curves`: the viewpoint grid's points pooled over the training seeds, with their summary.
-- `cell_costs` / `costs_markdown`: what each method's cells cost on the machine that trained them.
-- `ablation_counts` / `ablation_counts_markdown`: the cells also evaluated with some cameras' features
-  replaced by their training mean (`python -m vil.eval ... ablate=[exocentric]`), beside their plain
-  figures; `update_archive` keeps a report's merged cells and these rows when the sweep folders go.
-"""
+`pooled` gives successes / trials per method and view of a table's rows (vil.table's robustness layout),
+which `shifted_mean` and `best_mechanisms` read; `grid_curves` pools the viewpoint grid's points over
+the training seeds, with their summary; `cell_costs` / `costs_markdown` say what each method's cells
+cost on the machine that trained them; `ablation_counts` / `ablation_counts_markdown` set the cells also
+evaluated with `ablate=[...]` beside their plain figures; `update_archive` keeps a report's merged cells
+and these rows when the sweep folders go."""
 
 from __future__ import annotations
 

@@ -1,14 +1,11 @@
 """Build the MuJoCo models from gym-aloha's MJCF (loaded from the installed package, never copied).
-
-Edits made with MjSpec, all documented here:
-- the authors' wrist cameras, fixed in each `gripper_link` (the VIL authors' code);
-- one fixed world camera per exocentric viewpoint; its pose is written at run time (vil.sim.cameras);
-- end-effector model only: the mocap welds' torque scale. Since MuJoCo 3.0 the weld's rotational rows
-  are regularised with the body's rotational inverse weight, which with the XML's soft `solimp` makes
-  the orientation hold ~400x softer; the scripted gripper then meets the cube with the wrong pitch
-  (measured here: ~25-30 % scripted success). Raising the torque scale restores a stiff orientation hold.
-  The joint-control model, which is what is recorded and evaluated, is not modified physically.
-"""
+The MjSpec edits, all made here: the authors' wrist cameras, fixed in each `gripper_link` (the VIL
+authors' code); one fixed world camera per exocentric viewpoint, its pose written at run time
+(vil.sim.cameras); and, in the end-effector (scripting) model only, the mocap welds' torque scale: since
+MuJoCo 3.0 the weld's rotational rows are regularised with the body's rotational inverse weight, which
+with the XML's soft `solimp` makes the orientation hold ~400x softer and the scripted gripper meet the
+cube at the wrong pitch (measured: ~25-30 % scripted success). The joint-control model, the one recorded
+and evaluated, is not changed physically. Faithfulness notes: docs/architecture.md."""
 
 from __future__ import annotations
 

@@ -1,13 +1,11 @@
 """Camera models: parametric exocentric viewpoints, camera paths over time, projection.
-
-A viewpoint is a target point seen from (azimuth, elevation, distance) with a vertical field of view
-and a roll about the optical axis. Azimuth 0 looks from the front of the table (-y) towards +y,
-positive azimuth moves the camera towards +x; elevation 90 is straight down. The orientation follows
-MuJoCo's `targetbody` convention (image x axis = world-up × backward axis, image up = the rest), so the
-authors' `targetbody` cameras are reproduced exactly, and roll is applied on top of it. Every
-exocentric camera is compiled as a fixed world camera whose pose we write, which is what makes roll,
-arbitrary targets and cameras that move during an episode possible.
-"""
+A viewpoint is a target seen from (azimuth, elevation, distance) with a vertical field of view and a
+roll about the optical axis: azimuth 0 looks from the front of the table (-y) towards +y, positive
+azimuth moves the camera towards +x, elevation 90 is straight down. The orientation follows MuJoCo's
+`targetbody` convention (image x axis = world-up × backward axis), so the authors' `targetbody` cameras
+are reproduced exactly, with roll applied on top; every exocentric camera is compiled as a fixed world
+camera whose pose vil writes, which makes roll, arbitrary targets and cameras that move during an
+episode possible. User guide: docs/configs.md (viewpoint parameters)."""
 
 from __future__ import annotations
 

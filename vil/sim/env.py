@@ -1,14 +1,11 @@
 """ALOHA bimanual simulation with on-demand rendering and full camera control.
-
-`AlohaEnv` steps physics without ever rendering; callers ask for the cameras they need when they
-need them (`render`, `segment`). Joint control (`control="joint"`) is the recorded / evaluated
-model: 14-D absolute actions (6 joints + normalised gripper per arm, left arm first). End-effector
-control (`control="ee"`) drives the mocap-welded grippers and is used only for scripting.
-
-Stepping reproduces dm_control's legacy scheme (mj_step2 … mj_step1), so after `step` every
-position-dependent quantity (contacts, camera poses) describes the new state, and physics is
-bit-identical to gym-aloha's own environment.
-"""
+`AlohaEnv` steps physics without ever rendering; callers ask for the cameras they need when they need
+them (`render`, `segment`). Joint control (`control="joint"`, the recorded and evaluated model) takes
+14-D absolute actions (6 joints + a normalised gripper per arm, left arm first); end-effector control
+(`control="ee"`) drives the mocap-welded grippers, for scripting only. Stepping follows dm_control's
+legacy scheme (mj_step2 … mj_step1), so after `step` every position-dependent quantity (contacts, camera
+poses) describes the new state, and physics is bit-identical to gym-aloha's own environment
+(docs/architecture.md)."""
 
 from __future__ import annotations
 

@@ -1,11 +1,9 @@
 """Gymnasium environments `vil/TransferCube-v0` and `vil/Insertion-v0` over `AlohaEnv`.
-
-    env = gymnasium.make("vil/TransferCube-v0", cameras=["wrist", "left"], viewpoint="symmetric")
-
-`viewpoint` is a viewpoint option name (conf/viewpoint/*.yaml) or a viewpoint config dict; its camera
-replaces the task's training view. Observations: {"agent_pos": (14,), "pixels": {cam: (H, W, 3)}};
-only the listed cameras are rendered, once per step. `terminated` when the reward reaches 4.
-"""
+`gymnasium.make("vil/TransferCube-v0", cameras=["wrist", "left"], viewpoint="symmetric")`: `viewpoint`
+is a viewpoint option name (conf/viewpoint/) or a viewpoint config dict, whose camera replaces the
+task's training view. Observations are {"agent_pos": (14,), "pixels": {cam: (H, W, 3)}}, only the listed
+cameras rendered, once per step; an episode is `terminated` when the reward reaches 4. Example:
+docs/architecture.md (The simulation without Hydra)."""
 
 from __future__ import annotations
 

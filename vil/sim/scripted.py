@@ -1,9 +1,7 @@
 """ACT's end-effector scripted policies and the record-by-replay protocol (ACT's sim code).
-
-A waypoint script drives the mocap grippers of the end-effector model; the joint trajectory it
-produces (with the *commanded* normalised gripper values) is then replayed as absolute joint actions
-in the joint-control model from the same object pose. The replay is what gets recorded.
-"""
+A waypoint script drives the mocap grippers of the end-effector model; the joint trajectory it produces
+(with the *commanded* normalised gripper values) is then replayed as absolute joint actions in the
+joint-control model from the same object pose, and the replay is what gets recorded."""
 
 from __future__ import annotations
 

@@ -1,8 +1,6 @@
 """The two ALOHA tasks (task side of the framework): assets, object sampling, reward stages.
-
-Rewards are computed from contacts between named geoms exactly as ACT / gym-aloha define them
-(ACT's sim tasks); contact pairs are matched unordered.
-"""
+Rewards are computed from contacts between named geoms exactly as ACT / gym-aloha define them (ACT's sim
+tasks), contact pairs matched unordered."""
 
 from __future__ import annotations
 

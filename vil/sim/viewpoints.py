@@ -1,15 +1,11 @@
-"""Viewpoints from config: a `conf/viewpoint/` option or its dict (`load_viewpoint`), checked against
-the schema below and converted to the camera's `Viewpoint` or its `CameraPath` (`path_from_config`).
-
-Schema (one of `position` or the spherical triple must be given):
-    name: str                 camera name (dataset key, table label)
-    position: [x, y, z]       or azimuth / elevation / distance (deg, deg, m) around `target`
-    target: [x, y, z]         default the table centre (0, 0.6, 0)
-    fovy: float               vertical field of view (deg), default 78
-    roll: float               about the optical axis (deg), default 0
-    offset: {azimuth, elevation, roll, fovy, distance_scale}   applied after the above
-    motion: null | {kind: orbit|wobble|static, ...}          a camera that moves during an episode
-"""
+"""Viewpoints from config, checked against one schema and converted to a `Viewpoint` or `CameraPath`.
+`load_viewpoint` takes a `conf/viewpoint/` option or its dict and `path_from_config` converts it. The
+schema: `name` (camera name, dataset key, table label); `position: [x, y, z]` or `azimuth` / `elevation`
+/ `distance` (deg, deg, m) around `target` (default the table centre (0, 0.6, 0)), one of the two
+required; `fovy` (vertical, deg, default 78); `roll` (about the optical axis, deg, default 0); `offset`
+({azimuth, elevation, roll, fovy, distance_scale}, applied after the above); `motion` (null or {kind:
+orbit|wobble|static, ...}: a camera that moves during an episode). User guide: docs/configs.md
+(viewpoint parameters)."""
 
 from __future__ import annotations
 

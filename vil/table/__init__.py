@@ -1,18 +1,13 @@
 """`python -m vil.table <sweep dir | table.json>... [--out DIR] [--layout SWEEP]`: a sweep's table.
-
-A pure function of one or more sweep folders, or of table JSON files written earlier: reads every
-cell's `result.json` (see vil.sweep; `cells`), reduces over training seeds (`reduce`) and writes
-<stem>.md / .csv / .tex / .png and <stem>.json with every number into the sweep folder or `--out`
-(`build`, `render`). Per (task, method, view): mean ± std over seeds of the per-seed success rate
-over its trials, the Wilson 95 % interval of all trials pooled, and the paper's number (the VIL
-paper, Table I), the rule the caption states (`caption`). Missing cells print as `missing`, failed
-ones as `failed`; ego-only cells under symmetric / novel print `n/a` as in the paper. A layout is a
-sweep config's `sweep.table` (conf/sweep/<layout>.yaml; `layout`): its rows and their labels, its
-tasks, its paired comparisons, whether it lists each cell's compute; Table I's rows are the
-experiments its sweep sweeps. A method is the experiment plus its mechanism tag (`act+plucker`).
-A table's JSON keeps every cell's record, so it is itself an archive: pass it where a sweep folder
-goes. The Hydra callback that writes the table when a multirun ends: `TableCallback`.
-"""
+A pure function of sweep folders, or of table JSON files written earlier: it reads every cell's
+`result.json` (`sources`), reduces over training seeds (`reduce`: per task, method and view, mean ± std
+over seeds of the per-seed success rate, the Wilson 95 % interval of all trials pooled, and the VIL
+paper's Table I number, the rule the caption states) and writes <stem>.md / .csv / .tex / .png and
+<stem>.json into the sweep folder or `--out` (`build`, `render`). Missing cells print as `missing`,
+failed ones as `failed`, ego-only cells under symmetric / novel as `n/a`. A layout is a sweep config's
+`sweep.table` (`layout`: rows and labels, tasks, paired comparisons, compute). A table's JSON keeps
+every cell's record, so it is an archive to pass where a sweep folder goes; `TableCallback` writes the
+table when a multirun ends. User guide: docs/sweeps.md."""
 
 from __future__ import annotations
 

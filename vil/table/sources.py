@@ -1,11 +1,10 @@
-"""A table's cells: every cell's `result.json` of sweep folders, or the records a table JSON keeps,
-merged over sources so that a row never mixes training recipes (`load_cells`, `merge_sources`).
-
-A table JSON keeps every cell's record (without tracebacks), so it is itself an archive: pass it where
-a sweep folder goes to merge cells whose folders are gone (a purged cluster scratch, another machine).
-JSON files written before they kept records are read back from their rows, exactly where a row holds
-a single seed; their cells carry no timings (`untimed`).
-"""
+"""A table's cells: every cell's `result.json` of sweep folders, or the records a table JSON keeps.
+`load_cells` / `merge_sources` merge the cells of several sources, the first that finished a cell
+winning, so that a row never mixes training recipes. A table JSON keeps every cell's record (without
+tracebacks), so it is an archive to pass where a sweep folder goes when the cells' folders are gone (a
+purged cluster scratch, another machine); JSON files written before they kept records are read back from
+their rows, exactly where a row holds a single seed, and their cells carry no timings (`untimed`). User
+guide: docs/sweeps.md (The table)."""
 
 from __future__ import annotations
 

@@ -1,15 +1,12 @@
-"""The Lightning data module: train / validation loaders over an episode dataset, and the statistics
-fitted on its training split.
-
-Splits are by episode (80/20, seeded; an episode holding NaN/Inf is refused, or dropped from its side
-with `skip_bad_episodes`). Camera slots are the policy's camera names; each slot reads a source camera
-of the dataset (the same name by default; `val_exocentric` lets validation read another view, the
-authors' leaky protocol, opt-in only). `setup` builds the feature caches of frozen-trunk slots
-(vil.training.features), the train / validation stores (vil.training.store), fits the normaliser on the
-training store's qpos and actions and each slot's `FeatureStats` on raw trunk features of a sample of
-training frames. `num_workers` DataLoader processes gather the batches; a checkpoint carries where the
-training batch stream stands (`state_dict`), so a resumed fit continues it at its step.
-"""
+"""The Lightning data module: train / validation loaders over an episode dataset, and its fitted statistics.
+Splits are by episode (`loader.train_split`, 80/20, seeded); an episode holding NaN/Inf is refused, or
+dropped from its side with `skip_bad_episodes`. Camera slots are the policy's camera names, each reading
+a camera of the dataset (the same name by default; `val_exocentric` lets validation read another view,
+the authors' leaky protocol, opt-in only). `setup` builds the frozen-trunk slots' feature caches
+(vil.training.features) and the train / validation stores (vil.training.store), and fits the normaliser
+on the training store's qpos and actions and each slot's `FeatureStats` on raw trunk features of a
+sample of training frames. A checkpoint carries where the training batch stream stands (`state_dict`),
+so a resumed fit continues it at its step. User guide: docs/configs.md (`loader`)."""
 
 from __future__ import annotations
 

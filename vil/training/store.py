@@ -1,15 +1,12 @@
 """The episode store and its samplers: what a training or validation batch is made of.
-
-A sample is (inputs of the configured cameras at t, qpos at t, actions t..t+K with a pad mask), the
-qpos and actions normalised. `EpisodeStore` holds the qpos / actions of a set of episodes in RAM (small)
-and, per camera slot, reads uint8 frames or cached trunk features from disk per batch (vil.data.frames);
-a slot with camera-pose conditioning also serves its camera's pose per frame under `pose_key(slot)`
-(vil.models.plucker), and an action spec with `frame: relative_to_current` is served as chunks
-relative to the current end-effector pose (vil.hardware.actions). The samplers draw every batch's
-(episode, t, view) indices in the main process (`RandomFrames` for training, `FixedFrames` for
-validation) and `Batches` gathers them, in DataLoader worker processes or not, so batches are the same
-whatever the worker count.
-"""
+A sample is the configured cameras' inputs at t, qpos at t and actions t..t+K with a pad mask, qpos and
+actions normalised. `EpisodeStore` holds a set of episodes' qpos and actions in RAM (small) and reads
+each camera slot's uint8 frames or cached trunk features from disk per batch (vil.data.frames); a slot
+with camera-pose conditioning also serves its camera's pose under `pose_key(slot)` (vil.models.plucker),
+and an action spec with `frame: relative_to_current` is served as chunks relative to the current
+end-effector pose (vil.hardware.actions). The samplers (`RandomFrames` for training, `FixedFrames` for
+validation) draw every batch's (episode, t, view) indices in the main process and `Batches` gathers
+them, in DataLoader workers or not, so the batches are the same for any worker count."""
 
 from __future__ import annotations
 

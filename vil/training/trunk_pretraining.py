@@ -1,26 +1,13 @@
-"""`pretrain(cfg)`, the work of `vil pretrain [pretrain.steps=1000] [out=...]`: in-domain self-supervised pretraining of
-an exocentric backbone (robustness mechanism `pretrain`, experiments/robustness/).
-
-1. Renders: scripted episodes from seeds `render.seed_offset`.. (never evaluation seeds), a scene state
-   every `render.every` steps, each seen by `render.views` random cameras (azimuth, elevation,
-   distance, target jitter, roll) that keep at least `render.min_test_separation_deg` from every test
-   view (`right`, `top`: refused otherwise) and see the table; lighting and table colour are
-   randomised per state (`render.appearance=state`) or per camera (`render.appearance=view`: then the
-   two positives share only the scene, not an appearance the objective could match instead).
-2. Objective: cross-view InfoNCE (SimCLR's NT-Xent with a 2-layer projection head on the pooled
-   layer4 features): two cameras looking at the same state are positives, other states negatives;
-   colour jitter and shifts on top.
-3. `mechanism=<m>` (a `pretrain*` robustness mechanism) makes the file that mechanism's policy reads
-   (`pretrain_weights`) with the recipe its config states under `trunk` (backbone, seed, episodes,
-   appearance), so the two never disagree: overriding `render.episodes` etc. beside it is refused
-   (override `trunk.episodes` on both commands instead, with `pretrain_weights=<another file>`). An
-   existing file made with another recipe (its `<file>.json` says) is refused here and by the policy.
-4. Output: the trunk's state dict in torchvision naming (`backbone.weights=<file>` loads it), plus
-   `<file>.json` (config, renders, loss curve, wall times) and `<file>.png` (loss curve), atomically.
-5. Interrupted runs resume: the renders (`<file>.renders.npz`) and a checkpoint every
-   `pretrain.checkpoint_every` steps (`<file>.ckpt`: weights, optimiser, schedule, sampler state) are
-   kept beside the output until it is written; a rerun with the same settings continues from them.
-"""
+"""`pretrain(cfg)`, the work of `vil pretrain`: in-domain self-supervised pretraining of an exocentric trunk.
+Scripted episodes from seeds `render.seed_offset`.. (never evaluation seeds) give a scene state every
+`render.every` steps, each rendered by `render.views` random cameras that see the table and keep clear
+of every test view; the objective is cross-view InfoNCE (SimCLR's NT-Xent on pooled layer4 features: two
+cameras on one state are positives). `mechanism=<m>` makes exactly the file that `pretrain*` mechanism's
+policy reads, with the recipe its `trunk` states, and refuses a `render.*` override beside it or an
+existing file of another recipe. The output, written atomically, is the trunk's state dict in
+torchvision naming (`backbone.weights=<file>`) plus `<file>.json` and `<file>.png`; its renders and a
+checkpoint every `pretrain.checkpoint_every` steps stay beside it until done, so an interrupted run
+resumes. User guide: docs/configs.md (`mechanism`)."""
 
 from __future__ import annotations
 
