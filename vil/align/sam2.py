@@ -1,13 +1,11 @@
 """SAM2 segmenter (optional extra `pip install -e '.[sam2]'`): detector boxes prompt SAM2.
 As in the paper, the detector's boxes initialise SAM2 every `reinit_every_s` (2.5 s) and the mask is
-tracked in between, here by re-prompting SAM2's image predictor on each frame with the previous frame's
-mask and its box (widened by `track_margin`), since the video predictor needs the whole video up front.
-No box or an empty track raises `SegmentationFailed` (the aligner passes the frame through; the next
-frame re-initialises). The model is built from a config inside the sam2 package with vil's own
-OmegaConf, never through the global Hydra sam2's import starts (`import_sam2` clears it), and loads
-`checkpoint`, a local file (the release's `{"model": state_dict}` or a bare state dict);
-`checkpoint=None` keeps random weights, for plumbing checks only. User guide: docs/configs.md
-(`preprocess`)."""
+tracked in between by re-prompting SAM2's image predictor with the previous frame's mask and box
+(widened by `track_margin`; the video predictor needs the whole video up front). No box or an empty
+track raises `SegmentationFailed`: the aligner passes the frame through and the next frame
+re-initialises. The model is built with vil's own OmegaConf from a config inside the sam2 package, never
+through the global Hydra sam2's import starts (`import_sam2` clears it), and loads `checkpoint`, a local
+file; `None` keeps random weights, for plumbing checks only. User guide: docs/configs.md (`preprocess`)."""
 
 from __future__ import annotations
 

@@ -1,13 +1,12 @@
 """Expected errors print one line, unexpected ones their traceback.
-An expected error is one the user can fix (a bad config value or override, a missing or corrupt file, a
-viewpoint that cannot see the table, a refused input): a `UserError` (`ConfigError`, `MissingFileError`,
+An expected error is one the user can fix: a `UserError` (`ConfigError`, `MissingFileError`,
 `BadFileError` and the domain errors derived from them) whose message says what is wrong, which file or
-key, and what to do, or one of Hydra's composition errors that are the user's (unknown key or option,
-wrong type, unparsable override), or an unset `???`. Every entry point's `main` goes through
-`@hydra_entry("<config name>")` (in place of `@hydra.main`) or `@cli` (argparse): an expected error
-prints one line on stderr, `error: <message>`, and exits with status 2; any other prints its traceback
-and exits with 1. `VIL_DEBUG=1` (or a Hydra entry's `verbose=true`) adds the traceback to an expected
-error. User guide: docs/architecture.md (Validation at start-up)."""
+key, and what to do, one of Hydra's composition errors that are the user's (unknown key or option, wrong
+type, unparsable override) or an unset `???`. Every entry point's `main` goes through
+`@hydra_entry("<config name>")` (for `@hydra.main`) or `@cli` (argparse): an expected error prints one
+line on stderr, `error: <message>`, and exits with status 2, any other its traceback with status 1;
+`VIL_DEBUG=1` (or a Hydra entry's `verbose=true`) adds the traceback. User guide: docs/architecture.md
+(Validation at start-up)."""
 
 from __future__ import annotations
 

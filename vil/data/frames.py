@@ -1,13 +1,11 @@
 """A dataset's frames read by row from disk: the frame cache and the readers that serve them.
 A camera's frame cache, `<dataset>/frames/<camera>-<H>x<W>-<digest>.npy`, holds its frames of all
-episodes in order as recorded (uint8 (N, H, W, 3)) and is named by the episode files (name, size,
-modification time: re-recorded episodes make a new one); it is built once, under an exclusive lock on
-`<cache>.lock` that parallel sweep cells wait on, into a temporary file renamed when complete.
-`RowReader` reads rows of it or of a feature cache by positional reads, not a memory map, so a batch
-reads only what it needs and pages stay in the kernel's shared page cache, not in any process's RSS;
-`EpisodeRows` reads the episode files instead (`frame_source="episodes"`: no copy, a frame decompressed
-per read); `SlotFrames` serves a slot's rows as tensors. User guide: docs/configs.md (Trainer:
-precision, devices and memory)."""
+episodes as recorded (uint8 (N, H, W, 3)), is named by the episode files (re-recorded ones make a new
+cache) and is built once, under an exclusive lock on `<cache>.lock` that parallel cells wait on, into a
+temporary file renamed when complete. `RowReader` reads rows of it or of a feature cache by positional
+reads, not a memory map, so pages stay in the kernel's shared page cache, not in any process's RSS;
+`EpisodeRows` reads the episode files instead (`frame_source="episodes"`), and `SlotFrames` serves a
+slot's rows as tensors. User guide: docs/configs.md (Trainer: precision, devices and memory)."""
 
 from __future__ import annotations
 

@@ -1,13 +1,12 @@
 """A policy served from another Python environment over a pipe: the server and its wire protocol.
-vil's evaluator (vil.evaluate.served) runs this file under the other environment's interpreter
-(LeRobot's venv) as `<python> vil/evaluate/policy_server.py --policy lerobot|zero|replay ...`; it
-imports nothing of vil and only numpy at module level, so both sides share this one implementation of
-the protocol, and lerobot only for `--policy lerobot` (`zero` and `replay` take a dataset's
-meta/info.json and serve the tests). A message is b"VILP", the header's length (uint32, big-endian), a
-JSON header and the raw C-order bytes of the arrays it lists, no pickle: the server says `ready`, then
-answers `reset` with `ok`, `act` with `action`, `close` with `bye`, and a request it cannot answer with
-`error`, serving on. The protocol owns stdout; whatever the policy prints goes to stderr, the server's
-log. The protocol in full: docs/lerobot.md (Serving LeRobot policies)."""
+vil's evaluator (vil.evaluate.served) runs this file under the other environment's interpreter as
+`<python> vil/evaluate/policy_server.py --policy lerobot|zero|replay ...`; it imports nothing of vil and
+only numpy at module level, so both sides share this one implementation of the protocol (lerobot only
+for `--policy lerobot`; `zero` and `replay` serve the tests). A message is b"VILP", the header's length
+(uint32, big-endian), a JSON header and the raw C-order bytes of the arrays it lists, never a pickle;
+the server answers `reset`, `act` and `close`, and a request it cannot answer with `error`. The protocol
+owns stdout; whatever the policy prints goes to stderr, the server's log. In full: docs/lerobot.md
+(Serving LeRobot policies)."""
 
 from __future__ import annotations
 

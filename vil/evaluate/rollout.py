@@ -1,13 +1,12 @@
 """Closed-loop rollouts of a trained policy from fixed evaluation seeds.
-Every method and view sees the same initial object poses (seeds 1000, 1001, ...); the policy's
-exocentric slot is fed the evaluated viewpoint's camera, and frames are rendered only at query steps.
-Chunk execution queries, executes the first `query_every` actions and re-queries; temporal ensembling
-(ACT's option) queries every step and averages the overlapping predictions. Each episode's sampling
-noise comes from a generator seeded with its seed, so a rollout does not depend on the episodes before
-it; `evaluate_policy(workers=N)` steps N envs in worker processes with one query per step for all
+Every method and view sees the same initial object poses (seeds 1000, 1001, ...), the exocentric slot
+fed the evaluated viewpoint's camera, frames rendered only at query steps; chunk execution queries every
+`query_every` steps, temporal ensembling (ACT's option) every step. Each episode's sampling noise comes
+from a generator seeded with its seed, so a rollout does not depend on the episodes before it;
+`evaluate_policy(workers=N)` steps N envs in worker processes with one query per step for all
 (vil.evaluate.batched), the policy on `device`. Any policy is queried through one protocol, `Runner`
-(`PolicyRunner`: a vil policy in this process; vil.evaluate.served's `ServedRunner`), and rolled out by
-`evaluate_runner`. User guide: docs/evaluation.md."""
+(`PolicyRunner` in this process, vil.evaluate.served's `ServedRunner`), rolled out by `evaluate_runner`.
+User guide: docs/evaluation.md."""
 
 from __future__ import annotations
 

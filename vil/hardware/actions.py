@@ -1,13 +1,12 @@
 """Relative end-effector actions (UMI's convention) and the gripper speed limit.
 For the current end-effector pose T_t (4x4, base frame) the actions are the future poses in the current
-end-effector frame, A_k = T_t^-1 T_{t+k}, inverted at execution (T_{t+k} = T_t A_k), so the policy never
-sees the base frame a demonstration was recorded in; a pose is xyz + the first two rotation columns (the
-continuous 6-D representation), 10-D with the gripper, numpy or torch alike (`pose_to_vec` /
-`vec_to_pose`, which vil.training.store uses). `limit_speed` (the paper's appendix A.2, temporal
-smoothing with forward rescaling) makes a chunk of width commands feasible for the Robotiq 2F-85's 0.1
-m/s in advance: a backward pass moves every change early enough to reach each later target on time where
-possible, a forward pass from the measured width caps every step at speed_limit * dt; the result never
-exceeds the limit and completes every motion the chunk leaves time for."""
+end-effector frame, A_k = T_t^-1 T_{t+k}, inverted at execution, so the policy never sees the frame a
+demonstration was recorded in; a pose is xyz + the first two rotation columns (the continuous 6-D
+representation), 10-D with the gripper (`pose_to_vec` / `vec_to_pose`, numpy or torch). `limit_speed`
+(the paper's A.2, smoothing with forward rescaling) makes a chunk of width commands feasible for the
+Robotiq 2F-85's 0.1 m/s in advance: a backward pass moves every change early enough to reach later
+targets on time, a forward pass from the measured width caps every step at speed_limit * dt; the result
+never exceeds the limit and completes every motion it has time for."""
 
 from __future__ import annotations
 

@@ -1,13 +1,12 @@
 """Deployment: the `Robot` interface and the paper's real-world control loop.
 Every `query_period` (0.5 s) the loop takes an observation, predicts a chunk of `chunk` (30) relative
-end-effector actions, makes them absolute with the pose at the query (T_query A_i) and executes the
-first `execute` at their recorded timestamps, t_query + (i + 1) / fps for the training data's `fps`,
-skipping, never executing late, those whose time passed while the policy thought; gripper widths go
-through the rig's speed limit first. `LoopConfig` refuses any `execute` other than query_period x fps
-(15 at 30 Hz: the executed actions fill the period exactly; the paper's 20 fits only 40 Hz data), naming
-the values that fit; each query's latency and skipped actions are recorded. `MujocoRobot` (one ALOHA arm
-by mocap, no IK) is the test double behind the interface a real driver implements (observe,
-command_pose, command_gripper, now, sleep_until). Procedure and timing: hardware/README.md."""
+end-effector actions, makes them absolute with the pose at the query and executes the first `execute` at
+their recorded timestamps (t_query + (i + 1) / fps for the training data's `fps`), skipping, never
+executing late, those whose time has passed; gripper widths go through the rig's speed limit first.
+`LoopConfig` refuses any `execute` but query_period x fps (15 at 30 Hz), which fills the period exactly,
+naming the values that fit; each query's latency and skipped actions are recorded. `MujocoRobot` (one
+ALOHA arm by mocap) is the test double behind the interface a real driver implements. Procedure and
+timing: hardware/README.md."""
 
 from __future__ import annotations
 

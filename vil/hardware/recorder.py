@@ -1,13 +1,12 @@
 """Handheld demonstrations → episodes in the same HDF5 format as the scripted data.
 A demonstration is one recording's synchronised streams (frame times, `wrist` and `exo` images, the
-fused tool-centre trajectory in the map frame, the trigger's gripper command at the frames). Its episode
-holds `/observations/qpos[t]` = [pose(T_t) (xyz + two rotation columns), gripper_t] and `/action[t]` =
-[pose(T_{t+1}), gripper_{t+1}] (absolute, map frame) with the spec `frame: relative_to_current`, so
-`vil.train` serves chunks as T_t^-1 T_{t+k} and only the gripper as proprioception, with no code of its
-own and nothing depending on the map's origin. The manifest and dataset.json record `fps` (from the
-median frame interval, 30 Hz for RealSense), the deployment loop's action period; demonstrations whose
-rates differ by more than `FPS_TOLERANCE` are refused. Sources: `RealSenseCamera` (extra `realsense`)
-and the trigger's serial stream, on the host clock."""
+fused tool-centre trajectory in the map frame, the trigger's gripper command at the frames); its episode
+holds absolute poses and gripper commands (`/observations/qpos[t]` = [pose(T_t), gripper_t],
+`/action[t]` = the next frame's) and declares `frame: relative_to_current`, so training serves relative
+chunks and only the gripper as proprioception, with no code of its own. The manifest and dataset.json
+record `fps`, the deployment loop's action period; demonstrations whose rates differ by more than
+`FPS_TOLERANCE` are refused. Sources: `RealSenseCamera` (extra `realsense`) and the trigger's serial
+stream, on the host clock. Layout: docs/hardware.md."""
 
 from __future__ import annotations
 

@@ -1,13 +1,12 @@
 """SLAM trajectories (ORB-SLAM3's TUM output) fused with the exocentric ArUco track.
-ORB-SLAM3's poses are the wrist camera's, in its own map frame, and absent where tracking was lost; the
+ORB-SLAM3's poses are the wrist camera's, in its own map frame, absent where tracking was lost; the
 ArUco track is the tool centre point's (TCP). `fuse` moves the SLAM poses to the TCP with the rig's
-camera → TCP extrinsic (`RigCalibration.slam_to_tcp()`, `wrist_camera` in the rig file; without it the
-two trackers follow points 15 cm apart on the example rig), estimates the rigid map ← camera transform
-on the shared samples (Umeyama, no scale: both are metric), fills SLAM's gaps with transformed ArUco
-poses only when the overlap's residual is at most `max_rmse_mm` over at least `min_overlap` samples
-(else the demonstration is judged on SLAM alone), and gives a verdict by a fixed `UsabilityRule`: usable
-iff the longest stretch without any pose is at most `max_gap_s`. Trajectory I/O, association and
-alignment are evo's. The pipeline: docs/hardware.md."""
+`wrist_camera` extrinsic (`RigCalibration.slam_to_tcp()`), estimates the rigid map ← camera transform on
+the shared samples (Umeyama, no scale: both are metric), fills SLAM's gaps with transformed ArUco poses
+only when the overlap's residual is at most `max_rmse_mm` over at least `min_overlap` samples (else it
+judges SLAM alone), and gives a verdict by a fixed `UsabilityRule`: usable iff the longest stretch
+without a pose is at most `max_gap_s`. Trajectory I/O, association and alignment are evo's. The
+pipeline: docs/hardware.md."""
 
 from __future__ import annotations
 

@@ -1,13 +1,12 @@
 """Per-trial records of cell folders, paired on their evaluation seeds, for the studies' reports.
 An evaluation's `metrics.json` keeps each trial's outcome with its seed, so two evaluations on the same
 seeds pair up trial by trial and vil.evaluate.stats.compare_cells tests the pairs (exact McNemar).
-Records are read from a sweep's cell folders (`<cell>/eval/<view>/`,
-`<cell>/eval/ablate-<slots>/<view>/`, `<cell>/eval/grid/<point>/`), written into a report's own JSON
-(`write_ablation`, `write_grid`) and read back from it (`archived`, `merge`), so they outlive a lost
-outputs/ folder; a record found live wins over the archived one. It offers `compare` / `bounded_verdict`
-(method against method, and a pre-registered rule's verdict), the `ablation_*` functions (a policy
-against its own feature ablation) and the `grid_*` ones (success per grid point, methods side by side),
-each with its markdown."""
+Records are read from cell folders (`<cell>/eval/<view>/`, `<cell>/eval/ablate-<slots>/<view>/`,
+`<cell>/eval/grid/<point>/`), written into a report's own JSON (`write_ablation`, `write_grid`) and read
+back (`archived`, `merge`), so they outlive a lost outputs/ folder, a live record winning over an
+archived one. It offers `compare` / `bounded_verdict` (method against method, a pre-registered rule's
+verdict), the `ablation_*` functions (a policy against its own feature ablation) and the `grid_*` ones
+(success per grid point), each with its markdown."""
 
 from __future__ import annotations
 

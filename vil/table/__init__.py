@@ -1,13 +1,12 @@
 """`python -m vil.table <sweep dir | table.json>... [--out DIR] [--layout SWEEP]`: a sweep's table.
-A pure function of sweep folders, or of table JSON files written earlier: it reads every cell's
+A pure function of sweep folders or of table JSON files written earlier: it reads every cell's
 `result.json` (`sources`), reduces over training seeds (`reduce`: per task, method and view, mean ± std
-over seeds of the per-seed success rate, the Wilson 95 % interval of all trials pooled, and the VIL
-paper's Table I number, the rule the caption states) and writes <stem>.md / .csv / .tex / .png and
-<stem>.json into the sweep folder or `--out` (`build`, `render`). Missing cells print as `missing`,
-failed ones as `failed`, ego-only cells under symmetric / novel as `n/a`. A layout is a sweep config's
-`sweep.table` (`layout`: rows and labels, tasks, paired comparisons, compute). A table's JSON keeps
-every cell's record, so it is an archive to pass where a sweep folder goes; `TableCallback` writes the
-table when a multirun ends. User guide: docs/sweeps.md."""
+over seeds of the per-seed success rate, the Wilson 95 % interval of all trials pooled, and the paper's
+number; the caption states the rule) and writes <stem>.md / .csv / .tex / .png / .json into the sweep
+folder or `--out`. Missing cells print as `missing`, failed ones as `failed`, ego-only cells under
+symmetric / novel as `n/a`; a layout is a sweep config's `sweep.table`. A table's JSON keeps every
+cell's record, so it is an archive to pass where a sweep folder goes; `TableCallback` writes the table
+when a multirun ends. User guide: docs/sweeps.md."""
 
 from __future__ import annotations
 

@@ -1,13 +1,12 @@
 """`pretrain(cfg)`, the work of `vil pretrain`: in-domain self-supervised pretraining of an exocentric trunk.
-Scripted episodes from seeds `render.seed_offset`.. (never evaluation seeds) give a scene state every
-`render.every` steps, each rendered by `render.views` random cameras that see the table and keep clear
-of every test view; the objective is cross-view InfoNCE (SimCLR's NT-Xent on pooled layer4 features: two
-cameras on one state are positives). `mechanism=<m>` makes exactly the file that `pretrain*` mechanism's
-policy reads, with the recipe its `trunk` states, and refuses a `render.*` override beside it or an
-existing file of another recipe. The output, written atomically, is the trunk's state dict in
-torchvision naming (`backbone.weights=<file>`) plus `<file>.json` and `<file>.png`; its renders and a
-checkpoint every `pretrain.checkpoint_every` steps stay beside it until done, so an interrupted run
-resumes. User guide: docs/configs.md (`mechanism`)."""
+Scripted episodes from seeds `render.seed_offset`.. (never evaluation seeds) give scene states, each
+rendered by `render.views` random cameras that see the table and keep clear of every test view, for a
+cross-view InfoNCE objective (two cameras on one state are positives). `mechanism=<m>` makes exactly the
+file that `pretrain*` mechanism's policy reads, with the recipe its `trunk` states, and refuses a
+`render.*` override beside it or an existing file of another recipe. The output, written atomically, is
+the trunk's state dict in torchvision naming (`backbone.weights=<file>`) with `<file>.json` and
+`<file>.png`; its renders and a checkpoint every `pretrain.checkpoint_every` steps stay beside it until
+done, so an interrupted run resumes. The recipe and files: docs/configs.md (`mechanism`)."""
 
 from __future__ import annotations
 
