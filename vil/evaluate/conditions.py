@@ -17,6 +17,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from vil.core.errors import ConfigError
 from vil.sim import CameraPath
 from vil.sim.viewpoints import load_viewpoint, path_from_config
 
@@ -86,12 +87,12 @@ def grid_point(train_view: Mapping[str, Any], axis: str, v: float) -> Condition:
     """One grid point: `train_view` (the run's viewpoint config) displaced by `v` along `axis`
     (azimuth / elevation in degrees, distance as a fraction of its distance: -0.2 = 0.8 x)."""
     if axis not in AXES:
-        raise ValueError(f"unknown grid axis {axis!r}; valid axes: {list(AXES)}")
+        raise ConfigError(f"unknown grid axis {axis!r}; valid axes: {list(AXES)}")
     v = float(v)
     if not math.isfinite(v):
-        raise ValueError(f"grid offset {axis}={v} is not finite")
+        raise ConfigError(f"grid offset {axis}={v} is not finite")
     if axis == "distance" and v <= -1:
-        raise ValueError(f"grid offset distance={v:+g} leaves no distance (1 + offset must be > 0)")
+        raise ConfigError(f"grid offset distance={v:+g} leaves no distance (1 + offset must be > 0)")
     if axis != "azimuth" and v == 0:
         axis = "azimuth"  # zero offset on any axis is the training view itself, the azimuth axis' 0
     label = _label(axis, v)
@@ -113,7 +114,7 @@ def grid_points(
     grid = dict(default_grid() if grid is None else grid)
     bad = set(grid) - set(AXES)
     if bad:
-        raise ValueError(f"unknown grid axes {sorted(bad)}; valid axes: {list(AXES)}")
+        raise ConfigError(f"unknown grid axes {sorted(bad)}; valid axes: {list(AXES)}")
     out = []
     for axis in AXES:
         for v in grid.get(axis, []):
@@ -136,12 +137,12 @@ def parse_grid_point(name: str) -> tuple[str, float]:
         else:
             axis = re.split(r"[+\-\d.]", spec, maxsplit=1)[0]
             why = f"{axis!r} is not a grid axis (az, el, dist)"
-        raise ValueError(f"malformed grid point {name!r}: {why}; valid forms: {', '.join(GRID_FORMS)}")
+        raise ConfigError(f"malformed grid point {name!r}: {why}; valid forms: {', '.join(GRID_FORMS)}")
     prefix, sign, num = m.groups()
     value = float(num)
     if _PREFIX[prefix] == "distance" and not sign:  # a scale of the training distance
         if value <= 0:
-            raise ValueError(f"grid point {name!r}: distance scale {value:g} must be > 0")
+            raise ConfigError(f"grid point {name!r}: distance scale {value:g} must be > 0")
         return "distance", round(value - 1, 12)  # dist1.3 -> 0.3, not 0.30000000000000004
     return _PREFIX[prefix], -value if sign == "-" else value
 
@@ -204,7 +205,7 @@ def expand_conditions(
             vp = load_viewpoint(name)
             out.append(Condition(name, vp, path_from_config(vp), "dynamic" if vp.get("motion") else "view"))
         else:
-            raise ValueError(
+            raise ConfigError(
                 f"unknown evaluation condition {name!r}; valid: {group_options('viewpoint')} "
                 "(conf/viewpoint options; 'parametric' is the ad-hoc view viewpoint.azimuth=... "
                 "viewpoint.elevation=... viewpoint.distance=...), 'grid', or one grid point: "
@@ -213,7 +214,7 @@ def expand_conditions(
     labels = [c.label for c in out]
     dup = sorted({x for x in labels if labels.count(x) > 1})
     if dup:
-        raise ValueError(f"evaluation conditions listed twice: {dup}")
+        raise ConfigError(f"evaluation conditions listed twice: {dup}")
     return out
 
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
+from vil.core.errors import ConfigError
 from vil.core.io import atomic_write_json, read_json
 from vil.core.plots import plot_grid
 from vil.core.runtime import provenance
@@ -111,7 +112,7 @@ class Evaluator:
     def __post_init__(self) -> None:
         tag = self.tag
         if tag is not None and (not str(tag) or "/" in str(tag) or str(tag).startswith(".")):
-            raise ValueError(f"tag={tag!r}: a plain folder name (e.g. steps700), or null for eval/ itself")
+            raise ConfigError(f"tag={tag!r}: a plain folder name (e.g. steps700), or null for eval/ itself")
 
     def results_dir(
         self, folder: Path, checkpoint: str = "final", ablate: Sequence[str] = (), blind: Sequence[str] = ()

@@ -18,6 +18,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from vil.core.config import ensure_render_backend, to_dict
+from vil.core.errors import ConfigError
 from vil.core.validate import startup
 from vil.evaluate.conditions import PARAMETRIC
 from vil.evaluate.evaluator import EvaluatedPolicy, Evaluator, served_dir, served_policy, vil_policy
@@ -74,7 +75,7 @@ def _served(cfg: DictConfig, evaluator: Evaluator) -> contextlib.AbstractContext
 def _check_one_policy(cfg: DictConfig) -> None:
     """A run folder, or a served policy: not both."""
     if (cfg.get("policy_server") or {}).get("checkpoint"):
-        raise ValueError(
+        raise ConfigError(
             f"run_dir={cfg.run_dir} and policy_server.checkpoint={cfg.policy_server.checkpoint}: evaluate "
             "either a vil run (run_dir) or a served policy (policy_server.*), not both"
         )
@@ -101,7 +102,7 @@ def _check_served(cfg: DictConfig) -> None:
     }
     for key, (value, why) in bad.items():
         if value != ok[key] and not (isinstance(ok[key], tuple) and value in ok[key]):
-            raise ValueError(f"{key}={value} with a served policy (policy_server.*): {why}")
+            raise ConfigError(f"{key}={value} with a served policy (policy_server.*): {why}")
 
 
 def _viewpoint_overrides() -> list[str]:
@@ -121,7 +122,7 @@ def _viewpoint_overrides() -> list[str]:
 def _check_adhoc_view(cfg: DictConfig) -> None:
     """`viewpoint.*` on the command line sets the ad-hoc view, which only `parametric` evaluates."""
     if (set_by := _viewpoint_overrides()) and PARAMETRIC not in [str(v) for v in cfg.viewpoints]:
-        raise ValueError(
+        raise ConfigError(
             f"{set_by} set the ad-hoc view, which only the condition {PARAMETRIC!r} evaluates, but "
             f"viewpoints={list(cfg.viewpoints)} does not list it: add it (viewpoints=[{PARAMETRIC}]) or drop them"
         )

@@ -11,6 +11,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from vil.core.errors import ConfigError
+
 __all__ = [
     "EvalProtocol",
     "ResolvedProtocol",
@@ -37,7 +39,7 @@ def resolve_blind(names: Sequence[str], slots: Sequence[str], exocentric: str | 
     for s in names:
         s = exocentric if s == "exocentric" and exocentric else s
         if s not in slots:
-            raise ValueError(
+            raise ConfigError(
                 f"blind={list(names)}: no camera slot {s!r}; the policy's slots are {list(slots)}"
             )
         out.append(s)
@@ -92,7 +94,7 @@ class EvalProtocol:
         }
         for k, is_bad in bad.items():
             if is_bad:
-                raise ValueError(f"{k}={getattr(self, k)}: must be >= {0 if k == 'videos' else 1}")
+                raise ConfigError(f"{k}={getattr(self, k)}: must be >= {0 if k == 'videos' else 1}")
 
     @property
     def seeds(self) -> list[int]:

@@ -42,7 +42,7 @@ def look_at(pos: np.ndarray, target: np.ndarray, roll_deg: float = 0.0) -> np.nd
     z = np.asarray(pos, float) - np.asarray(target, float)
     nz = np.linalg.norm(z)
     if nz < 1e-12:
-        raise ValueError("camera position coincides with its target")
+        raise ConfigError("camera position coincides with its target")
     z = z / nz
     x = np.cross([0.0, 0.0, 1.0], z)
     nx = np.linalg.norm(x)
@@ -105,7 +105,7 @@ class Viewpoint:
         off = np.asarray(position, float) - np.asarray(target, float)
         dist = float(np.linalg.norm(off))
         if dist < 1e-9:
-            raise ValueError(f"viewpoint {name!r}: position equals target {tuple(target)}")
+            raise ConfigError(f"viewpoint {name!r}: position equals target {tuple(target)}")
         el = math.degrees(math.asin(np.clip(off[2] / dist, -1, 1)))
         horiz = math.hypot(off[0], off[1])
         az = math.degrees(math.atan2(off[0], -off[1])) if horiz > 1e-9 else 0.0
