@@ -112,3 +112,14 @@ def test_eval_of_grid_points_moving_cameras_and_videos_resumes(train_cfg, compos
     assert json.loads((out / "wobble" / "metrics.json").read_text())["n"] == 3
     ev("n_trials=3", "viewpoints=[wobble]", "max_steps=null", "videos=0")  # the task's default length now
     assert json.loads((out / "wobble" / "metrics.json").read_text())["protocol"]["max_steps"] == 400
+
+
+def test_an_unknown_condition_is_an_expected_error_reported_in_one_line():
+    """`vil eval viewpoints=[sideways]` prints one `error:` line and exits 2 (vil.core.errors), not a
+    traceback: the refusal is a ConfigError, whose message names the bad name and the valid ones."""
+    from vil.core.errors import ConfigError, expected_message
+
+    with pytest.raises(ConfigError) as e:
+        expand_conditions(["sideways"], LEFT)
+    line = expected_message(e.value)
+    assert line is not None and "\n" not in line and "'sideways'" in line and "'symmetric'" in line
