@@ -47,6 +47,8 @@ ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from vil.core.io import atomic_write_text  # noqa: E402  (after the checkout is on the path)
+
 CLUSTER = ROOT / "experiments" / "slurm" / "cluster.sh"
 SWEEP = ["-m", "vil.sweep", "-m", "+sweep=table1", "preset=smoke", "hydra/launcher=slurm_cpu", "threads=1",
          "trainer.progress=false"]  # fmt: skip
@@ -459,7 +461,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(rec, indent=1, default=str) + "\n")
+        # paths relative to the checkout: the record names no folder of the machine it ran on
+        text = json.dumps(rec, indent=1, default=str).replace(f"{ROOT}/", "")
+        atomic_write_text(args.json, text + "\n")
     return 0 if ck.passed else 1
 
 
