@@ -6,6 +6,7 @@ from __future__ import annotations
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -29,7 +30,7 @@ def test_every_command_names_an_entry_point_with_a_main():
 
 @pytest.mark.parametrize("entry", ["train", "eval"])
 def test_hydra_job_name_does_not_depend_on_how_the_command_is_started(entry, tmp_path):
-    vil = shutil.which("vil", path=str(__import__("pathlib").Path(sys.executable).parent))
+    vil = shutil.which("vil", path=str(Path(sys.executable).parent))
     starts = [[sys.executable, "-m", f"vil.{entry}"], [sys.executable, "-m", f"vil.cli.{entry}"],
               [sys.executable, "-m", "vil", entry]]  # fmt: skip
     if vil:  # the installed console script (pyproject's [project.scripts])

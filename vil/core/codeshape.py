@@ -48,8 +48,6 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("vil", "vil.table.__main__"),  # the package, `python -m vil` and the `python -m vil.<command>` aliases
 )
 
-COMMAND_LAYER = ("vil.cli", "vil")  # modules named by the command they run: exempt from `name_clashes`
-
 
 def _module_name(path: Path, root: Path) -> str:
     rel = path.relative_to(root.parent).with_suffix("")
@@ -194,7 +192,7 @@ def name_clashes(graph: dict[str, set[str]] | None = None) -> list[list[str]]:
     by_name: dict[str, list[str]] = {}
     for m in graph:
         last = m.rsplit(".", 1)[-1]
-        if m == "vil" or last == "__main__" or layer_of(m) >= len(LAYERS) - len(COMMAND_LAYER):
+        if last == "__main__" or layer_of(m) >= layer_of("vil.cli"):  # the command layer and above
             continue
         by_name.setdefault(last, []).append(m)
     return [sorted(ms) for _, ms in sorted(by_name.items()) if len(ms) > 1]
